@@ -1,0 +1,7 @@
+//! What flies: frames, the relative deck process and camera measurement models, the UKF, the deck
+//! estimator, tau guidance, trajectory and touchdown control, flight phases and [`FlightCore`].
+//! No I/O and no allocation in a step.
+
+pub mod camera;
+pub mod frames;
+pub mod types;

@@ -5,3 +5,5 @@
 pub mod camera;
 pub mod frames;
 pub mod types;
+pub mod deck_model;
+pub mod ukf;

@@ -1,0 +1,344 @@
+//! The relative deck process model, (11) and (13), and the camera measurement model, (15)–(18),
+//! as corrected in PAPER-NOTES.
+//!
+//! State `x = [r, Θ, ṙ, ω_d]` (see [`types`](super::types)): `r` is the deck origin relative to
+//! the vehicle CG in helicopter axes, `Θ = (φ, θ, ψ)` the attitude of the deck relative to the
+//! helicopter (`r_hd = euler_to_r(Θ)`), `ṙ` the rate of the helicopter-axis components of `r`,
+//! and `ω_d` the deck's inertial angular velocity in deck axes.
+//!
+//! Process noise `w = [a_d, α_d]`: the deck's inertial acceleration in NED (12) and its angular
+//! acceleration in deck axes (14). The helicopter angular acceleration `ω̇` of (11) is not
+//! measured; it comes in through [`ProcessInput::omega_dot`], which the estimator fills from a
+//! low-passed difference of the gyro (or zero when configured to neglect it).
+
+use nalgebra::{Matrix3, SVector, Vector3, Vector4};
+
+use super::frames::{euler_rates_matrix, euler_to_r};
+use super::types::{ATT, NX, POS, RATE, StateVector, VEL};
+
+/// Process noise dimension: deck linear (3, NED) and angular (3, deck axes) acceleration.
+pub const NW: usize = 6;
+pub type NoiseVector = SVector<f64, NW>;
+
+/// Known inputs of the process model at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProcessInput {
+    /// Specific force in body axes (accelerometer).
+    pub f: Vector3<f64>,
+    /// Body rate `ω` (gyro).
+    pub omega: Vector3<f64>,
+    /// Body angular acceleration `ω̇`.
+    pub omega_dot: Vector3<f64>,
+    /// Gravity in body axes, `r_hi·g`.
+    pub g_body: Vector3<f64>,
+}
+
+impl ProcessInput {
+    pub fn lerp(&self, other: &Self, s: f64) -> Self {
+        ProcessInput {
+            f: self.f.lerp(&other.f, s),
+            omega: self.omega.lerp(&other.omega, s),
+            omega_dot: self.omega_dot.lerp(&other.omega_dot, s),
+            g_body: self.g_body.lerp(&other.g_body, s),
+        }
+    }
+}
+
+/// Continuous-time relative deck dynamics `ẋ = f(x, u, w)`: (11) for the translation, (13) with
+/// erratum 6 for the attitude, (12) and (14) for the noise. `r_hi` rotates the inertial deck
+/// acceleration noise into helicopter axes.
+pub fn derivative(
+    x: &StateVector,
+    u: &ProcessInput,
+    r_hi: &Matrix3<f64>,
+    w: &NoiseVector,
+) -> StateVector {
+    let r = x.fixed_rows::<3>(POS);
+    let att = x.fixed_rows::<3>(ATT);
+    let v = x.fixed_rows::<3>(VEL);
+    let omega_d = x.fixed_rows::<3>(RATE);
+    let r_hd = euler_to_r(att[0], att[1], att[2]);
+    // Deck rate relative to the helicopter, deck axes.
+    let omega_rel_d = omega_d - r_hd.tr_mul(&u.omega);
+    let att_dot = euler_rates_matrix(att[0], att[1]) * omega_rel_d;
+    let a_d = Vector3::new(w[0], w[1], w[2]);
+    let w_h = &u.omega;
+    let v_dot = r_hi * a_d
+        - u.f
+        - u.g_body
+        - u.omega_dot.cross(&r)
+        - 2.0 * w_h.cross(&v)
+        - w_h.cross(&w_h.cross(&r));
+    let mut dx = StateVector::zeros();
+    dx.fixed_rows_mut::<3>(POS).copy_from(&v);
+    dx.fixed_rows_mut::<3>(ATT).copy_from(&att_dot);
+    dx.fixed_rows_mut::<3>(VEL).copy_from(&v_dot);
+    dx[RATE] = w[3];
+    dx[RATE + 1] = w[4];
+    dx[RATE + 2] = w[5];
+    dx
+}
+
+/// One RK4 step of [`derivative`] over `dt`, inputs interpolated linearly from `u0` to `u1`,
+/// noise held constant over the step.
+pub fn rk4_step(
+    x: &StateVector,
+    u0: &ProcessInput,
+    u1: &ProcessInput,
+    r_hi: &Matrix3<f64>,
+    w: &NoiseVector,
+    dt: f64,
+) -> StateVector {
+    let um = u0.lerp(u1, 0.5);
+    let k1 = derivative(x, u0, r_hi, w);
+    let k2 = derivative(&(x + k1 * (0.5 * dt)), &um, r_hi, w);
+    let k3 = derivative(&(x + k2 * (0.5 * dt)), &um, r_hi, w);
+    let k4 = derivative(&(x + k3 * dt), u1, r_hi, w);
+    x + (k1 + 2.0 * (k2 + k3) + k4) * (dt / 6.0)
+}
+
+/// Marker `b` (deck axes) in helicopter axes, `p = r + r_hd·b`, and its rate seen from the
+/// helicopter, `ṗ = ṙ + ω_rel × (r_hd·b)` with `ω_rel = r_hd·ω_d − ω` (erratum 2).
+pub fn marker_in_helicopter(
+    x: &StateVector,
+    omega_h: &Vector3<f64>,
+    b: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let r = x.fixed_rows::<3>(POS);
+    let att = x.fixed_rows::<3>(ATT);
+    let v = x.fixed_rows::<3>(VEL);
+    let omega_d = x.fixed_rows::<3>(RATE);
+    let r_hd = euler_to_r(att[0], att[1], att[2]);
+    let b_h = r_hd * b;
+    let omega_rel_h = r_hd * omega_d - omega_h;
+    (r + b_h, v + omega_rel_h.cross(&b_h))
+}
+
+/// Bearings (15): `[atan(f·s_y/s_x), atan(f·s_z/s_x)]`.
+pub fn bearings(s: &Vector3<f64>, f: f64) -> [f64; 2] {
+    [(f * s.y).atan2(s.x), (f * s.z).atan2(s.x)]
+}
+
+/// Bearing rates (17), corrected (erratum 1): `f·(s_x·ṡ_y − s_y·ṡ_x)/(s_x² + f²·s_y²)` and the
+/// same with `s_z`.
+pub fn bearing_rates(s: &Vector3<f64>, s_dot: &Vector3<f64>, f: f64) -> [f64; 2] {
+    let az = f * (s.x * s_dot.y - s.y * s_dot.x) / (s.x * s.x + f * f * s.y * s.y);
+    let dep = f * (s.x * s_dot.z - s.z * s_dot.x) / (s.x * s.x + f * f * s.z * s.z);
+    [az, dep]
+}
+
+/// Camera-frame vector to a marker and its rate, (16) and (18) corrected:
+/// `s = r_ch·(p − s_c)`, `ṡ = r_ch·ṗ`.
+pub fn marker_in_camera(
+    x: &StateVector,
+    omega_h: &Vector3<f64>,
+    b: &Vector3<f64>,
+    s_c: &Vector3<f64>,
+    r_ch: &Matrix3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let (p, p_dot) = marker_in_helicopter(x, omega_h, b);
+    (r_ch * (p - s_c), r_ch * p_dot)
+}
+
+/// Predicted `[azimuth, depression, azimuth rate, depression rate]` of marker `b`, with `f = 1`.
+pub fn predict_marker(
+    x: &StateVector,
+    omega_h: &Vector3<f64>,
+    b: &Vector3<f64>,
+    s_c: &Vector3<f64>,
+    r_ch: &Matrix3<f64>,
+) -> Vector4<f64> {
+    let (s, s_dot) = marker_in_camera(x, omega_h, b, s_c, r_ch);
+    let z = bearings(&s, 1.0);
+    let zr = bearing_rates(&s, &s_dot, 1.0);
+    Vector4::new(z[0], z[1], zr[0], zr[1])
+}
+
+/// The vehicle CG relative to the deck origin in deck axes, `p = −r_dh·r`, and its rate in the
+/// deck frame, `ṗ = −ω_rel,d × p − r_dh·ṙ`, with `ω_rel,d = ω_d − r_dh·ω`.
+pub fn vehicle_in_deck(x: &StateVector, omega_h: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let r = x.fixed_rows::<3>(POS);
+    let att = x.fixed_rows::<3>(ATT);
+    let v = x.fixed_rows::<3>(VEL);
+    let omega_d = x.fixed_rows::<3>(RATE);
+    let r_hd = euler_to_r(att[0], att[1], att[2]);
+    let p = -(r_hd.tr_mul(&r));
+    let omega_rel_d = omega_d - r_hd.tr_mul(omega_h);
+    let p_dot = -omega_rel_d.cross(&p) - r_hd.tr_mul(&v);
+    (p, p_dot)
+}
+
+/// Dimension check for the state layout.
+const _: () = assert!(NX == 12 && POS + 3 == ATT && ATT + 3 == VEL && VEL + 3 == RATE);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::frames::{G0, down_looking_r_ch, quat_to_r, r_to_euler, skew};
+    use nalgebra::UnitQuaternion;
+
+    /// A truth world for the tests: helicopter and deck moving with constant angular velocity and
+    /// accelerations, from which the relative state is built by its definition.
+    struct Truth {
+        xh: Vector3<f64>,
+        vh: Vector3<f64>,
+        ah: Vector3<f64>,
+        q_ih0: UnitQuaternion<f64>,
+        w_h: Vector3<f64>,
+        xd: Vector3<f64>,
+        vd: Vector3<f64>,
+        ad: Vector3<f64>,
+        q_id0: UnitQuaternion<f64>,
+        w_d: Vector3<f64>,
+    }
+
+    impl Truth {
+        fn new() -> Self {
+            Truth {
+                xh: Vector3::new(1.0, -2.0, -3.0),
+                vh: Vector3::new(0.4, 0.1, -0.3),
+                ah: Vector3::new(0.5, -0.2, 0.3),
+                q_ih0: UnitQuaternion::from_euler_angles(0.1, -0.05, 0.7),
+                w_h: Vector3::new(0.3, -0.2, 0.25),
+                xd: Vector3::new(1.5, -1.0, 0.2),
+                vd: Vector3::new(-0.2, 0.3, 0.1),
+                ad: Vector3::new(0.1, 0.05, -0.2),
+                q_id0: UnitQuaternion::from_euler_angles(0.05, 0.08, 0.9),
+                w_d: Vector3::new(-0.1, 0.15, 0.05),
+            }
+        }
+        fn r_ih(&self, t: f64) -> Matrix3<f64> {
+            quat_to_r(&(self.q_ih0 * UnitQuaternion::from_scaled_axis(self.w_h * t)))
+        }
+        fn r_id(&self, t: f64) -> Matrix3<f64> {
+            quat_to_r(&(self.q_id0 * UnitQuaternion::from_scaled_axis(self.w_d * t)))
+        }
+        fn r_vec(&self, t: f64) -> Vector3<f64> {
+            let xh = self.xh + self.vh * t + 0.5 * self.ah * t * t;
+            let xd = self.xd + self.vd * t + 0.5 * self.ad * t * t;
+            self.r_ih(t).transpose() * (xd - xh)
+        }
+        /// Relative state at t, with ṙ by finite difference of r.
+        fn state(&self, t: f64) -> StateVector {
+            let h = 1e-4;
+            let r = self.r_vec(t);
+            let rd = (self.r_vec(t + h) - self.r_vec(t - h)) / (2.0 * h);
+            let r_hd = self.r_ih(t).transpose() * self.r_id(t);
+            let e = r_to_euler(&r_hd);
+            let mut x = StateVector::zeros();
+            x.fixed_rows_mut::<3>(POS).copy_from(&r);
+            x.fixed_rows_mut::<3>(ATT).copy_from(&e);
+            x.fixed_rows_mut::<3>(VEL).copy_from(&rd);
+            x.fixed_rows_mut::<3>(RATE).copy_from(&self.w_d);
+            x
+        }
+        fn input(&self, t: f64) -> ProcessInput {
+            let g = Vector3::new(0.0, 0.0, G0);
+            let r_hi = self.r_ih(t).transpose();
+            ProcessInput {
+                f: r_hi * (self.ah - g),
+                omega: self.w_h,
+                omega_dot: Vector3::zeros(),
+                g_body: r_hi * g,
+            }
+        }
+    }
+
+    /// (11) and (13): the model derivative equals the finite difference of the true relative
+    /// state, with the true deck acceleration as the noise sample.
+    #[test]
+    fn process_model_matches_finite_difference_of_truth() {
+        let tr = Truth::new();
+        let t = 0.4;
+        let h = 1e-3;
+        let fd = (tr.state(t + h) - tr.state(t - h)) / (2.0 * h);
+        let r_hi = tr.r_ih(t).transpose();
+        let w = NoiseVector::new(tr.ad.x, tr.ad.y, tr.ad.z, 0.0, 0.0, 0.0);
+        let an = derivative(&tr.state(t), &tr.input(t), &r_hi, &w);
+        for i in 0..9 {
+            assert!((fd[i] - an[i]).abs() < 1e-5, "state {i}: fd {} analytic {}", fd[i], an[i]);
+        }
+    }
+
+    /// Erratum 5: hovering over a still deck, the relative acceleration is zero.
+    #[test]
+    fn hover_over_still_deck_has_no_relative_acceleration() {
+        let mut x = StateVector::zeros();
+        x[POS + 2] = 1.5;
+        let u = ProcessInput {
+            f: Vector3::new(0.0, 0.0, -G0),
+            omega: Vector3::zeros(),
+            omega_dot: Vector3::zeros(),
+            g_body: Vector3::new(0.0, 0.0, G0),
+        };
+        let dx = derivative(&x, &u, &Matrix3::identity(), &NoiseVector::zeros());
+        assert!(dx.norm() < 1e-12);
+    }
+
+    /// (18) corrected: the marker rate equals the finite difference of (16) along the truth.
+    #[test]
+    fn marker_velocity_matches_finite_difference() {
+        let tr = Truth::new();
+        let b = Vector3::new(-0.128, 0.05, 0.01);
+        let s_c = Vector3::new(0.02, -0.01, 0.05);
+        let r_ch = down_looking_r_ch(&Vector3::new(0.02, -0.03, 0.1));
+        let t = 0.3;
+        let h = 1e-6;
+        let s_at = |t: f64| marker_in_camera(&tr.state(t), &tr.w_h, &b, &s_c, &r_ch).0;
+        let fd = (s_at(t + h) - s_at(t - h)) / (2.0 * h);
+        let (_, s_dot) = marker_in_camera(&tr.state(t), &tr.w_h, &b, &s_c, &r_ch);
+        assert!((fd - s_dot).norm() < 1e-6, "fd {fd} analytic {s_dot}");
+    }
+
+    /// (17) corrected: bearing rates equal the finite difference of (15), for f = 1 and f ≠ 1.
+    #[test]
+    fn bearing_rate_matches_finite_difference() {
+        let s0 = Vector3::new(1.2, 0.3, -0.4);
+        let sd = Vector3::new(-0.5, 0.7, 0.2);
+        for f in [1.0, 1.7] {
+            let h = 1e-7;
+            let zp = bearings(&(s0 + sd * h), f);
+            let zm = bearings(&(s0 - sd * h), f);
+            let an = bearing_rates(&s0, &sd, f);
+            for k in 0..2 {
+                let fd = (zp[k] - zm[k]) / (2.0 * h);
+                assert!((fd - an[k]).abs() < 1e-7, "f {f} k {k}: fd {fd} an {}", an[k]);
+            }
+        }
+    }
+
+    /// The deck-frame vehicle rate equals the finite difference of the deck-frame position.
+    #[test]
+    fn vehicle_in_deck_rate_matches_finite_difference() {
+        let tr = Truth::new();
+        let t = 0.2;
+        let h = 1e-6;
+        let p = |t: f64| vehicle_in_deck(&tr.state(t), &tr.w_h).0;
+        let fd = (p(t + h) - p(t - h)) / (2.0 * h);
+        let (_, pd) = vehicle_in_deck(&tr.state(t), &tr.w_h);
+        assert!((fd - pd).norm() < 1e-6, "fd {fd} an {pd}");
+        // And the deck-frame position is the truth's.
+        let r_id = tr.r_id(t);
+        let xh = tr.xh + tr.vh * t + 0.5 * tr.ah * t * t;
+        let xd = tr.xd + tr.vd * t + 0.5 * tr.ad * t * t;
+        assert!((r_id.transpose() * (xh - xd) - p(t)).norm() < 1e-9);
+    }
+
+    /// RK4 over 1 s tracks the truth (the truth has constant accelerations).
+    #[test]
+    fn rk4_tracks_truth() {
+        let tr = Truth::new();
+        let mut x = tr.state(0.0);
+        let dt = 0.005;
+        let w = NoiseVector::new(tr.ad.x, tr.ad.y, tr.ad.z, 0.0, 0.0, 0.0);
+        for k in 0..200 {
+            let t0 = k as f64 * dt;
+            // r_hi changes within the step; use the mid-step value for the deck acceleration.
+            let r_hi = tr.r_ih(t0 + 0.5 * dt).transpose();
+            x = rk4_step(&x, &tr.input(t0), &tr.input(t0 + dt), &r_hi, &w, dt);
+        }
+        let e = x - tr.state(1.0);
+        assert!(e.norm() < 1e-4, "error {e}");
+        let _ = skew(&Vector3::zeros());
+    }
+}

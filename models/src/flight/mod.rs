@@ -7,3 +7,11 @@ pub mod frames;
 pub mod types;
 pub mod deck_model;
 pub mod ukf;
+pub mod guidance;
+pub mod control;
+pub mod pose;
+pub mod estimator;
+pub mod phases;
+pub mod core;
+
+pub use core::{FlightConfig, FlightCore, Tick};

@@ -1,0 +1,937 @@
+//! Trajectory following (30)–(32), the thrust/attitude solve (33)–(37) and the touchdown
+//! controller (Trajectory Following Controller and Touchdown Controller sections).
+//!
+//! The follower works on the vehicle CG relative to the touchdown target in deck axes, the same
+//! coordinates as [`Setpoint`] from [`super::guidance::TauGuidance`]. The commanded relative
+//! acceleration is taken as the inertial one (the deck's own acceleration is not known: the
+//! estimator's deck moves at constant velocity), rotated into NED with `r_id` and then into the
+//! vehicle's heading frame with `Rz(ψ)ᵀ` before roll and pitch are solved (erratum 7).
+//!
+//! The heading frame is NED yawed by the vehicle heading `ψ`: `x` forward, `y` right, `z` down.
+//! With the ZYX attitude `r_ih = Rz(ψ)·Ry(θ)·Rx(φ)` and thrust `T` along body `−z`, (33) becomes
+//! (34) in that frame exactly, with no small-angle assumption.
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::frames::{G0, rz};
+use super::types::{Command, CommandMode, Setpoint};
+
+/// Feed-forward + PD "virtual spring", (30)–(32), per axis:
+/// `ẍ_cmd = (k/m)(x_traj − x) + (b/m)(ẋ_traj − ẋ) + ẍ_traj`.
+pub fn follower_accel(
+    k: &[f64; 3],
+    b: &[f64; 3],
+    mass: f64,
+    sp: &Setpoint,
+    pos: &Vector3<f64>,
+    vel: &Vector3<f64>,
+) -> Vector3<f64> {
+    let k = Vector3::from(*k) / mass;
+    let b = Vector3::from(*b) / mass;
+    k.component_mul(&(sp.position - pos)) + b.component_mul(&(sp.velocity - vel)) + sp.acceleration
+}
+
+/// Exact inverse of (34): thrust (N), roll and pitch (rad) that give the inertial acceleration `a`
+/// (heading frame, z down): `T = m·√(aₓ² + a_y² + (g − a_z)²)`, `φ = asin(m·a_y/T)`,
+/// `θ = atan2(−aₓ, g − a_z)`. Zero thrust (free fall) gives level attitude.
+pub fn thrust_attitude_from_accel(mass: f64, a: &Vector3<f64>) -> (f64, f64, f64) {
+    let fz = G0 - a.z;
+    let thrust = mass * (a.x * a.x + a.y * a.y + fz * fz).sqrt();
+    if thrust == 0.0 {
+        return (0.0, 0.0, 0.0);
+    }
+    let roll = (mass * a.y / thrust).clamp(-1.0, 1.0).asin();
+    let pitch = (-a.x).atan2(fz);
+    (thrust, roll, pitch)
+}
+
+/// (34) forward: the inertial acceleration (heading frame, z down) of thrust `T` at `(φ, θ)`:
+/// `m·aₓ = −T·sinθ·cosφ`, `m·a_y = T·sinφ`, `m·(g − a_z) = T·cosθ·cosφ`.
+pub fn accel_from_thrust_attitude(mass: f64, thrust: f64, roll: f64, pitch: f64) -> Vector3<f64> {
+    let (sf, cf) = roll.sin_cos();
+    let (st, ct) = pitch.sin_cos();
+    let f = thrust / mass;
+    Vector3::new(-f * st * cf, f * sf, G0 - f * ct * cf)
+}
+
+/// The paper's small-angle solve as printed, (35)–(37): `T = m(g − a_z)`, `φ = m·a_y/T`,
+/// `θ = −m·aₓ/T`. Agrees with [`thrust_attitude_from_accel`] to second order in the horizontal
+/// acceleration near hover; the controller uses the exact form.
+pub fn small_angle_thrust_attitude(mass: f64, a: &Vector3<f64>) -> (f64, f64, f64) {
+    let thrust = mass * (G0 - a.z);
+    (thrust, mass * a.y / thrust, -mass * a.x / thrust)
+}
+
+/// Which limits [`apply_limits`] enforced.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LimitFlags {
+    /// Horizontal acceleration clamped to `accel_max`.
+    pub accel: bool,
+    /// Horizontal acceleration cut to keep the tilt within `tilt_max_deg`.
+    pub tilt: bool,
+    /// Vertical acceleration raised so the thrust is at least `thrust_min_n`.
+    pub thrust_min: bool,
+    /// Vertical or horizontal acceleration cut so the thrust is at most `thrust_max_n`.
+    pub thrust_max: bool,
+}
+
+impl LimitFlags {
+    pub fn any(&self) -> bool {
+        self.accel || self.tilt || self.thrust_min || self.thrust_max
+    }
+}
+
+/// Limits a commanded inertial acceleration (any frame with `z` down, e.g. the heading frame).
+///
+/// The vertical has priority: the specific force `g − a_z` is first clamped to
+/// `[thrust_min_n, thrust_max_n]/m`; then the horizontal acceleration, after the optional
+/// `accel_max` clamp, is scaled down (direction kept) to the smaller of the tilt bound
+/// `(g − a_z)·tan(tilt_max)` and the thrust left over, `√((T_max/m)² − (g − a_z)²)`.
+pub fn apply_limits(
+    cfg: &ControlConfig,
+    mass: f64,
+    a: &Vector3<f64>,
+) -> (Vector3<f64>, LimitFlags) {
+    let mut flags = LimitFlags::default();
+    let (f_min, f_max) = (cfg.thrust_min_n / mass, cfg.thrust_max_n / mass);
+    let fz_wanted = G0 - a.z;
+    let fz = fz_wanted.clamp(f_min, f_max);
+    flags.thrust_min = fz_wanted < f_min;
+    flags.thrust_max = fz_wanted > f_max;
+
+    let mut h = a.xy();
+    if let Some(a_max) = cfg.accel_max
+        && h.norm() > a_max
+    {
+        h *= a_max / h.norm();
+        flags.accel = true;
+    }
+    let h_tilt = fz * cfg.tilt_max_deg.to_radians().tan();
+    let h_thrust = (f_max * f_max - fz * fz).max(0.0).sqrt();
+    let h_norm = h.norm();
+    if h_norm > h_tilt.min(h_thrust) {
+        flags.tilt |= h_tilt <= h_thrust;
+        flags.thrust_max |= h_thrust < h_tilt;
+        h *= h_tilt.min(h_thrust) / h_norm;
+    }
+    // Unclamped vertical passes through bit for bit.
+    let az = if flags.thrust_min || fz_wanted > f_max {
+        G0 - fz
+    } else {
+        a.z
+    };
+    (Vector3::new(h.x, h.y, az), flags)
+}
+
+/// An invalid controller configuration value.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("control config: `{field}` = {value}: {reason}")]
+pub struct ControlConfigError {
+    pub field: &'static str,
+    pub value: f64,
+    pub reason: &'static str,
+}
+
+fn default_k() -> [f64; 3] {
+    [1.0; 3]
+}
+fn default_b() -> [f64; 3] {
+    [2.0; 3]
+}
+fn default_tilt_max_deg() -> f64 {
+    20.0
+}
+fn default_touchdown_depth() -> f64 {
+    0.10
+}
+
+/// Trajectory follower and touchdown controller settings.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Spring gains `k_x, k_y, k_z` of (30)–(32), N/m (divided by the mass); Table 2: 1, 1, 1
+    /// (default). Must be > 0.
+    #[serde(default = "default_k")]
+    pub k: [f64; 3],
+    /// Damper gains `b_x, b_y, b_z` of (30)–(32), N·s/m (divided by the mass); Table 2: 2, 2, 2
+    /// (default). Must be ≥ 0.
+    #[serde(default = "default_b")]
+    pub b: [f64; 3],
+    /// Largest tilt of the thrust from vertical, degrees, in (0, 90); default 20.
+    #[serde(default = "default_tilt_max_deg")]
+    pub tilt_max_deg: f64,
+    /// Least total thrust, N, ≥ 0 and below the hover thrust `m·g`.
+    pub thrust_min_n: f64,
+    /// Most total thrust, N, above the hover thrust `m·g`.
+    pub thrust_max_n: f64,
+    /// Vertical gap (m, ≥ 0) below which guidance hands over to the touchdown controller.
+    pub touchdown_switch_gap: f64,
+    /// How far below the deck surface, directly under the vehicle, the touchdown controller aims
+    /// the CG, m, ≥ 0; the paper uses 0.10 (default).
+    #[serde(default = "default_touchdown_depth")]
+    pub touchdown_depth: f64,
+    /// Optional clamp of the horizontal commanded acceleration, m/s², > 0; none by default.
+    #[serde(default)]
+    pub accel_max: Option<f64>,
+}
+
+impl ControlConfig {
+    /// Checks the fields that do not depend on the vehicle mass; the first bad one is reported.
+    pub fn validate(&self) -> Result<(), ControlConfigError> {
+        let bad = |field, value, reason| {
+            Err(ControlConfigError {
+                field,
+                value,
+                reason,
+            })
+        };
+        if let Some(&v) = self.k.iter().find(|v| !v.is_finite() || **v <= 0.0) {
+            return bad("k", v, "must be finite and > 0");
+        }
+        if let Some(&v) = self.b.iter().find(|v| !v.is_finite() || **v < 0.0) {
+            return bad("b", v, "must be finite and ≥ 0");
+        }
+        if !(self.tilt_max_deg > 0.0 && self.tilt_max_deg < 90.0) {
+            return bad("tilt_max_deg", self.tilt_max_deg, "must be in (0, 90)");
+        }
+        if !self.thrust_min_n.is_finite() || self.thrust_min_n < 0.0 {
+            return bad("thrust_min_n", self.thrust_min_n, "must be finite and ≥ 0");
+        }
+        if !self.thrust_max_n.is_finite() || self.thrust_max_n <= self.thrust_min_n {
+            return bad(
+                "thrust_max_n",
+                self.thrust_max_n,
+                "must be finite and > thrust_min_n",
+            );
+        }
+        if !self.touchdown_switch_gap.is_finite() || self.touchdown_switch_gap < 0.0 {
+            return bad(
+                "touchdown_switch_gap",
+                self.touchdown_switch_gap,
+                "must be finite and ≥ 0",
+            );
+        }
+        if !self.touchdown_depth.is_finite() || self.touchdown_depth < 0.0 {
+            return bad(
+                "touchdown_depth",
+                self.touchdown_depth,
+                "must be finite and ≥ 0",
+            );
+        }
+        if let Some(v) = self.accel_max
+            && !(v.is_finite() && v > 0.0)
+        {
+            return bad("accel_max", v, "must be finite and > 0");
+        }
+        Ok(())
+    }
+}
+
+/// What the controller regulates.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ControlMode {
+    /// Follow the tau-guidance setpoint, (30)–(32) with feed-forward.
+    Follow,
+    /// Touchdown controller: aim `touchdown_depth` below the deck directly under the vehicle, zero
+    /// velocity, no feed-forward.
+    Touchdown,
+    /// Regulate to a fixed position relative to the target (deck axes) at zero relative velocity,
+    /// no feed-forward: abort or hold above the deck.
+    Hold { gap: Vector3<f64> },
+}
+
+/// The vehicle's motion relative to the touchdown target, filled by the estimator side.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RelativeKinematics {
+    /// Vehicle CG relative to the touchdown target ([`super::guidance::TauGuidance::target_point`]),
+    /// deck axes, m.
+    pub position: Vector3<f64>,
+    /// Rate of `position`, deck axes, m/s.
+    pub velocity: Vector3<f64>,
+    /// Deck axes → NED, from the estimate and the vehicle attitude.
+    pub r_id: Matrix3<f64>,
+    /// Vehicle heading `ψ` in NED, rad.
+    pub vehicle_yaw: f64,
+}
+
+impl RelativeKinematics {
+    pub fn is_finite(&self) -> bool {
+        self.position.iter().all(|v| v.is_finite())
+            && self.velocity.iter().all(|v| v.is_finite())
+            && self.r_id.iter().all(|v| v.is_finite())
+            && self.vehicle_yaw.is_finite()
+    }
+}
+
+/// One control step in detail, for logging.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControlOutput {
+    pub command: Command,
+    /// Commanded relative acceleration from (30)–(32), deck axes, before limits.
+    pub accel_deck: Vector3<f64>,
+    /// Commanded inertial acceleration after limits, heading frame; what the command achieves.
+    pub accel_heading: Vector3<f64>,
+    pub limits: LimitFlags,
+}
+
+/// Trajectory follower and touchdown controller for one vehicle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Controller {
+    cfg: ControlConfig,
+    mass: f64,
+    /// Touchdown aim in gap coordinates: `z` of the point `touchdown_depth` below the deck surface
+    /// (`z_D = 0`) relative to the target point, `touchdown_depth − target_point.z`
+    /// (`= touchdown_depth + cg_height` for a touchdown point on the deck surface).
+    touchdown_gap_z: f64,
+}
+
+impl Controller {
+    /// `mass` in kg. `target_point` is the CG target in deck coordinates, as given by
+    /// [`super::guidance::TauGuidance::target_point`] (`touchdown_point − (0, 0, cg_height)`);
+    /// only its `z` is used, to place the touchdown aim `touchdown_depth` below the deck surface.
+    pub fn new(
+        cfg: ControlConfig,
+        mass: f64,
+        target_point: &Vector3<f64>,
+    ) -> Result<Self, ControlConfigError> {
+        cfg.validate()?;
+        let bad = |field, value, reason| {
+            Err(ControlConfigError {
+                field,
+                value,
+                reason,
+            })
+        };
+        if !mass.is_finite() || mass <= 0.0 {
+            return bad("mass", mass, "must be finite and > 0");
+        }
+        let hover = mass * G0;
+        if cfg.thrust_min_n >= hover {
+            return bad(
+                "thrust_min_n",
+                cfg.thrust_min_n,
+                "must be below the hover thrust m·g",
+            );
+        }
+        if cfg.thrust_max_n <= hover {
+            return bad(
+                "thrust_max_n",
+                cfg.thrust_max_n,
+                "must be above the hover thrust m·g",
+            );
+        }
+        if let Some(&v) = target_point.iter().find(|v| !v.is_finite()) {
+            return bad("target_point", v, "must be finite");
+        }
+        Ok(Self {
+            cfg,
+            mass,
+            touchdown_gap_z: cfg.touchdown_depth - target_point.z,
+        })
+    }
+
+    pub fn config(&self) -> &ControlConfig {
+        &self.cfg
+    }
+
+    pub fn mass(&self) -> f64 {
+        self.mass
+    }
+
+    /// The touchdown aim's `z` relative to the target, deck axes (positive: below the target).
+    pub fn touchdown_gap_z(&self) -> f64 {
+        self.touchdown_gap_z
+    }
+
+    /// The attitude/thrust command of [`solve`](Self::solve).
+    pub fn command(
+        &self,
+        t: f64,
+        mode: &ControlMode,
+        sp: Option<&Setpoint>,
+        rel: &RelativeKinematics,
+        yaw_cmd: f64,
+    ) -> Command {
+        self.solve(t, mode, sp, rel, yaw_cmd).command
+    }
+
+    /// One control step. The reference is, by mode: `Follow`, the setpoint `sp` (without one, the
+    /// current position at rest: pure damping); `Touchdown`, `(x, y, touchdown_gap_z)` with `x, y`
+    /// the current ones, at rest; `Hold`, `gap` at rest. (30)–(32) give the relative acceleration
+    /// in deck axes, which is rotated to NED (`r_id`), then to the heading frame (`Rz(ψ)ᵀ`,
+    /// erratum 7), limited ([`apply_limits`]) and solved exactly for thrust, roll and pitch.
+    /// Any non-finite input gives [`Command::hold`] (the autopilot holds by itself).
+    pub fn solve(
+        &self,
+        t: f64,
+        mode: &ControlMode,
+        sp: Option<&Setpoint>,
+        rel: &RelativeKinematics,
+        yaw_cmd: f64,
+    ) -> ControlOutput {
+        let at_rest = |position| Setpoint {
+            t,
+            position,
+            ..Setpoint::default()
+        };
+        let reference = match (mode, sp) {
+            (ControlMode::Follow, Some(sp)) => *sp,
+            (ControlMode::Follow, None) => at_rest(rel.position),
+            (ControlMode::Touchdown, _) => at_rest(Vector3::new(
+                rel.position.x,
+                rel.position.y,
+                self.touchdown_gap_z,
+            )),
+            (ControlMode::Hold { gap }, _) => at_rest(*gap),
+        };
+        let reference_finite = reference
+            .position
+            .iter()
+            .chain(reference.velocity.iter())
+            .chain(reference.acceleration.iter())
+            .all(|v| v.is_finite());
+        if !(t.is_finite() && yaw_cmd.is_finite() && rel.is_finite() && reference_finite) {
+            return ControlOutput {
+                command: Command::hold(t),
+                accel_deck: Vector3::zeros(),
+                accel_heading: Vector3::zeros(),
+                limits: LimitFlags::default(),
+            };
+        }
+        let (k, b) = (&self.cfg.k, &self.cfg.b);
+        let accel_deck = follower_accel(k, b, self.mass, &reference, &rel.position, &rel.velocity);
+        let accel_wanted = rz(rel.vehicle_yaw).transpose() * (rel.r_id * accel_deck);
+        let (accel_heading, limits) = apply_limits(&self.cfg, self.mass, &accel_wanted);
+        let (thrust, roll, pitch) = thrust_attitude_from_accel(self.mass, &accel_heading);
+        ControlOutput {
+            command: Command {
+                t,
+                mode: CommandMode::Attitude,
+                thrust,
+                roll,
+                pitch,
+                yaw: yaw_cmd,
+            },
+            accel_deck,
+            accel_heading,
+            limits,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::guidance::{GuidanceConfig, TauGuidance};
+    use super::*;
+    use proptest::prelude::*;
+    use std::f64::consts::FRAC_PI_2;
+
+    const MASS: f64 = 1.5;
+
+    fn cfg() -> ControlConfig {
+        ControlConfig {
+            k: [1.0; 3],
+            b: [2.0; 3],
+            tilt_max_deg: 20.0,
+            thrust_min_n: 0.3 * MASS * G0,
+            thrust_max_n: 2.0 * MASS * G0,
+            touchdown_switch_gap: 0.05,
+            touchdown_depth: 0.10,
+            accel_max: None,
+        }
+    }
+
+    fn controller() -> Controller {
+        Controller::new(cfg(), MASS, &Vector3::new(0.0, 0.0, -0.15)).unwrap()
+    }
+
+    fn level(position: Vector3<f64>, velocity: Vector3<f64>) -> RelativeKinematics {
+        RelativeKinematics {
+            position,
+            velocity,
+            r_id: Matrix3::identity(),
+            vehicle_yaw: 0.0,
+        }
+    }
+
+    fn close(a: f64, b: f64, tol: f64) -> bool {
+        (a - b).abs() <= tol
+    }
+
+    #[test]
+    fn hover_on_the_trajectory() {
+        let c = controller();
+        let p = Vector3::new(0.3, -0.2, -1.0);
+        let v = Vector3::new(0.1, 0.0, 0.2);
+        let sp = Setpoint {
+            t: 1.0,
+            position: p,
+            velocity: v,
+            acceleration: Vector3::zeros(),
+        };
+        for (mode, sp) in [
+            (ControlMode::Follow, Some(&sp)),
+            (ControlMode::Hold { gap: p }, None),
+        ] {
+            let vel = if sp.is_some() { v } else { Vector3::zeros() };
+            let cmd = c.command(1.0, &mode, sp, &level(p, vel), 0.4);
+            assert_eq!(cmd.mode, CommandMode::Attitude);
+            assert!(close(cmd.thrust, MASS * G0, 1e-12), "{cmd:?}");
+            assert_eq!((cmd.roll, cmd.pitch, cmd.yaw), (0.0, 0.0, 0.4));
+        }
+    }
+
+    #[test]
+    fn forward_is_nose_down_and_right_is_roll_right() {
+        let (t, r, p) = thrust_attitude_from_accel(MASS, &Vector3::new(1.0, 0.0, 0.0));
+        assert!(p < 0.0 && r == 0.0 && t > MASS * G0);
+        let (_, r, p) = thrust_attitude_from_accel(MASS, &Vector3::new(0.0, 1.0, 0.0));
+        assert!(r > 0.0 && p == 0.0);
+        // Through the controller: the vehicle behind the hold point (x < 0) accelerates forward.
+        let c = controller();
+        let cmd = c.command(
+            0.0,
+            &ControlMode::Hold {
+                gap: Vector3::zeros(),
+            },
+            None,
+            &level(Vector3::new(-0.5, 0.0, 0.0), Vector3::zeros()),
+            0.0,
+        );
+        assert!(cmd.pitch < 0.0 && close(cmd.roll, 0.0, 1e-15));
+        let cmd = c.command(
+            0.0,
+            &ControlMode::Hold {
+                gap: Vector3::zeros(),
+            },
+            None,
+            &level(Vector3::new(0.0, -0.5, 0.0), Vector3::zeros()),
+            0.0,
+        );
+        assert!(cmd.roll > 0.0 && close(cmd.pitch, 0.0, 1e-15));
+    }
+
+    /// Erratum 7: a deck-x acceleration with the deck yawed +90° from the vehicle heading is a
+    /// rightward acceleration for the vehicle, hence a roll command.
+    #[test]
+    fn deck_heading_is_rotated_into_the_vehicle_heading_frame() {
+        let c = controller();
+        let yaw = 0.7;
+        let rel = RelativeKinematics {
+            position: Vector3::new(-0.5, 0.0, 0.0),
+            velocity: Vector3::zeros(),
+            r_id: rz(yaw + FRAC_PI_2),
+            vehicle_yaw: yaw,
+        };
+        let out = c.solve(
+            0.0,
+            &ControlMode::Hold {
+                gap: Vector3::zeros(),
+            },
+            None,
+            &rel,
+            yaw,
+        );
+        let a = cfg().k[0] / MASS * 0.5;
+        assert!((out.accel_deck - Vector3::new(a, 0.0, 0.0)).norm() < 1e-15);
+        assert!((out.accel_heading - Vector3::new(0.0, a, 0.0)).norm() < 1e-12);
+        assert!(out.command.roll > 0.0 && out.command.pitch.abs() < 1e-12);
+        assert!(close(
+            out.command.roll,
+            (a / (a * a + G0 * G0).sqrt()).asin(),
+            1e-12
+        ));
+    }
+
+    #[test]
+    fn touchdown_regulates_z_only_to_below_the_deck() {
+        let c = controller();
+        // Target point 0.15 m above the deck: aim 0.10 + 0.15 below it.
+        assert!(close(c.touchdown_gap_z(), 0.25, 1e-15));
+        let p = Vector3::new(0.2, -0.1, -0.05);
+        let out = c.solve(
+            0.0,
+            &ControlMode::Touchdown,
+            None,
+            &level(p, Vector3::zeros()),
+            0.0,
+        );
+        assert!(out.accel_deck.xy().norm() == 0.0);
+        assert!(close(out.accel_deck.z, 1.0 / MASS * (0.25 + 0.05), 1e-15));
+        assert!(out.command.thrust < MASS * G0);
+        // Damping in every axis, no feed-forward even when a setpoint is passed.
+        let sp = Setpoint {
+            acceleration: Vector3::new(5.0, 5.0, 5.0),
+            ..Setpoint::default()
+        };
+        let v = Vector3::new(0.3, -0.6, 0.0);
+        let out = c.solve(0.0, &ControlMode::Touchdown, Some(&sp), &level(p, v), 0.0);
+        assert!((out.accel_deck.xy() - (-2.0 / MASS * v).xy()).norm() < 1e-15);
+    }
+
+    #[test]
+    fn tilt_and_thrust_limits() {
+        let c = cfg();
+        let tilt = c.tilt_max_deg.to_radians();
+        // Large forward demand: tilt capped, vertical kept.
+        let (a, f) = apply_limits(&c, MASS, &Vector3::new(20.0, 0.0, 0.0));
+        assert!(f.tilt && !f.thrust_max && !f.thrust_min && !f.accel);
+        let (t, r, p) = thrust_attitude_from_accel(MASS, &a);
+        assert!(close(p, -tilt, 1e-12) && r == 0.0 && a.z == 0.0);
+        assert!(close(t * tilt.cos(), MASS * G0, 1e-12));
+        // Diagonal demand: the combined tilt is capped, direction kept.
+        let (a, f) = apply_limits(&c, MASS, &Vector3::new(10.0, -10.0, 0.0));
+        assert!(f.tilt && close(a.x, -a.y, 1e-12));
+        assert!(close(a.xy().norm().atan2(G0), tilt, 1e-12));
+        // Strong climb: thrust capped at the maximum, level.
+        let (a, f) = apply_limits(&c, MASS, &Vector3::new(0.0, 0.0, -30.0));
+        assert!(f.thrust_max && !f.tilt);
+        let (t, r, p) = thrust_attitude_from_accel(MASS, &a);
+        assert!(close(t, c.thrust_max_n, 1e-12) && r == 0.0 && p == 0.0);
+        // Near free fall: thrust raised to the minimum.
+        let (a, f) = apply_limits(&c, MASS, &Vector3::new(0.0, 0.0, 9.0));
+        assert!(f.thrust_min);
+        assert!(close(
+            thrust_attitude_from_accel(MASS, &a).0,
+            c.thrust_min_n,
+            1e-12
+        ));
+        // Climb at nearly full thrust plus a sideways demand: the horizontal gets what is left.
+        let (a, f) = apply_limits(&c, MASS, &Vector3::new(0.0, 5.0, -9.5));
+        assert!(f.thrust_max && !f.tilt && close(a.z, -9.5, 1e-12) && a.y > 0.0 && a.y < 5.0);
+        assert!(close(
+            thrust_attitude_from_accel(MASS, &a).0,
+            c.thrust_max_n,
+            1e-12
+        ));
+        // Optional horizontal clamp.
+        let c2 = ControlConfig {
+            accel_max: Some(1.0),
+            ..c
+        };
+        let (a, f) = apply_limits(&c2, MASS, &Vector3::new(3.0, 4.0, 0.5));
+        assert!(f.accel && !f.tilt && f.any());
+        assert!((a - Vector3::new(0.6, 0.8, 0.5)).norm() < 1e-12);
+        // Inside every limit nothing changes.
+        let small = Vector3::new(0.5, -0.4, 0.3);
+        assert_eq!(
+            apply_limits(&c2, MASS, &small),
+            (small, LimitFlags::default())
+        );
+        // The limits are reported through the controller.
+        let out = controller().solve(
+            0.0,
+            &ControlMode::Hold {
+                gap: Vector3::zeros(),
+            },
+            None,
+            &level(Vector3::new(-40.0, 0.0, 0.0), Vector3::zeros()),
+            0.0,
+        );
+        assert!(out.limits.tilt && close(out.command.pitch, -tilt, 1e-12));
+    }
+
+    proptest! {
+        #[test]
+        fn exact_solve_round_trips(
+            mass in 0.3f64..10.0,
+            ax in -15.0f64..15.0,
+            ay in -15.0f64..15.0,
+            az in -20.0f64..9.0,
+        ) {
+            let a = Vector3::new(ax, ay, az);
+            let (t, r, p) = thrust_attitude_from_accel(mass, &a);
+            let back = accel_from_thrust_attitude(mass, t, r, p);
+            prop_assert!((back - a).norm() <= 1e-12 * (1.0 + a.norm()), "{a} -> {back}");
+        }
+
+        #[test]
+        fn forward_model_round_trips(
+            mass in 0.3f64..10.0,
+            thrust in 0.5f64..200.0,
+            roll in -1.4f64..1.4,
+            pitch in -1.4f64..1.4,
+        ) {
+            let a = accel_from_thrust_attitude(mass, thrust, roll, pitch);
+            let (t, r, p) = thrust_attitude_from_accel(mass, &a);
+            prop_assert!((t - thrust).abs() <= 1e-12 * thrust);
+            prop_assert!((r - roll).abs() <= 1e-12 && (p - pitch).abs() <= 1e-12);
+        }
+    }
+
+    /// (35)–(37) against the exact solve: thrust differs by `m·|a_h|²/(2(g − a_z))` + O(ε⁴), the
+    /// angles by O(ε³), for a horizontal acceleration of size ε.
+    #[test]
+    fn small_angle_agrees_to_second_order() {
+        let dir = Vector3::new(0.6, -0.8, 0.0);
+        let az = 0.4;
+        for eps in [0.2, 0.1, 0.05, 0.025] {
+            let a = dir * eps + Vector3::new(0.0, 0.0, az);
+            let (t, r, p) = thrust_attitude_from_accel(MASS, &a);
+            let (ts, rs, ps) = small_angle_thrust_attitude(MASS, &a);
+            let fz = G0 - az;
+            let second = MASS * eps * eps / (2.0 * fz);
+            assert!(
+                close(t - ts, second, 0.5 * second * (eps / fz).powi(2)),
+                "eps {eps}"
+            );
+            let bound = (eps / fz).powi(3);
+            assert!(
+                (r - rs).abs() <= bound && (p - ps).abs() <= bound,
+                "eps {eps}"
+            );
+        }
+        assert_eq!(
+            small_angle_thrust_attitude(MASS, &Vector3::zeros()),
+            (MASS * G0, 0.0, 0.0)
+        );
+    }
+
+    #[test]
+    fn non_finite_input_holds() {
+        let c = controller();
+        let mut rel = level(Vector3::new(0.0, 0.0, -1.0), Vector3::zeros());
+        rel.velocity.y = f64::NAN;
+        let cmd = c.command(2.0, &ControlMode::Touchdown, None, &rel, 0.0);
+        assert_eq!(cmd, Command::hold(2.0));
+        let rel = level(Vector3::new(0.0, 0.0, -1.0), Vector3::zeros());
+        let sp = Setpoint {
+            position: Vector3::new(f64::INFINITY, 0.0, 0.0),
+            ..Setpoint::default()
+        };
+        assert_eq!(
+            c.command(2.0, &ControlMode::Follow, Some(&sp), &rel, 0.0),
+            Command::hold(2.0)
+        );
+        assert_eq!(
+            c.command(
+                2.0,
+                &ControlMode::Hold {
+                    gap: Vector3::zeros()
+                },
+                None,
+                &rel,
+                f64::NAN
+            ),
+            Command::hold(2.0)
+        );
+    }
+
+    #[test]
+    fn config_validation() {
+        let tp = Vector3::zeros();
+        assert!(Controller::new(cfg(), MASS, &tp).is_ok());
+        let cases = [
+            (
+                "k",
+                ControlConfig {
+                    k: [1.0, 0.0, 1.0],
+                    ..cfg()
+                },
+                MASS,
+            ),
+            (
+                "b",
+                ControlConfig {
+                    b: [2.0, 2.0, f64::NAN],
+                    ..cfg()
+                },
+                MASS,
+            ),
+            (
+                "tilt_max_deg",
+                ControlConfig {
+                    tilt_max_deg: 90.0,
+                    ..cfg()
+                },
+                MASS,
+            ),
+            (
+                "thrust_min_n",
+                ControlConfig {
+                    thrust_min_n: -1.0,
+                    ..cfg()
+                },
+                MASS,
+            ),
+            (
+                "thrust_max_n",
+                ControlConfig {
+                    thrust_max_n: 1.0,
+                    thrust_min_n: 2.0,
+                    ..cfg()
+                },
+                MASS,
+            ),
+            (
+                "touchdown_switch_gap",
+                ControlConfig {
+                    touchdown_switch_gap: f64::NAN,
+                    ..cfg()
+                },
+                MASS,
+            ),
+            (
+                "touchdown_depth",
+                ControlConfig {
+                    touchdown_depth: -0.1,
+                    ..cfg()
+                },
+                MASS,
+            ),
+            (
+                "accel_max",
+                ControlConfig {
+                    accel_max: Some(0.0),
+                    ..cfg()
+                },
+                MASS,
+            ),
+            ("mass", cfg(), 0.0),
+            // Hover must lie strictly inside the thrust range.
+            ("thrust_max_n", cfg(), 3.0),
+            ("thrust_min_n", cfg(), 0.4),
+        ];
+        for (field, c, m) in cases {
+            let e = Controller::new(c, m, &tp).unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            assert!(e.to_string().contains(field));
+        }
+        assert_eq!(
+            Controller::new(cfg(), MASS, &Vector3::new(0.0, f64::NAN, 0.0))
+                .unwrap_err()
+                .field,
+            "target_point"
+        );
+        // Defaults and unknown keys.
+        use serde::de::value::{Error, MapDeserializer};
+        let pairs = [
+            ("thrust_min_n", 5.0),
+            ("thrust_max_n", 30.0),
+            ("touchdown_switch_gap", 0.05),
+        ];
+        let c = ControlConfig::deserialize(MapDeserializer::<_, Error>::new(pairs.into_iter()))
+            .unwrap();
+        assert_eq!((c.k, c.b, c.tilt_max_deg), ([1.0; 3], [2.0; 3], 20.0));
+        assert_eq!((c.touchdown_depth, c.accel_max), (0.10, None));
+        let extra = pairs.into_iter().chain([("mass", 1.5)]);
+        assert!(ControlConfig::deserialize(MapDeserializer::<_, Error>::new(extra)).is_err());
+    }
+
+    /// A vehicle that flies the commanded thrust and attitude exactly (the autopilot inner loop is
+    /// ideal), over a level deck yawed relative to the vehicle heading; the deck is still, so the
+    /// relative and inertial accelerations coincide.
+    struct Sim {
+        pos: Vector3<f64>,
+        vel: Vector3<f64>,
+        r_id: Matrix3<f64>,
+        yaw: f64,
+    }
+
+    impl Sim {
+        fn rel(&self) -> RelativeKinematics {
+            RelativeKinematics {
+                position: self.pos,
+                velocity: self.vel,
+                r_id: self.r_id,
+                vehicle_yaw: self.yaw,
+            }
+        }
+        /// Applies the command for `dt`; returns the deck-axis acceleration.
+        fn step(&mut self, cmd: &Command, dt: f64) -> Vector3<f64> {
+            let a_h = accel_from_thrust_attitude(MASS, cmd.thrust, cmd.roll, cmd.pitch);
+            let a_d = self.r_id.transpose() * (rz(cmd.yaw) * a_h);
+            self.pos += self.vel * dt + 0.5 * a_d * dt * dt;
+            self.vel += a_d * dt;
+            a_d
+        }
+    }
+
+    fn guidance(t_g: f64) -> TauGuidance {
+        TauGuidance::new(GuidanceConfig {
+            k: 0.3,
+            t_g,
+            touchdown_point: [0.0; 3],
+            cg_height: 0.15,
+        })
+        .unwrap()
+    }
+
+    /// Table 2 gains, m = 1.5 kg, a tau trajectory from a 1.5 m gap, starting 30 cm off the
+    /// trajectory (about the paper's initial estimate error): within a few cm by T_g + 2 s.
+    #[test]
+    fn closed_loop_follows_tau_to_the_target() {
+        let (t_g, dt) = (8.0, 0.005);
+        let c = controller();
+        let gap0 = Vector3::new(0.6, -0.4, -1.5);
+        let mut g = guidance(t_g);
+        g.start(0.0, gap0);
+        let yaw = -2.0;
+        let mut sim = Sim {
+            pos: gap0 + Vector3::new(0.2, 0.2, -0.1),
+            vel: Vector3::zeros(),
+            r_id: rz(yaw + 1.1),
+            yaw,
+        };
+        let mut worst_late = 0.0f64;
+        let steps = ((t_g + 2.0) / dt).round() as usize;
+        for i in 0..steps {
+            let t = i as f64 * dt;
+            let sp = g.setpoint(t).unwrap();
+            let out = c.solve(t, &ControlMode::Follow, Some(&sp), &sim.rel(), yaw);
+            assert!(!out.limits.any(), "t {t}: {:?}", out.limits);
+            sim.step(&out.command, dt);
+            if t > 0.6 * t_g {
+                worst_late =
+                    worst_late.max((sim.pos - g.setpoint(t + dt).unwrap().position).norm());
+            }
+        }
+        assert!(
+            worst_late < 0.01,
+            "tracking error late in the approach {worst_late}"
+        );
+        assert!(sim.pos.norm() < 0.01, "final gap {}", sim.pos);
+        assert!(sim.vel.norm() < 0.01, "final velocity {}", sim.vel);
+    }
+
+    /// The whole landing with a deck contact: follow until the vertical gap is within
+    /// `touchdown_switch_gap`, then the touchdown controller presses the vehicle onto the deck.
+    #[test]
+    fn closed_loop_touchdown_lands_softly() {
+        let (t_g, dt) = (8.0, 0.002);
+        let c = controller();
+        let gap0 = Vector3::new(0.5, 0.3, -1.5);
+        let mut g = guidance(t_g);
+        g.start(0.0, gap0);
+        let mut sim = Sim {
+            pos: gap0,
+            vel: Vector3::zeros(),
+            r_id: rz(0.3),
+            yaw: 0.0,
+        };
+        let mut mode = ControlMode::Follow;
+        let mut touchdown_speed = None;
+        let mut last = Command::hold(0.0);
+        for i in 0..((t_g + 4.0) / dt) as usize {
+            let t = i as f64 * dt;
+            if mode == ControlMode::Follow && -sim.pos.z <= c.config().touchdown_switch_gap {
+                mode = ControlMode::Touchdown;
+            }
+            last = c.command(t, &mode, g.setpoint(t).as_ref(), &sim.rel(), 0.0);
+            sim.step(&last, dt);
+            // The gear meets the deck at gap z = 0: no penetration, no sliding.
+            if sim.pos.z >= 0.0 {
+                touchdown_speed.get_or_insert(sim.vel.norm());
+                sim.pos.z = 0.0;
+                sim.vel = Vector3::zeros();
+            }
+        }
+        assert_eq!(mode, ControlMode::Touchdown);
+        let v_td = touchdown_speed.expect("landed");
+        assert!(v_td < 0.15, "touchdown speed {v_td}");
+        assert!(sim.pos.norm() < 0.03, "landed at {}", sim.pos);
+        // On the deck it keeps pushing down: thrust below hover.
+        assert!(last.thrust < MASS * G0 && last.roll.abs() < 1e-3 && last.pitch.abs() < 1e-3);
+    }
+}

@@ -1,0 +1,183 @@
+//! [`FlightCore`]: estimator → flight phases and guidance → control, stepped in this one order.
+//! The lockstep runner, the actors and the FMU all drive these same components.
+
+use arrayvec::ArrayVec;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use super::camera::{Mount, MountConfig};
+use super::control::{ControlConfig, ControlConfigError, ControlOutput, Controller, RelativeKinematics};
+use super::deck_model::vehicle_in_deck;
+use super::estimator::{DeckEstimator, EstimatorConfig, EstimatorConfigError, ImuRejection};
+use super::frames::{euler_to_r, heading_of, quat_to_r};
+use super::guidance::GuidanceConfig;
+use super::phases::{Guidance, GuidanceInput, GuidanceOutput, Phase, PhaseConfig, PhaseConfigError, PhaseEvent};
+use super::types::{
+    AutopilotStatus, Command, CommandMode, DeckEstimate, Frame, ImuSample, OperatorCommand, Setpoint,
+};
+
+/// Everything the flight side is configured with.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FlightConfig {
+    /// The vehicle's own mass, kg (for (30)–(35)).
+    pub vehicle_mass: f64,
+    /// Marker positions `b_i` in deck axes, m (Table 3).
+    pub markers: Vec<[f64; 3]>,
+    pub mount: MountConfig,
+    pub estimator: EstimatorConfig,
+    pub guidance: GuidanceConfig,
+    pub control: ControlConfig,
+    pub phases: PhaseConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FlightConfigError {
+    #[error("estimator: {0}")]
+    Estimator(#[from] EstimatorConfigError),
+    #[error("{0}")]
+    Phases(#[from] PhaseConfigError),
+    #[error("control: {0}")]
+    Control(#[from] ControlConfigError),
+    #[error("markers: every coordinate must be finite")]
+    Markers,
+}
+
+/// Relative kinematics for control: the vehicle CG relative to the touchdown target in deck
+/// axes, its rate, `r_id = r_ih·r_hd` and the vehicle heading.
+pub fn relative_kinematics(e: &DeckEstimate, imu: &ImuSample, target: &Vector3<f64>) -> RelativeKinematics {
+    let (p, p_dot) = vehicle_in_deck(&e.x, &imu.gyro);
+    let att = e.euler();
+    let r_ih = quat_to_r(&imu.attitude);
+    RelativeKinematics {
+        position: p - target,
+        velocity: p_dot,
+        r_id: r_ih * euler_to_r(att.x, att.y, att.z),
+        vehicle_yaw: heading_of(&r_ih),
+    }
+}
+
+/// The control component: the command for a guidance output.
+pub fn control_step(
+    controller: &Controller,
+    t: f64,
+    g: &GuidanceOutput,
+    rel: Option<&RelativeKinematics>,
+) -> (Command, Option<ControlOutput>) {
+    match (g.phase, g.mode, rel) {
+        (Phase::Landed, _, _) => (Command { mode: CommandMode::Idle, ..Command::hold(t) }, None),
+        (_, Some(mode), Some(rel)) => {
+            let out = controller.solve(t, &mode, g.setpoint.as_ref(), rel, g.yaw_hold);
+            (out.command, Some(out))
+        }
+        _ => (Command::hold(t), None),
+    }
+}
+
+/// One tick's results.
+#[derive(Clone, Debug)]
+pub struct Tick {
+    pub t: f64,
+    pub command: Command,
+    pub phase: Phase,
+    pub setpoint: Option<Setpoint>,
+    pub estimate: Option<DeckEstimate>,
+    pub rel: Option<RelativeKinematics>,
+    pub control: Option<ControlOutput>,
+    pub events: ArrayVec<PhaseEvent, 4>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CoreStats {
+    pub ticks: u64,
+    pub operator_commands: u64,
+    pub autopilot_status_rejected: u64,
+}
+
+#[derive(Clone, Debug)]
+pub struct FlightCore {
+    pub estimator: DeckEstimator,
+    pub guidance: Guidance,
+    pub controller: Controller,
+    landed: bool,
+    last_fusion_seen: Option<f64>,
+    stats: CoreStats,
+}
+
+impl FlightCore {
+    pub fn new(cfg: &FlightConfig) -> Result<Self, FlightConfigError> {
+        if !cfg.markers.iter().flatten().all(|v| v.is_finite()) {
+            return Err(FlightConfigError::Markers);
+        }
+        let markers: Vec<Vector3<f64>> = cfg.markers.iter().map(|m| Vector3::from(*m)).collect();
+        let estimator = DeckEstimator::new(&cfg.estimator, &markers, Mount::from(&cfg.mount))?;
+        let guidance = Guidance::new(&cfg.phases, &cfg.guidance, cfg.control.touchdown_switch_gap)?;
+        let controller = Controller::new(cfg.control, cfg.vehicle_mass, &cfg.guidance.target_point())?;
+        Ok(FlightCore { estimator, guidance, controller, landed: false, last_fusion_seen: None, stats: CoreStats::default() })
+    }
+
+    pub fn stats(&self) -> &CoreStats {
+        &self.stats
+    }
+
+    pub fn on_imu(&mut self, s: &ImuSample) -> Result<(), ImuRejection> {
+        self.estimator.on_imu(s)
+    }
+
+    pub fn on_frame(&mut self, f: &Frame) {
+        self.estimator.on_frame(f);
+    }
+
+    pub fn on_operator(&mut self, c: OperatorCommand) {
+        self.stats.operator_commands += 1;
+        match c {
+            OperatorCommand::EnableAutonomy => self.guidance.set_autonomy(true),
+            OperatorCommand::DisableAutonomy => self.guidance.set_autonomy(false),
+            OperatorCommand::ResetEstimator => {
+                self.estimator.reset();
+                self.guidance.nis.clear();
+                self.last_fusion_seen = None;
+            }
+            OperatorCommand::Abort => self.guidance.request_abort(),
+        }
+    }
+
+    pub fn on_autopilot(&mut self, s: &AutopilotStatus) {
+        if s.t.is_finite() {
+            self.landed = s.landed;
+        } else {
+            self.stats.autopilot_status_rejected += 1;
+        }
+    }
+
+    /// Guidance then control at time `t`, on the estimator's newest state.
+    pub fn tick(&mut self, t: f64) -> Tick {
+        self.stats.ticks += 1;
+        if let Some(f) = self.estimator.last_fusion()
+            && self.last_fusion_seen != Some(f.t_capture)
+        {
+            self.last_fusion_seen = Some(f.t_capture);
+            self.guidance.nis.push(f.nis, f.rows);
+        }
+        let estimate = self.estimator.estimate();
+        let imu = self.estimator.last_imu().copied();
+        let target = self.guidance.tau().target_point();
+        let rel = match (&estimate, &imu) {
+            (Some(e), Some(s)) => Some(relative_kinematics(e, s, &target)),
+            _ => None,
+        };
+        let mut events = ArrayVec::new();
+        let g = self.guidance.step(
+            &GuidanceInput {
+                t,
+                estimate: estimate.as_ref(),
+                rel: rel.as_ref(),
+                last_fused_capture: self.estimator.last_fused_capture(),
+                landed: self.landed,
+            },
+            &mut events,
+        );
+        let (command, control) = control_step(&self.controller, t, &g, rel.as_ref());
+        Tick { t, command, phase: g.phase, setpoint: g.setpoint, estimate, rel, control, events }
+    }
+}

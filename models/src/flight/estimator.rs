@@ -1,0 +1,706 @@
+//! The deck estimator: the 12-state UKF of (20)–(21) driven by IMU samples, fed by unlabelled
+//! detections that it associates to the known markers, initialised by a pose solve, with latency
+//! compensation from a short history of states and IMU samples.
+//!
+//! Order of work: an IMU sample propagates the newest state and is stored with it in the
+//! history. A frame is fused at its capture time: the state at the last sample before it is
+//! propagated to the capture time, updated, and propagated again through the stored samples to
+//! the newest one. A frame captured after the newest sample waits for the next sample.
+
+use arrayvec::ArrayVec;
+use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::camera::Mount;
+use super::deck_model::{NW, NoiseVector, ProcessInput, predict_marker, rk4_step};
+use super::frames::{gravity_ned, quat_to_r};
+use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
+use super::types::{
+    ATT, DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, NX, RATE, StateMatrix, StateVector,
+    VEL,
+};
+use super::ukf::{Innovation, Ukf, UkfError, UkfParams, UkfStats};
+
+/// Rows of the stacked measurement (21): four per marker.
+pub const MZ: usize = 4 * MAX_MARKERS;
+/// IMU samples kept for latency compensation (0.8 s at 200 Hz).
+pub const HISTORY: usize = 160;
+/// Frames waiting for an IMU sample at or after their capture time.
+const PENDING: usize = 4;
+/// Longest single RK4 step; longer IMU gaps are sub-stepped.
+const MAX_STEP: f64 = 0.01;
+
+/// How the unmeasured helicopter angular acceleration `ω̇` of (11) is obtained (erratum 6).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub enum AngularAcceleration {
+    /// Neglect it (`ω̇ = 0`).
+    Neglect,
+    /// Difference the gyro and low-pass it with time constant `tau` (s).
+    GyroDifference { tau: f64 },
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorConfig {
+    #[serde(default)]
+    pub ukf: UkfParams,
+    /// Bearing noise σ, rad.
+    pub sigma_bearing: f64,
+    /// Bearing-rate noise σ, rad/s.
+    pub sigma_bearing_rate: f64,
+    /// Fuse bearing rates when a detection carries them.
+    pub use_bearing_rates: bool,
+    /// Deck linear acceleration noise (12): spectral density per NED axis, (m/s²)²/Hz.
+    pub q_trans: [f64; 3],
+    /// Deck angular acceleration noise (14): spectral density per deck axis, (rad/s²)²/Hz.
+    pub q_rot: [f64; 3],
+    pub angular_acceleration: AngularAcceleration,
+    /// Squared Mahalanobis distance gate of a detection's bearings to a marker (2 dof).
+    pub gate_chi2: f64,
+    /// Initial σ of `ṙ` (m/s) and of the deck rates (rad/s).
+    pub init_sigma_velocity: f64,
+    pub init_sigma_rate: f64,
+    /// Factor on the pose-solve covariance at initialisation.
+    pub init_cov_inflation: f64,
+    /// Markers that must be matched to initialise (≥ 3).
+    pub init_min_markers: usize,
+    /// Largest RMS bearing residual of an accepted pose solve, rad.
+    pub init_max_rms: f64,
+    /// Prior σ of the deck's tilt from level in the pose solve, deg.
+    pub init_tilt_prior_deg: f64,
+    /// IMU plausibility limits: |specific force| (m/s²) and |rate| (rad/s).
+    pub accel_range: f64,
+    pub gyro_range: f64,
+}
+
+/// Everything the estimator rejected or did, counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EstimatorStats {
+    pub imu_accepted: u64,
+    pub imu_rejected_nonfinite: u64,
+    pub imu_rejected_order: u64,
+    pub imu_rejected_range: u64,
+    pub frames_received: u64,
+    pub frames_fused: u64,
+    pub frames_without_match: u64,
+    pub frames_rejected_nonfinite_time: u64,
+    pub frames_rejected_too_old: u64,
+    pub frames_rejected_order: u64,
+    pub frames_dropped_pending: u64,
+    pub detections_associated: u64,
+    pub detections_unassociated: u64,
+    pub detections_nonfinite: u64,
+    pub init_attempts: u64,
+    pub initialisations: u64,
+    pub resets: u64,
+    pub filter_errors: u64,
+}
+
+/// The latest fusion, for consistency monitoring and logs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FusionReport {
+    pub t_capture: f64,
+    pub markers: usize,
+    pub rows: usize,
+    pub nis: f64,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    imu: ImuSample,
+    input: ProcessInput,
+    r_hi: Matrix3<f64>,
+    state: Option<(StateVector, StateMatrix)>,
+}
+
+/// A fixed-capacity ring of history entries, oldest first.
+#[derive(Clone, Debug)]
+struct History {
+    buf: Box<[Option<Entry>; HISTORY]>,
+    head: usize,
+    len: usize,
+}
+
+impl History {
+    fn new() -> Self {
+        History { buf: Box::new([None; HISTORY]), head: 0, len: 0 }
+    }
+    fn get(&self, i: usize) -> &Entry {
+        self.buf[(self.head + i) % HISTORY].as_ref().expect("entry within len")
+    }
+    fn get_mut(&mut self, i: usize) -> &mut Entry {
+        self.buf[(self.head + i) % HISTORY].as_mut().expect("entry within len")
+    }
+    fn push(&mut self, e: Entry) {
+        if self.len == HISTORY {
+            self.head = (self.head + 1) % HISTORY;
+            self.len -= 1;
+        }
+        self.buf[(self.head + self.len) % HISTORY] = Some(e);
+        self.len += 1;
+    }
+    fn last(&self) -> Option<&Entry> {
+        (self.len > 0).then(|| self.get(self.len - 1))
+    }
+    /// Index of the last entry with `t ≤ time`.
+    fn index_at(&self, time: f64) -> Option<usize> {
+        (0..self.len).rev().find(|&i| self.get(i).imu.t <= time)
+    }
+    fn clear_states(&mut self) {
+        for i in 0..self.len {
+            self.get_mut(i).state = None;
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct DeckEstimator {
+    cfg: EstimatorConfig,
+    markers: ArrayVec<Vector3<f64>, MAX_MARKERS>,
+    mount: Mount,
+    history: History,
+    pending: ArrayVec<Frame, PENDING>,
+    omega_dot_lp: Vector3<f64>,
+    last_fused_capture: f64,
+    /// State right after the newest fusion, so that a later frame captured before the next IMU
+    /// sample starts from it.
+    anchor: Option<(StateVector, StateMatrix, ProcessInput)>,
+    last_report: Option<FusionReport>,
+    stats: EstimatorStats,
+    ukf_stats: UkfStats,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimatorConfigError {
+    #[error("markers: need at least 3 and at most {MAX_MARKERS}, got {0}")]
+    MarkerCount(usize),
+    #[error("{0}: {1}")]
+    Invalid(&'static str, String),
+}
+
+fn positive(name: &'static str, v: f64) -> Result<(), EstimatorConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(EstimatorConfigError::Invalid(name, format!("must be a positive number, got {v}")))
+    }
+}
+
+const ANGLES: [bool; NX] = [false, false, false, true, true, true, false, false, false, false, false, false];
+
+impl DeckEstimator {
+    pub fn new(
+        cfg: &EstimatorConfig,
+        markers: &[Vector3<f64>],
+        mount: Mount,
+    ) -> Result<Self, EstimatorConfigError> {
+        if markers.len() < 3 || markers.len() > MAX_MARKERS {
+            return Err(EstimatorConfigError::MarkerCount(markers.len()));
+        }
+        positive("sigma_bearing", cfg.sigma_bearing)?;
+        positive("sigma_bearing_rate", cfg.sigma_bearing_rate)?;
+        positive("gate_chi2", cfg.gate_chi2)?;
+        positive("init_sigma_velocity", cfg.init_sigma_velocity)?;
+        positive("init_sigma_rate", cfg.init_sigma_rate)?;
+        positive("init_cov_inflation", cfg.init_cov_inflation)?;
+        positive("init_max_rms", cfg.init_max_rms)?;
+        positive("init_tilt_prior_deg", cfg.init_tilt_prior_deg)?;
+        positive("accel_range", cfg.accel_range)?;
+        positive("gyro_range", cfg.gyro_range)?;
+        for (name, q) in [("q_trans", cfg.q_trans), ("q_rot", cfg.q_rot)] {
+            if !q.iter().all(|v| v.is_finite() && *v >= 0.0) {
+                return Err(EstimatorConfigError::Invalid(name, format!("must be ≥ 0, got {q:?}")));
+            }
+        }
+        if let AngularAcceleration::GyroDifference { tau } = cfg.angular_acceleration {
+            positive("angular_acceleration.tau", tau)?;
+        }
+        if cfg.init_min_markers < 3 || cfg.init_min_markers > markers.len() {
+            return Err(EstimatorConfigError::Invalid(
+                "init_min_markers",
+                format!("must be between 3 and the marker count {}, got {}", markers.len(), cfg.init_min_markers),
+            ));
+        }
+        let w = super::ukf::Weights::new(&cfg.ukf, NX + NW);
+        if !(w.gamma.is_finite() && w.gamma > 0.0) {
+            return Err(EstimatorConfigError::Invalid("ukf", "alpha/kappa give L + λ ≤ 0".into()));
+        }
+        Ok(DeckEstimator {
+            cfg: cfg.clone(),
+            markers: markers.iter().copied().collect(),
+            mount,
+            history: History::new(),
+            pending: ArrayVec::new(),
+            omega_dot_lp: Vector3::zeros(),
+            last_fused_capture: f64::NEG_INFINITY,
+            anchor: None,
+            last_report: None,
+            stats: EstimatorStats::default(),
+            ukf_stats: UkfStats::default(),
+        })
+    }
+
+    pub fn stats(&self) -> &EstimatorStats {
+        &self.stats
+    }
+    pub fn ukf_stats(&self) -> UkfStats {
+        self.ukf_stats
+    }
+    pub fn is_initialised(&self) -> bool {
+        self.history.last().is_some_and(|e| e.state.is_some())
+    }
+    pub fn last_fusion(&self) -> Option<FusionReport> {
+        self.last_report
+    }
+    /// Capture time of the newest fused frame.
+    pub fn last_fused_capture(&self) -> Option<f64> {
+        self.last_fused_capture.is_finite().then_some(self.last_fused_capture)
+    }
+    pub fn markers(&self) -> &[Vector3<f64>] {
+        &self.markers
+    }
+    pub fn mount(&self) -> &Mount {
+        &self.mount
+    }
+
+    /// Newest IMU sample accepted.
+    pub fn last_imu(&self) -> Option<&ImuSample> {
+        self.history.last().map(|e| &e.imu)
+    }
+
+    /// The estimate at the newest IMU sample.
+    pub fn estimate(&self) -> Option<DeckEstimate> {
+        let e = self.history.last()?;
+        let (x, p) = e.state?;
+        Some(DeckEstimate { t: e.imu.t, x, p })
+    }
+
+    /// Drops the estimate; the next usable frame initialises again.
+    pub fn reset(&mut self) {
+        self.history.clear_states();
+        self.pending.clear();
+        self.last_fused_capture = f64::NEG_INFINITY;
+        self.anchor = None;
+        self.last_report = None;
+        self.stats.resets += 1;
+    }
+
+    fn absorb(&mut self, f: &mut Ukf<NX>) {
+        let s = std::mem::take(&mut f.stats);
+        self.ukf_stats.predictions += s.predictions;
+        self.ukf_stats.updates += s.updates;
+        self.ukf_stats.cholesky_failures += s.cholesky_failures;
+        self.ukf_stats.covariance_repairs += s.covariance_repairs;
+    }
+
+    fn noise_variance(&self, dt: f64) -> SVector<f64, NW> {
+        // White noise of density q held over dt has variance q/dt.
+        let q = &self.cfg;
+        SVector::<f64, NW>::from_column_slice(&[
+            q.q_trans[0] / dt,
+            q.q_trans[1] / dt,
+            q.q_trans[2] / dt,
+            q.q_rot[0] / dt,
+            q.q_rot[1] / dt,
+            q.q_rot[2] / dt,
+        ])
+    }
+
+    /// Propagates `filter` from `(t0, u0)` to `(t1, u1)`, sub-stepping long gaps.
+    fn propagate(
+        &self,
+        filter: &mut Ukf<NX>,
+        u0: &ProcessInput,
+        u1: &ProcessInput,
+        r_hi: &Matrix3<f64>,
+        dt: f64,
+    ) -> Result<(), UkfError> {
+        if dt <= 0.0 {
+            return Ok(());
+        }
+        let n = (dt / MAX_STEP).ceil().max(1.0) as usize;
+        let h = dt / n as f64;
+        for k in 0..n {
+            let a = u0.lerp(u1, k as f64 / n as f64);
+            let b = u0.lerp(u1, (k + 1) as f64 / n as f64);
+            let q = self.noise_variance(h);
+            filter.predict(&q, |x, w| {
+                let w = NoiseVector::from_column_slice(w.as_slice());
+                rk4_step(x, &a, &b, r_hi, &w, h)
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Takes one IMU sample: validates it, propagates the estimate, fuses frames now due.
+    pub fn on_imu(&mut self, s: &ImuSample) -> Result<(), ImuRejection> {
+        if !s.is_finite() {
+            self.stats.imu_rejected_nonfinite += 1;
+            return Err(ImuRejection::NonFinite);
+        }
+        if s.specific_force.norm() > self.cfg.accel_range || s.gyro.norm() > self.cfg.gyro_range {
+            self.stats.imu_rejected_range += 1;
+            return Err(ImuRejection::OutOfRange);
+        }
+        let prev = self.history.last().copied();
+        if let Some(p) = &prev
+            && s.t <= p.imu.t
+        {
+            self.stats.imu_rejected_order += 1;
+            return Err(ImuRejection::OutOfOrder);
+        }
+        self.stats.imu_accepted += 1;
+        let r_ih = quat_to_r(&s.attitude);
+        let r_hi = r_ih.transpose();
+        if let (Some(p), AngularAcceleration::GyroDifference { tau }) = (&prev, self.cfg.angular_acceleration) {
+            let dt = s.t - p.imu.t;
+            let raw = (s.gyro - p.imu.gyro) / dt;
+            let a = (dt / (tau + dt)).min(1.0);
+            self.omega_dot_lp += (raw - self.omega_dot_lp) * a;
+        }
+        let input = ProcessInput {
+            f: s.specific_force,
+            omega: s.gyro,
+            omega_dot: self.omega_dot_lp,
+            g_body: r_hi * gravity_ned(),
+        };
+        let mut entry = Entry { imu: *s, input, r_hi, state: None };
+        let mut failed = false;
+        if let Some(p) = &prev
+            && let Some((x, cov)) = p.state
+        {
+            let mut f = Ukf::new(x, cov, self.cfg.ukf, ANGLES);
+            let ok = self.propagate(&mut f, &p.input, &input, &p.r_hi, s.t - p.imu.t).is_ok();
+            self.absorb(&mut f);
+            if ok {
+                entry.state = Some((f.x, f.p));
+            } else {
+                failed = true;
+            }
+        }
+        self.history.push(entry);
+        if failed {
+            self.stats.filter_errors += 1;
+            self.reset();
+        }
+        self.fuse_pending();
+        Ok(())
+    }
+
+    /// Takes one frame of detections (fused at its capture time once an IMU sample covers it).
+    pub fn on_frame(&mut self, frame: &Frame) {
+        self.stats.frames_received += 1;
+        if !frame.t_capture.is_finite() {
+            self.stats.frames_rejected_nonfinite_time += 1;
+            return;
+        }
+        if frame.t_capture <= self.last_fused_capture {
+            self.stats.frames_rejected_order += 1;
+            return;
+        }
+        if self.pending.is_full() {
+            self.pending.remove(0);
+            self.stats.frames_dropped_pending += 1;
+        }
+        // Keep pending frames in capture order.
+        let pos = self.pending.iter().position(|f| f.t_capture > frame.t_capture).unwrap_or(self.pending.len());
+        self.pending.insert(pos, frame.clone());
+        self.fuse_pending();
+    }
+
+    fn fuse_pending(&mut self) {
+        let Some(newest) = self.history.last().map(|e| e.imu.t) else { return };
+        while let Some(f) = self.pending.first() {
+            if f.t_capture > newest {
+                break;
+            }
+            let f = self.pending.remove(0);
+            self.fuse(&f);
+        }
+    }
+
+    fn fuse(&mut self, frame: &Frame) {
+        let Some(k) = self.history.index_at(frame.t_capture) else {
+            self.stats.frames_rejected_too_old += 1;
+            return;
+        };
+        if frame.t_capture <= self.last_fused_capture {
+            self.stats.frames_rejected_order += 1;
+            return;
+        }
+        let mut dets: ArrayVec<(f64, f64, Option<[f64; 2]>), MAX_DETECTIONS> = ArrayVec::new();
+        for d in &frame.detections {
+            if d.is_finite() && d.azimuth.abs() < 1.5 && d.depression.abs() < 1.5 {
+                dets.push((d.azimuth, d.depression, d.rate));
+            } else {
+                self.stats.detections_nonfinite += 1;
+            }
+        }
+        let entry = *self.history.get(k);
+        let next = (k + 1 < self.history.len).then(|| *self.history.get(k + 1));
+        // Inputs interpolated at the capture time.
+        let (u_c, s_c) = match &next {
+            Some(n) => {
+                let a = (frame.t_capture - entry.imu.t) / (n.imu.t - entry.imu.t);
+                (entry.input.lerp(&n.input, a), a)
+            }
+            None => (entry.input, 0.0),
+        };
+        // Start from the sample before the capture, or from the previous fusion if that is later.
+        let start = match (&self.anchor, entry.state) {
+            (Some((x, p, u)), _) if self.last_fused_capture > entry.imu.t => {
+                Some((*x, *p, *u, self.last_fused_capture))
+            }
+            (_, Some((x, p))) => Some((x, p, entry.input, entry.imu.t)),
+            _ => None,
+        };
+        let result = match start {
+            Some((x, p, u0, t0)) => {
+                let mut f = Ukf::new(x, p, self.cfg.ukf, ANGLES);
+                let dt = frame.t_capture - t0;
+                let r = match self.propagate(&mut f, &u0, &u_c, &entry.r_hi, dt) {
+                    Ok(()) => self.update(&mut f, &u_c, &dets, frame.t_capture).map(|fused| (f, fused)),
+                    Err(e) => Err(e),
+                };
+                self.absorb(&mut f);
+                r
+            }
+            None => {
+                // The nearer sample's attitude: the pose solve only needs it for its seeds.
+                let r_ih = match &next {
+                    Some(n) if s_c > 0.5 => n.r_hi.transpose(),
+                    _ => entry.r_hi.transpose(),
+                };
+                match self.initialise(&dets, &u_c, &r_ih) {
+                    Some(f) => Ok((f, true)),
+                    None => return,
+                }
+            }
+        };
+        let (mut f, fused) = match result {
+            Ok(v) => v,
+            Err(_) => {
+                self.stats.filter_errors += 1;
+                return;
+            }
+        };
+        if !fused {
+            self.stats.frames_without_match += 1;
+            return;
+        }
+        self.anchor = Some((f.x, f.p, u_c));
+        // Carry the update forward through the stored samples.
+        let mut t_prev = frame.t_capture;
+        let mut u_prev = u_c;
+        let mut r_prev = entry.r_hi;
+        for i in k + 1..self.history.len {
+            let e = *self.history.get(i);
+            let ok = self.propagate(&mut f, &u_prev, &e.input, &r_prev, e.imu.t - t_prev).is_ok();
+            self.absorb(&mut f);
+            if !ok {
+                self.stats.filter_errors += 1;
+                return;
+            }
+            self.history.get_mut(i).state = Some((f.x, f.p));
+            t_prev = e.imu.t;
+            u_prev = e.input;
+            r_prev = e.r_hi;
+        }
+        if k + 1 == self.history.len {
+            // The capture time is the newest sample's.
+            self.history.get_mut(k).state = Some((f.x, f.p));
+        }
+        self.last_fused_capture = frame.t_capture;
+        self.stats.frames_fused += 1;
+    }
+
+    fn initialise(
+        &mut self,
+        dets: &[(f64, f64, Option<[f64; 2]>)],
+        u: &ProcessInput,
+        r_ih: &Matrix3<f64>,
+    ) -> Option<Ukf<NX>> {
+        if dets.len() < self.cfg.init_min_markers || dets.len() > MAX_INIT_DETECTIONS {
+            return None;
+        }
+        self.stats.init_attempts += 1;
+        let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> = dets.iter().map(|d| (d.0, d.1)).collect();
+        let prob = PoseProblem {
+            markers: &self.markers,
+            bearings: &bearings,
+            mount: &self.mount,
+            r_ih,
+            sigma_bearing: self.cfg.sigma_bearing,
+            sigma_tilt_prior: self.cfg.init_tilt_prior_deg.to_radians(),
+            miss_cost: self.cfg.gate_chi2,
+        };
+        let sol = pose::solve(&prob, self.cfg.init_min_markers)?;
+        if sol.rms > self.cfg.init_max_rms || sol.matched < self.cfg.init_min_markers {
+            return None;
+        }
+        let mut x = StateVector::zeros();
+        let mut p = StateMatrix::zeros();
+        sol.write_state(&mut x, &mut p);
+        for i in 0..6 {
+            for j in 0..6 {
+                p[(i, j)] *= self.cfg.init_cov_inflation;
+            }
+        }
+        // A hovering vehicle over a deck at rest: ṙ = −ω × r.
+        let r = sol.r;
+        let v = -u.omega.cross(&r);
+        x.fixed_rows_mut::<3>(VEL).copy_from(&v);
+        for i in 0..3 {
+            p[(VEL + i, VEL + i)] = self.cfg.init_sigma_velocity.powi(2);
+            p[(RATE + i, RATE + i)] = self.cfg.init_sigma_rate.powi(2);
+        }
+        let _ = ATT;
+        self.stats.initialisations += 1;
+        Some(Ukf::new(x, p, self.cfg.ukf, ANGLES))
+    }
+
+    /// Predicts all marker measurements, associates detections, fuses the matched rows.
+    /// Returns whether anything was fused.
+    fn update(
+        &mut self,
+        f: &mut Ukf<NX>,
+        u: &ProcessInput,
+        dets: &[(f64, f64, Option<[f64; 2]>)],
+        t: f64,
+    ) -> Result<bool, UkfError> {
+        let nm = self.markers.len();
+        if dets.is_empty() {
+            return Ok(false);
+        }
+        let markers = self.markers.clone();
+        let (s_c, r_ch, omega) = (self.mount.s_c, self.mount.r_ch, u.omega);
+        let inn: Innovation<NX, MZ> = f.predict_measurement(4 * nm, |x, out| {
+            for (i, b) in markers.iter().enumerate() {
+                let z = predict_marker(x, &omega, b, &s_c, &r_ch);
+                out[4 * i] = z[0];
+                out[4 * i + 1] = z[1];
+                out[4 * i + 2] = z[2];
+                out[4 * i + 3] = z[3];
+            }
+        })?;
+        let r_b = self.cfg.sigma_bearing.powi(2);
+        let r_r = self.cfg.sigma_bearing_rate.powi(2);
+        // Squared Mahalanobis distances of each detection's bearings to each marker.
+        let mut d2 = [[f64::INFINITY; MAX_DETECTIONS]; MAX_MARKERS];
+        for (i, row) in d2.iter_mut().enumerate().take(nm) {
+            let s = Matrix2::new(
+                inn.s[(4 * i, 4 * i)] + r_b,
+                inn.s[(4 * i, 4 * i + 1)],
+                inn.s[(4 * i + 1, 4 * i)],
+                inn.s[(4 * i + 1, 4 * i + 1)] + r_b,
+            );
+            let Some(s_inv) = s.try_inverse() else { continue };
+            for (j, d) in dets.iter().enumerate() {
+                let nu = Vector2::new(d.0 - inn.z_hat[4 * i], d.1 - inn.z_hat[4 * i + 1]);
+                let v = (nu.transpose() * s_inv * nu)[0];
+                if v <= self.cfg.gate_chi2 {
+                    row[j] = v;
+                }
+            }
+        }
+        let assignment = associate(&d2, nm, dets.len(), self.cfg.gate_chi2);
+        let mut rows: ArrayVec<usize, MZ> = ArrayVec::new();
+        let mut z = SVector::<f64, MZ>::zeros();
+        let mut r = SVector::<f64, MZ>::zeros();
+        let mut matched = 0;
+        for (i, a) in assignment.iter().enumerate().take(nm) {
+            let Some(j) = *a else { continue };
+            matched += 1;
+            let d = &dets[j];
+            for (k, (val, var)) in [(d.0, r_b), (d.1, r_b)].into_iter().enumerate() {
+                z[rows.len()] = val;
+                r[rows.len()] = var;
+                rows.push(4 * i + k);
+            }
+            if let (true, Some(rate)) = (self.cfg.use_bearing_rates, d.2) {
+                for (k, val) in rate.into_iter().enumerate() {
+                    z[rows.len()] = val;
+                    r[rows.len()] = r_r;
+                    rows.push(4 * i + 2 + k);
+                }
+            }
+        }
+        self.stats.detections_associated += matched as u64;
+        self.stats.detections_unassociated += (dets.len() - matched) as u64;
+        if matched == 0 {
+            return Ok(false);
+        }
+        let sel = inn.select(&rows)?;
+        let c = f.correct(&sel, &z, &r)?;
+        self.last_report = Some(FusionReport { t_capture: t, markers: matched, rows: c.m, nis: c.nis });
+        Ok(true)
+    }
+}
+
+/// Why an IMU sample was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ImuRejection {
+    #[error("non-finite value")]
+    NonFinite,
+    #[error("beyond the sensor's plausible range")]
+    OutOfRange,
+    #[error("timestamp not after the previous sample")]
+    OutOfOrder,
+}
+
+/// Global nearest-neighbour assignment of detections to markers: each marker takes at most one
+/// gated detection and each detection at most one marker; the assignment with the most matches
+/// and then the smallest total distance wins (an unmatched marker costs the gate).
+pub fn associate(
+    d2: &[[f64; MAX_DETECTIONS]; MAX_MARKERS],
+    nm: usize,
+    nd: usize,
+    gate: f64,
+) -> [Option<usize>; MAX_MARKERS] {
+    // Candidates per marker, nearest first, at most 4.
+    let mut cands = [[usize::MAX; 4]; MAX_MARKERS];
+    for i in 0..nm {
+        let mut list: ArrayVec<(f64, usize), MAX_DETECTIONS> =
+            (0..nd).filter(|&j| d2[i][j].is_finite()).map(|j| (d2[i][j], j)).collect();
+        list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (k, c) in list.iter().take(4).enumerate() {
+            cands[i][k] = c.1;
+        }
+    }
+    let mut best = ([None; MAX_MARKERS], f64::INFINITY);
+    let mut cur = [None; MAX_MARKERS];
+    let mut used = [false; MAX_DETECTIONS];
+    #[allow(clippy::too_many_arguments)]
+    fn dfs(
+        i: usize,
+        nm: usize,
+        cost: f64,
+        d2: &[[f64; MAX_DETECTIONS]; MAX_MARKERS],
+        cands: &[[usize; 4]; MAX_MARKERS],
+        gate: f64,
+        cur: &mut [Option<usize>; MAX_MARKERS],
+        used: &mut [bool; MAX_DETECTIONS],
+        best: &mut ([Option<usize>; MAX_MARKERS], f64),
+    ) {
+        if cost >= best.1 {
+            return;
+        }
+        if i == nm {
+            *best = (*cur, cost);
+            return;
+        }
+        for &j in cands[i].iter().filter(|&&j| j != usize::MAX) {
+            if !used[j] {
+                used[j] = true;
+                cur[i] = Some(j);
+                dfs(i + 1, nm, cost + d2[i][j], d2, cands, gate, cur, used, best);
+                used[j] = false;
+                cur[i] = None;
+            }
+        }
+        dfs(i + 1, nm, cost + gate, d2, cands, gate, cur, used, best);
+    }
+    dfs(0, nm, 0.0, d2, &cands, gate, &mut cur, &mut used, &mut best);
+    best.0
+}

@@ -1,0 +1,418 @@
+//! Flight phases and the guidance component: idle → tracking → approach → touchdown → landed, with
+//! abort (lost track, inconsistent estimate, operator) that holds or climbs relative to the deck
+//! and may retry the approach.
+
+use arrayvec::ArrayVec;
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use super::control::{ControlMode, RelativeKinematics};
+use super::guidance::{GuidanceConfig, GuidanceConfigError, TauGuidance};
+use super::types::{ATT, DeckEstimate, POS, Setpoint};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Phase {
+    /// No converged estimate.
+    Idle,
+    /// Converged estimate, autonomy off (or waiting for it).
+    Tracking,
+    Approach,
+    Touchdown,
+    Landed,
+    Abort,
+}
+
+impl Phase {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Phase::Idle => "idle",
+            Phase::Tracking => "tracking",
+            Phase::Approach => "approach",
+            Phase::Touchdown => "touchdown",
+            Phase::Landed => "landed",
+            Phase::Abort => "abort",
+        }
+    }
+    /// Index for logs and the FMU.
+    pub fn code(&self) -> u8 {
+        *self as u8
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reason {
+    Converged,
+    EstimateLost,
+    AutonomyEnabled,
+    AutonomyDisabled,
+    TouchdownGap,
+    Contact,
+    LostTrack,
+    Inconsistent,
+    CovarianceTooLarge,
+    OperatorAbort,
+    EstimatorReset,
+    Retry,
+    /// A supervisor escalated a failure.
+    Escalation,
+}
+
+/// A phase change and why.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PhaseEvent {
+    pub t: f64,
+    pub from: Phase,
+    pub to: Phase,
+    pub reason: Reason,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhaseConfig {
+    /// Converged when the largest position σ is below this (m) …
+    pub converged_sigma_position: f64,
+    /// … and the largest attitude σ below this (deg).
+    pub converged_sigma_attitude_deg: f64,
+    /// Abort when no frame has been fused for this long, s.
+    pub lost_track_s: f64,
+    /// Abort when the largest position σ exceeds this during an approach, m.
+    pub max_sigma_position: f64,
+    /// Fusions in the NIS consistency window.
+    pub nis_window: usize,
+    /// False-alarm probability of the windowed NIS test.
+    pub nis_false_alarm: f64,
+    /// Abort hold: at least this high above the touchdown target, m (climbs if lower).
+    pub abort_height: f64,
+    /// Approaches that may follow an abort.
+    pub max_retries: u32,
+    /// Time in abort, settled near the hold point, before a retry, s.
+    pub retry_settle_s: f64,
+}
+
+/// Windowed NIS test: the sum of the last `n` NIS against the chi-square quantile of the summed
+/// degrees of freedom.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct NisMonitor {
+    window: ArrayVec<(f64, usize), 64>,
+    n: usize,
+    false_alarm: f64,
+    /// Windows that failed.
+    pub failures: u64,
+}
+
+impl NisMonitor {
+    pub fn new(n: usize, false_alarm: f64) -> Self {
+        NisMonitor { window: ArrayVec::new(), n: n.clamp(1, 64), false_alarm, failures: 0 }
+    }
+    pub fn clear(&mut self) {
+        self.window.clear();
+    }
+    pub fn push(&mut self, nis: f64, dof: usize) {
+        if self.window.len() == self.n {
+            self.window.remove(0);
+        }
+        self.window.push((nis, dof));
+    }
+    /// Mean NIS per degree of freedom over the window.
+    pub fn ratio(&self) -> Option<f64> {
+        let dof: usize = self.window.iter().map(|w| w.1).sum();
+        (dof > 0).then(|| self.window.iter().map(|w| w.0).sum::<f64>() / dof as f64)
+    }
+    /// False once the window is full and its NIS sum is beyond the upper quantile.
+    pub fn consistent(&self) -> bool {
+        if self.window.len() < self.n {
+            return true;
+        }
+        let dof: usize = self.window.iter().map(|w| w.1).sum();
+        let sum: f64 = self.window.iter().map(|w| w.0).sum();
+        sum.is_finite() && sum <= chi2_quantile(1.0 - self.false_alarm, dof as f64)
+    }
+}
+
+/// Standard normal quantile (Acklam's rational approximation, |error| < 1.2e-9 after one Newton
+/// step is not needed here: < 5e-4 relative).
+pub fn normal_quantile(p: f64) -> f64 {
+    let p = p.clamp(1e-300, 1.0 - 1e-16);
+    const A: [f64; 6] = [
+        -3.969683028665376e+01,
+        2.209460984245205e+02,
+        -2.759285104469687e+02,
+        1.383577518672690e+02,
+        -3.066479806614716e+01,
+        2.506628277459239e+00,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e+01,
+        1.615858368580409e+02,
+        -1.556989798598866e+02,
+        6.680131188771972e+01,
+        -1.328068155288572e+01,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-03,
+        -3.223964580411365e-01,
+        -2.400758277161838e+00,
+        -2.549732539343734e+00,
+        4.374664141464968e+00,
+        2.938163982698783e+00,
+    ];
+    const D: [f64; 4] = [7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00];
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+/// Chi-square quantile by the Wilson–Hilferty transformation (relative error below 1e-3 for
+/// `k ≥ 10`).
+pub fn chi2_quantile(p: f64, k: f64) -> f64 {
+    let z = normal_quantile(p);
+    let a = 2.0 / (9.0 * k);
+    k * (1.0 - a + z * a.sqrt()).powi(3)
+}
+
+/// What guidance tells the controller.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GuidanceOutput {
+    pub phase: Phase,
+    /// `None`: no offboard control (the autopilot holds), or motors idle when landed.
+    pub mode: Option<ControlMode>,
+    pub setpoint: Option<Setpoint>,
+    pub yaw_hold: f64,
+}
+
+/// Everything guidance needs from the estimator at a step.
+#[derive(Clone, Copy, Debug)]
+pub struct GuidanceInput<'a> {
+    pub t: f64,
+    pub estimate: Option<&'a DeckEstimate>,
+    pub rel: Option<&'a RelativeKinematics>,
+    pub last_fused_capture: Option<f64>,
+    pub landed: bool,
+}
+
+/// Flight phases + tau guidance.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Guidance {
+    cfg: PhaseConfig,
+    tau: TauGuidance,
+    phase: Phase,
+    autonomy: bool,
+    abort_requested: bool,
+    escalated: bool,
+    retries: u32,
+    hold_gap: Vector3<f64>,
+    yaw_hold: f64,
+    abort_since: f64,
+    /// Vertical gap at which the approach hands over to the touchdown controller, m.
+    switch_gap: f64,
+    pub nis: NisMonitor,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PhaseConfigError {
+    #[error(transparent)]
+    Guidance(#[from] GuidanceConfigError),
+    #[error("phases config: `{0}`: {1}")]
+    Invalid(&'static str, String),
+}
+
+impl Guidance {
+    pub fn new(cfg: &PhaseConfig, guidance: &GuidanceConfig, switch_gap: f64) -> Result<Self, PhaseConfigError> {
+        for (name, v) in [
+            ("converged_sigma_position", cfg.converged_sigma_position),
+            ("converged_sigma_attitude_deg", cfg.converged_sigma_attitude_deg),
+            ("lost_track_s", cfg.lost_track_s),
+            ("max_sigma_position", cfg.max_sigma_position),
+            ("abort_height", cfg.abort_height),
+            ("retry_settle_s", cfg.retry_settle_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(PhaseConfigError::Invalid(name, format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(cfg.nis_false_alarm > 0.0 && cfg.nis_false_alarm < 0.5) {
+            return Err(PhaseConfigError::Invalid("nis_false_alarm", "must be in (0, 0.5)".into()));
+        }
+        if cfg.nis_window == 0 || cfg.nis_window > 64 {
+            return Err(PhaseConfigError::Invalid("nis_window", "must be in 1..=64".into()));
+        }
+        Ok(Guidance {
+            cfg: cfg.clone(),
+            tau: TauGuidance::new(*guidance)?,
+            phase: Phase::Idle,
+            autonomy: false,
+            abort_requested: false,
+            escalated: false,
+            retries: 0,
+            hold_gap: Vector3::zeros(),
+            yaw_hold: 0.0,
+            abort_since: 0.0,
+            switch_gap,
+            nis: NisMonitor::new(cfg.nis_window, cfg.nis_false_alarm),
+        })
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    pub fn autonomy(&self) -> bool {
+        self.autonomy
+    }
+    pub fn retries(&self) -> u32 {
+        self.retries
+    }
+    pub fn tau(&self) -> &TauGuidance {
+        &self.tau
+    }
+    pub fn set_autonomy(&mut self, on: bool) {
+        self.autonomy = on;
+    }
+    pub fn request_abort(&mut self) {
+        self.abort_requested = true;
+    }
+    /// A supervisor reports a failure it could not contain: abort and stay aborted.
+    pub fn escalate(&mut self) {
+        self.escalated = true;
+        self.abort_requested = true;
+    }
+
+    fn converged(&self, e: &DeckEstimate) -> bool {
+        let s = e.sigma();
+        let pos = s.fixed_rows::<3>(POS).max();
+        let att = s.fixed_rows::<3>(ATT).max();
+        pos < self.cfg.converged_sigma_position && att < self.cfg.converged_sigma_attitude_deg.to_radians()
+    }
+
+    fn go(&mut self, events: &mut ArrayVec<PhaseEvent, 4>, t: f64, to: Phase, reason: Reason) {
+        if self.phase != to {
+            if !events.is_full() {
+                events.push(PhaseEvent { t, from: self.phase, to, reason });
+            }
+            self.phase = to;
+        }
+    }
+
+    fn enter_abort(&mut self, events: &mut ArrayVec<PhaseEvent, 4>, t: f64, rel: Option<&RelativeKinematics>, reason: Reason) {
+        self.tau.stop();
+        let p = rel.map(|r| r.position).unwrap_or_default();
+        self.hold_gap = Vector3::new(p.x, p.y, p.z.min(-self.cfg.abort_height));
+        self.abort_since = t;
+        self.go(events, t, Phase::Abort, reason);
+    }
+
+    /// One guidance step: phase transitions, then the trajectory for the controller.
+    pub fn step(&mut self, inp: &GuidanceInput, events: &mut ArrayVec<PhaseEvent, 4>) -> GuidanceOutput {
+        let t = inp.t;
+        let est = inp.estimate.filter(|e| e.x.iter().all(|v| v.is_finite()));
+        let rel = inp.rel.filter(|r| r.is_finite() && est.is_some());
+        let vision_fresh = inp.last_fused_capture.is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
+        let converged = est.is_some_and(|e| self.converged(e));
+        let sigma_ok = est.is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
+        let consistent = self.nis.consistent();
+        let autonomous = matches!(self.phase, Phase::Approach | Phase::Touchdown | Phase::Abort);
+
+        if inp.landed && matches!(self.phase, Phase::Approach | Phase::Touchdown) {
+            self.tau.stop();
+            self.go(events, t, Phase::Landed, Reason::Contact);
+        }
+        if self.abort_requested {
+            self.abort_requested = false;
+            if matches!(self.phase, Phase::Approach | Phase::Touchdown | Phase::Tracking | Phase::Idle) {
+                let reason = if self.escalated { Reason::Escalation } else { Reason::OperatorAbort };
+                self.enter_abort(events, t, rel, reason);
+            }
+        }
+        if !self.autonomy && autonomous {
+            self.tau.stop();
+            let to = if converged { Phase::Tracking } else { Phase::Idle };
+            self.go(events, t, to, Reason::AutonomyDisabled);
+        }
+        match self.phase {
+            Phase::Idle => {
+                if converged {
+                    self.go(events, t, Phase::Tracking, Reason::Converged);
+                }
+            }
+            Phase::Tracking => {
+                if est.is_none() {
+                    self.go(events, t, Phase::Idle, Reason::EstimateLost);
+                } else if self.autonomy && converged && vision_fresh && consistent
+                    && let Some(r) = rel
+                {
+                    self.tau.start(t, r.position);
+                    self.yaw_hold = r.vehicle_yaw;
+                    self.go(events, t, Phase::Approach, Reason::AutonomyEnabled);
+                }
+            }
+            Phase::Approach | Phase::Touchdown => {
+                let reason = if est.is_none() {
+                    Some(Reason::EstimatorReset)
+                } else if !vision_fresh {
+                    Some(Reason::LostTrack)
+                } else if !consistent {
+                    Some(Reason::Inconsistent)
+                } else if !sigma_ok {
+                    Some(Reason::CovarianceTooLarge)
+                } else {
+                    None
+                };
+                if let Some(reason) = reason {
+                    self.enter_abort(events, t, rel, reason);
+                } else if self.phase == Phase::Approach
+                    && let Some(r) = rel
+                {
+                    let gap_z = -r.position.z;
+                    if gap_z <= self.switch_gap {
+                        self.tau.stop();
+                        self.go(events, t, Phase::Touchdown, Reason::TouchdownGap);
+                    }
+                }
+            }
+            Phase::Abort => {
+                let settled = rel.is_some_and(|r| {
+                    (r.position - self.hold_gap).norm() < 0.25 * self.cfg.abort_height && r.velocity.norm() < 0.5
+                });
+                if !self.escalated
+                    && self.autonomy
+                    && self.retries < self.cfg.max_retries
+                    && t - self.abort_since >= self.cfg.retry_settle_s
+                    && settled
+                    && converged
+                    && vision_fresh
+                    && consistent
+                    && let Some(r) = rel
+                {
+                    self.retries += 1;
+                    self.tau.start(t, r.position);
+                    self.go(events, t, Phase::Approach, Reason::Retry);
+                }
+            }
+            Phase::Landed => {}
+        }
+        let mode = match self.phase {
+            Phase::Approach if rel.is_some() => Some(ControlMode::Follow),
+            Phase::Touchdown if rel.is_some() => Some(ControlMode::Touchdown),
+            Phase::Abort if rel.is_some() => Some(ControlMode::Hold { gap: self.hold_gap }),
+            _ => None,
+        };
+        GuidanceOutput {
+            phase: self.phase,
+            mode,
+            setpoint: if self.phase == Phase::Approach { self.tau.setpoint(t) } else { None },
+            yaw_hold: self.yaw_hold,
+        }
+    }
+}

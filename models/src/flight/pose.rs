@@ -1,0 +1,311 @@
+//! Initial pose of the deck from one frame of unlabelled detections: search the assignments of
+//! detections to markers, seed each with a level-deck hypothesis over a grid of headings (the
+//! translation then follows linearly), refine by Gauss–Newton on the bearings, keep the best.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+use super::camera::Mount;
+use super::deck_model::bearings;
+use super::frames::{euler_to_r, r_to_euler, rz, skew, wrap_pi};
+use super::types::{MAX_MARKERS, StateMatrix, StateVector, ATT, POS};
+
+/// Detections considered for the assignment search; more than this and the frame is skipped.
+pub const MAX_INIT_DETECTIONS: usize = 8;
+const MAXR: usize = 2 * MAX_MARKERS + 2;
+
+/// A solved pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseSolution {
+    /// `r` (deck origin from the vehicle, helicopter axes).
+    pub r: Vector3<f64>,
+    /// Relative attitude `(φ, θ, ψ)` of the deck.
+    pub euler: Vector3<f64>,
+    /// RMS bearing residual, rad.
+    pub rms: f64,
+    /// Sum of squared normalised residuals, prior and missed markers included: the search keeps
+    /// the lowest.
+    pub score: f64,
+    /// Markers matched.
+    pub matched: usize,
+    /// Covariance of `[r, Θ]` from the Gauss–Newton information with bearing noise `σ`.
+    pub cov: SMatrix<f64, 6, 6>,
+    /// `assignment[i]` = detection index of marker `i`, if matched.
+    pub assignment: [Option<usize>; MAX_MARKERS],
+}
+
+impl PoseSolution {
+    /// The pose into a state vector (velocities zero) and its covariance block.
+    pub fn write_state(&self, x: &mut StateVector, p: &mut StateMatrix) {
+        x.fixed_rows_mut::<3>(POS).copy_from(&self.r);
+        x.fixed_rows_mut::<3>(ATT).copy_from(&self.euler);
+        for i in 0..6 {
+            for j in 0..6 {
+                p[(i, j)] = self.cov[(i, j)];
+            }
+        }
+    }
+}
+
+/// Inputs of a pose solve.
+pub struct PoseProblem<'a> {
+    pub markers: &'a [Vector3<f64>],
+    /// Detections as `(azimuth, depression)`.
+    pub bearings: &'a [(f64, f64)],
+    pub mount: &'a Mount,
+    /// Vehicle attitude `r_ih` at the frame time (for the level-deck seeds).
+    pub r_ih: &'a Matrix3<f64>,
+    pub sigma_bearing: f64,
+    /// Prior σ of the deck's tilt from level, rad: it tells apart the exact three-marker fits.
+    pub sigma_tilt_prior: f64,
+    /// Cost of leaving a marker unmatched, in units of squared normalised residual.
+    pub miss_cost: f64,
+}
+
+fn ray_of(az: f64, dep: f64, mount: &Mount) -> Vector3<f64> {
+    // Camera frame: s = (1, tan az, tan dep) up to scale (f = 1).
+    let s = Vector3::new(1.0, az.tan(), dep.tan()).normalize();
+    mount.r_ch.tr_mul(&s)
+}
+
+/// Residuals of the bearings of matched pairs for parameters `q = [r, Θ]`.
+fn residuals(
+    prob: &PoseProblem,
+    pairs: &[(usize, usize)],
+    q: &SVector<f64, 6>,
+) -> SVector<f64, MAXR> {
+    let r = Vector3::new(q[0], q[1], q[2]);
+    let r_hd = euler_to_r(q[3], q[4], q[5]);
+    let mut out = SVector::<f64, MAXR>::zeros();
+    for (k, &(mi, dj)) in pairs.iter().enumerate() {
+        let s = prob.mount.r_ch * (r + r_hd * prob.markers[mi] - prob.mount.s_c);
+        let z = bearings(&s, 1.0);
+        let (az, dep) = prob.bearings[dj];
+        // A marker behind the camera is a gross error.
+        let bad = if s.x <= 1e-6 { 10.0 } else { 0.0 };
+        out[2 * k] = (wrap_pi(z[0] - az) + bad) / prob.sigma_bearing;
+        out[2 * k + 1] = (wrap_pi(z[1] - dep) + bad) / prob.sigma_bearing;
+    }
+    let tilt = r_to_euler(&(prob.r_ih * r_hd));
+    out[2 * pairs.len()] = tilt.x / prob.sigma_tilt_prior;
+    out[2 * pairs.len() + 1] = tilt.y / prob.sigma_tilt_prior;
+    out
+}
+
+/// Gauss–Newton (Levenberg–Marquardt damped) with numeric Jacobian on the normalised residuals;
+/// returns the parameters, the cost (sum of squares) and `JᵀJ`.
+fn refine(
+    prob: &PoseProblem,
+    pairs: &[(usize, usize)],
+    mut q: SVector<f64, 6>,
+) -> (SVector<f64, 6>, f64, SMatrix<f64, 6, 6>) {
+    let cost = |q: &SVector<f64, 6>| residuals(prob, pairs, q).norm_squared();
+    let mut c = cost(&q);
+    let mut jtj = SMatrix::<f64, 6, 6>::zeros();
+    let mut lambda = 1e-3;
+    for _ in 0..30 {
+        let r0 = residuals(prob, pairs, &q);
+        let mut jac = SMatrix::<f64, MAXR, 6>::zeros();
+        for k in 0..6 {
+            let h = 1e-6 * (1.0 + q[k].abs());
+            let mut qp = q;
+            qp[k] += h;
+            let mut qm = q;
+            qm[k] -= h;
+            let d = (residuals(prob, pairs, &qp) - residuals(prob, pairs, &qm)) / (2.0 * h);
+            jac.set_column(k, &d);
+        }
+        jtj = jac.tr_mul(&jac);
+        let g = jac.tr_mul(&r0);
+        let mut improved = false;
+        for _ in 0..8 {
+            let a = jtj + SMatrix::<f64, 6, 6>::from_diagonal(&jtj.diagonal()) * lambda
+                + SMatrix::<f64, 6, 6>::identity() * 1e-12;
+            let Some(ch) = a.cholesky() else {
+                lambda *= 10.0;
+                continue;
+            };
+            let step = ch.solve(&(-g));
+            let qn = q + step;
+            let cn = cost(&qn);
+            if cn < c {
+                q = qn;
+                let done = c - cn < 1e-14 * (1.0 + c);
+                c = cn;
+                lambda = (lambda * 0.3).max(1e-9);
+                improved = !done;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    (q, c, jtj)
+}
+
+/// Seeds for a matched set: level deck at heading `ψ_I` in NED, translation by linear least
+/// squares on the rays. Returns `q = [r, Θ]`.
+fn level_seed(prob: &PoseProblem, pairs: &[(usize, usize)], psi_i: f64) -> Option<SVector<f64, 6>> {
+    let r_hi = prob.r_ih.transpose();
+    let r_hd = r_hi * rz(psi_i);
+    // Camera centre c = s_c: marker i on ray j: [u]× (r + r_hd b − s_c) = 0.
+    let mut a = Matrix3::zeros();
+    let mut rhs = Vector3::zeros();
+    for &(mi, dj) in pairs {
+        let (az, dep) = prob.bearings[dj];
+        let u = ray_of(az, dep, prob.mount);
+        let k = skew(&u);
+        let ktk = k.transpose() * k;
+        a += ktk;
+        rhs += ktk * (prob.mount.s_c - r_hd * prob.markers[mi]);
+    }
+    let r = a.try_inverse()? * rhs;
+    let e = r_to_euler(&r_hd);
+    Some(SVector::<f64, 6>::new(r.x, r.y, r.z, e.x, e.y, e.z))
+}
+
+/// Searches assignments of detections to markers (each marker to a distinct detection or none,
+/// at least `min_matched` matched) and returns the best-fitting pose.
+pub fn solve(prob: &PoseProblem, min_matched: usize) -> Option<PoseSolution> {
+    let nm = prob.markers.len();
+    let nd = prob.bearings.len();
+    if nm == 0 || nd < min_matched || nd > MAX_INIT_DETECTIONS || nm > MAX_MARKERS || min_matched < 3 {
+        return None;
+    }
+    let mut best: Option<PoseSolution> = None;
+    let mut assign = [None; MAX_MARKERS];
+    let mut used = [false; MAX_INIT_DETECTIONS];
+    search(prob, 0, &mut assign, &mut used, min_matched, &mut best);
+    best
+}
+
+fn search(
+    prob: &PoseProblem,
+    marker: usize,
+    assign: &mut [Option<usize>; MAX_MARKERS],
+    used: &mut [bool; MAX_INIT_DETECTIONS],
+    min_matched: usize,
+    best: &mut Option<PoseSolution>,
+) {
+    let nm = prob.markers.len();
+    let matched = assign.iter().take(marker).filter(|a| a.is_some()).count();
+    if matched + (nm - marker) < min_matched {
+        return;
+    }
+    if marker == nm {
+        evaluate(prob, assign, best);
+        return;
+    }
+    for d in 0..prob.bearings.len() {
+        if !used[d] {
+            used[d] = true;
+            assign[marker] = Some(d);
+            search(prob, marker + 1, assign, used, min_matched, best);
+            used[d] = false;
+        }
+    }
+    assign[marker] = None;
+    search(prob, marker + 1, assign, used, min_matched, best);
+}
+
+fn evaluate(prob: &PoseProblem, assign: &[Option<usize>; MAX_MARKERS], best: &mut Option<PoseSolution>) {
+    let mut pairs = arrayvec::ArrayVec::<(usize, usize), MAX_MARKERS>::new();
+    for (i, a) in assign.iter().take(prob.markers.len()).enumerate() {
+        if let Some(d) = a {
+            pairs.push((i, *d));
+        }
+    }
+    let mut local: Option<(SVector<f64, 6>, f64, SMatrix<f64, 6, 6>)> = None;
+    for k in 0..8 {
+        let psi = k as f64 * std::f64::consts::FRAC_PI_4;
+        let Some(seed) = level_seed(prob, &pairs, psi) else { continue };
+        let (q, cost, jtj) = refine(prob, &pairs, seed);
+        if local.as_ref().is_none_or(|l| cost < l.1) {
+            local = Some((q, cost, jtj));
+        }
+    }
+    let Some((q, cost, jtj)) = local else { return };
+    let score = cost + prob.miss_cost * (prob.markers.len() - pairs.len()) as f64;
+    if best.as_ref().is_some_and(|b| b.score <= score) {
+        return;
+    }
+    let res = residuals(prob, &pairs, &q);
+    let bearing_ss: f64 = res.iter().take(2 * pairs.len()).map(|v| v * v).sum();
+    let rms = (bearing_ss / (2 * pairs.len()) as f64).sqrt() * prob.sigma_bearing;
+    // JᵀJ of normalised residuals is the information; the prior rows are in it too.
+    let cov = (jtj + SMatrix::<f64, 6, 6>::identity() * 1e-9)
+        .try_inverse()
+        .unwrap_or_else(SMatrix::<f64, 6, 6>::identity);
+    let mut assignment = [None; MAX_MARKERS];
+    assignment[..prob.markers.len()].copy_from_slice(&assign[..prob.markers.len()]);
+    let mut euler = Vector3::new(q[3], q[4], q[5]);
+    euler.z = wrap_pi(euler.z);
+    *best = Some(PoseSolution {
+        r: Vector3::new(q[0], q[1], q[2]),
+        euler,
+        rms,
+        score,
+        matched: pairs.len(),
+        cov,
+        assignment,
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::camera::MountConfig;
+    use crate::flight::deck_model::predict_marker;
+
+    fn table3() -> Vec<Vector3<f64>> {
+        vec![
+            Vector3::new(-0.128, 0.0, 0.0),
+            Vector3::new(0.052, 0.0, 0.0),
+            Vector3::new(0.0, 0.102, 0.0),
+            Vector3::new(0.0, -0.102, 0.0),
+        ]
+    }
+
+    #[test]
+    fn recovers_pose_from_shuffled_and_cluttered_detections() {
+        let mount = Mount::from(&MountConfig { position: [0.0, 0.0, 0.05], tilt_deg: [0.0; 3] });
+        let markers = table3();
+        let mut x = StateVector::zeros();
+        x[0] = 0.3;
+        x[1] = -0.2;
+        x[2] = 1.2;
+        x[3] = 0.05;
+        x[4] = -0.08;
+        x[5] = 2.0;
+        let r_ih = euler_to_r(0.05, -0.02, 0.3);
+        // r_hd here implies a deck tilted by a few degrees from level; the search must cope.
+        let mut bs: Vec<(f64, f64)> = markers
+            .iter()
+            .map(|b| {
+                let z = predict_marker(&x, &Vector3::zeros(), b, &mount.s_c, &mount.r_ch);
+                (z[0], z[1])
+            })
+            .collect();
+        bs.reverse();
+        bs.swap(0, 2);
+        bs.push((0.4, -0.3)); // a spurious light
+        let prob = PoseProblem {
+            markers: &markers,
+            bearings: &bs,
+            mount: &mount,
+            r_ih: &r_ih,
+            sigma_bearing: 0.002,
+            sigma_tilt_prior: 0.2,
+            miss_cost: 25.0,
+        };
+        let sol = solve(&prob, 3).expect("solves");
+        assert_eq!(sol.matched, 4);
+        // The tilt prior pulls the solution slightly off the exact pose.
+        assert!(sol.rms < 1e-3, "rms {}", sol.rms);
+        assert!((sol.r - Vector3::new(0.3, -0.2, 1.2)).norm() < 0.02, "r {}", sol.r);
+        assert!((sol.euler - Vector3::new(0.05, -0.08, 2.0)).norm() < 0.03, "e {}", sol.euler);
+        // Detections are [m1, m2, m3, m0, spurious].
+        assert_eq!(sol.assignment[..4], [Some(3), Some(0), Some(1), Some(2)]);
+    }
+}

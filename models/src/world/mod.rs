@@ -1,2 +1,18 @@
 //! What is simulated: ship deck motion, vehicle with autopilot inner loop, IMU, camera, contact,
 //! scenarios and the lockstep runner.
+
+pub mod camera;
+pub mod deck;
+pub mod imu;
+pub mod runner;
+pub mod scenario;
+pub mod vehicle;
+
+pub use camera::{CameraSimConfig, GeometricCamera};
+pub use deck::{
+    AngularOscillation, ConfigError, DeckError, DeckMotion, DeckMotionConfig, DeckState,
+    IrregularSeaConfig, LinearOscillation, Rao, SignificantAmplitudes, StationaryDeckConfig,
+    StewartConfig,
+};
+pub use imu::{Imu, ImuConfig};
+pub use vehicle::{AutopilotInput, Vehicle, VehicleConfig, VehicleState, Wind, WindConfig};

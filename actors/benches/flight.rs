@@ -1,0 +1,110 @@
+//! Flight-core benchmarks: UKF predict for one IMU step, UKF update with 4 markers (bearings and
+//! rates), one full FlightCore tick, and the lockstep runner's real-time factor on paper-moving.
+
+use criterion::{Criterion, black_box, criterion_group, criterion_main};
+use deckland::config::load_scenario;
+use deckland_models::flight::deck_model::{NW, NoiseVector, ProcessInput, predict_marker, rk4_step};
+use deckland_models::flight::estimator::MZ;
+use deckland_models::flight::frames::G0;
+use deckland_models::flight::types::{NX, StateMatrix, StateVector};
+use deckland_models::flight::ukf::{Innovation, Ukf, UkfParams};
+use deckland_models::world::runner::{Lockstep, RunOptions};
+use nalgebra::{Matrix3, SVector, Vector3};
+
+fn state() -> (StateVector, StateMatrix) {
+    let mut x = StateVector::zeros();
+    x[0] = 0.3;
+    x[1] = -0.2;
+    x[2] = 1.2;
+    x[5] = 0.4;
+    let p = StateMatrix::from_diagonal(&SVector::<f64, NX>::from_column_slice(&[
+        1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3,
+    ]));
+    (x, p)
+}
+
+const ANGLES: [bool; NX] = [false, false, false, true, true, true, false, false, false, false, false, false];
+
+fn bench_ukf(c: &mut Criterion) {
+    let (x, p) = state();
+    let u = ProcessInput {
+        f: Vector3::new(0.1, -0.05, -G0),
+        omega: Vector3::new(0.02, -0.01, 0.03),
+        omega_dot: Vector3::zeros(),
+        g_body: Vector3::new(0.0, 0.0, G0),
+    };
+    let q = SVector::<f64, NW>::from_element(0.01 / 0.005);
+    let r_hi = Matrix3::identity();
+    c.bench_function("ukf_predict_one_imu_step", |b| {
+        b.iter(|| {
+            let mut f = Ukf::new(x, p, UkfParams::default(), ANGLES);
+            f.predict(&q, |x, w| rk4_step(x, &u, &u, &r_hi, &NoiseVector::from_column_slice(w.as_slice()), 0.005))
+                .unwrap();
+            black_box(f.x)
+        })
+    });
+    let markers = [
+        Vector3::new(-0.128, 0.0, 0.0),
+        Vector3::new(0.052, 0.0, 0.0),
+        Vector3::new(0.0, 0.102, 0.0),
+        Vector3::new(0.0, -0.102, 0.0),
+    ];
+    let s_c = Vector3::new(0.0, 0.0, 0.05);
+    let r_ch = deckland_models::flight::frames::down_looking_r_ch(&Vector3::zeros());
+    let mut z = SVector::<f64, MZ>::zeros();
+    for (i, b) in markers.iter().enumerate() {
+        let m = predict_marker(&x, &u.omega, b, &s_c, &r_ch);
+        for k in 0..4 {
+            z[4 * i + k] = m[k] + 1e-3;
+        }
+    }
+    let mut r = SVector::<f64, MZ>::zeros();
+    for i in 0..16 {
+        r[i] = if i % 4 < 2 { 4e-6 } else { 6e-3 };
+    }
+    c.bench_function("ukf_update_4_markers_bearings_and_rates", |b| {
+        b.iter(|| {
+            let mut f = Ukf::new(x, p, UkfParams::default(), ANGLES);
+            let inn: Innovation<NX, MZ> = f
+                .predict_measurement(16, |x, out| {
+                    for (i, b) in markers.iter().enumerate() {
+                        let m = predict_marker(x, &u.omega, b, &s_c, &r_ch);
+                        for k in 0..4 {
+                            out[4 * i + k] = m[k];
+                        }
+                    }
+                })
+                .unwrap();
+            black_box(f.correct(&inn, &z, &r).unwrap())
+        })
+    });
+}
+
+fn bench_core(c: &mut Criterion) {
+    let sc = load_scenario("paper-moving").expect("built-in scenario");
+    // Fly 6 s (tracking, approach under way), then time ticks from that state.
+    let mut ls = Lockstep::new(&sc, RunOptions { seed: 1, record: false, keep_commands: false }).unwrap();
+    ls.advance(6.0);
+    let core = ls.core.clone();
+    let t = ls.time();
+    c.bench_function("flightcore_tick", |b| {
+        b.iter_batched(
+            || core.clone(),
+            |mut core| black_box(core.tick(t).command),
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    let mut g = c.benchmark_group("runner");
+    g.sample_size(10);
+    g.bench_function("lockstep_paper_moving_full_run", |b| {
+        b.iter(|| {
+            let res = deckland_models::world::runner::run(&sc, RunOptions { seed: 1, record: false, keep_commands: false })
+                .unwrap();
+            black_box(res.summary.sim_time)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench_ukf, bench_core);
+criterion_main!(benches);

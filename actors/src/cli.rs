@@ -1,0 +1,106 @@
+//! The command line: `deckland sim`, `deckland scenarios`, `deckland check-config`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand, ValueEnum};
+
+use crate::config::{self, DEFAULT_SCENARIO};
+use crate::sim;
+
+#[derive(Debug, Parser)]
+#[command(name = "deckland", version, about = "Vision-based landing of a multirotor on a moving deck")]
+pub struct Cli {
+    /// Log line format (on stderr). The level filter comes from `RUST_LOG` (default `info`).
+    #[arg(long, global = true, value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Fly one simulated landing; write summary.json and timeseries.csv.
+    Sim(SimArgs),
+    /// List the built-in scenarios.
+    Scenarios,
+    /// Load and validate a scenario file (or a built-in name).
+    CheckConfig {
+        /// A TOML scenario file or a built-in scenario name.
+        file: String,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// Built-in scenario name or path to a TOML scenario file.
+    #[arg(long, default_value = DEFAULT_SCENARIO)]
+    pub scenario: String,
+    /// Seed of every random stream of the run.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output directory (created if missing).
+    #[arg(long, default_value = "out/sim")]
+    pub out: PathBuf,
+}
+
+/// Installs the tracing subscriber: `RUST_LOG`-style filter, text or JSON lines on stderr.
+pub fn init_tracing(format: LogFormat) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    // A second initialisation (tests) is not an error worth reporting.
+    let _ = match format {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().try_init(),
+    };
+}
+
+/// Runs one parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Sim(args) => run_sim(&args),
+        Command::Scenarios => {
+            for b in config::builtins() {
+                let kind = if b.is_scenario() { "scenario" } else { "base" };
+                println!("{:<18} {:<9} {:<40} {}", b.name, kind, b.path, b.description());
+            }
+            Ok(())
+        }
+        Command::CheckConfig { file } => {
+            let loaded = config::load(&file)?;
+            println!("ok: {} (scenario `{}`; files: {})", file, loaded.scenario.name, loaded.files.join(" <- "));
+            Ok(())
+        }
+    }
+}
+
+fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
+    let loaded = config::load(&args.scenario)?;
+    let sc = &loaded.scenario;
+    tracing::info!(scenario = %sc.name, seed = args.seed, files = %loaded.files.join(" <- "), "flying");
+    let started = std::time::Instant::now();
+    let result = sim::fly(sc, args.seed)?;
+    tracing::info!(
+        wall_s = started.elapsed().as_secs_f64(),
+        sim_s = result.summary.sim_time,
+        outcome = ?result.summary.outcome,
+        "run finished"
+    );
+    let written = sim::write_outputs(&args.out, &result)
+        .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
+    print!("{}", sim::human_summary(&result.summary));
+    println!(
+        "wrote {} and {} ({} rows)",
+        written.summary.display(),
+        written.timeseries.display(),
+        written.rows
+    );
+    Ok(())
+}

@@ -1,0 +1,188 @@
+//! `deckland sim`: one simulated landing through the lockstep runner, its human summary,
+//! `summary.json` and `timeseries.csv`.
+
+use std::fmt::Write as _;
+use std::fs::{self, File};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use deckland_models::flight::types::{CommandMode, NX, StateVector};
+use deckland_models::world::runner::{self, Record, RunOptions, RunResult, Summary};
+use deckland_models::world::scenario::Scenario;
+
+/// Names of the 12 relative states (1), in order.
+pub const STATE_NAMES: [&str; NX] = ["x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r"];
+
+/// Where a run's files went.
+#[derive(Clone, Debug)]
+pub struct Written {
+    pub summary: PathBuf,
+    pub timeseries: PathBuf,
+    pub rows: usize,
+}
+
+/// Flies one landing with the time series recorded.
+pub fn fly(scenario: &Scenario, seed: u64) -> anyhow::Result<RunResult> {
+    runner::run(
+        scenario,
+        RunOptions {
+            seed,
+            record: true,
+            keep_commands: false,
+        },
+    )
+    .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))
+}
+
+/// Writes `summary.json` and `timeseries.csv` into `dir` (created if missing).
+pub fn write_outputs(dir: &Path, result: &RunResult) -> anyhow::Result<Written> {
+    fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let summary = dir.join("summary.json");
+    let mut json = serde_json::to_string_pretty(&result.summary).context("cannot serialize the summary")?;
+    json.push('\n');
+    fs::write(&summary, json).with_context(|| format!("cannot write {}", summary.display()))?;
+    let timeseries = dir.join("timeseries.csv");
+    let file = File::create(&timeseries).with_context(|| format!("cannot create {}", timeseries.display()))?;
+    let mut w = BufWriter::new(file);
+    write_csv(&mut w, &result.series)
+        .and_then(|()| w.flush())
+        .with_context(|| format!("cannot write {}", timeseries.display()))?;
+    Ok(Written {
+        summary,
+        timeseries,
+        rows: result.series.len(),
+    })
+}
+
+/// The CSV header, one name per column.
+pub fn csv_header() -> Vec<String> {
+    let mut h = vec!["t".to_string(), "phase".to_string()];
+    for prefix in ["truth", "est", "sigma"] {
+        h.extend(STATE_NAMES.iter().map(|s| format!("{prefix}_{s}")));
+    }
+    for kind in ["pos", "vel", "acc"] {
+        h.extend(["x", "y", "z"].iter().map(|a| format!("sp_{kind}_{a}")));
+    }
+    h.extend(["cmd_mode", "cmd_thrust", "cmd_roll", "cmd_pitch", "cmd_yaw"].map(String::from));
+    for body in ["vehicle", "deck"] {
+        h.extend(["n", "e", "d"].iter().map(|a| format!("{body}_{a}")));
+    }
+    h
+}
+
+fn mode_name(m: CommandMode) -> &'static str {
+    match m {
+        CommandMode::Hold => "hold",
+        CommandMode::Attitude => "attitude",
+        CommandMode::Idle => "idle",
+    }
+}
+
+/// Appends `,v` for each value, or `,` for each missing one.
+fn cells<'a>(row: &mut String, values: Option<impl IntoIterator<Item = &'a f64>>, n: usize) {
+    match values {
+        Some(vs) => {
+            for v in vs {
+                let _ = write!(row, ",{v}");
+            }
+        }
+        None => row.push_str(&",".repeat(n)),
+    }
+}
+
+/// One CSV row; numbers in Rust's shortest round-trip form, so equal runs give equal bytes.
+pub fn csv_row(r: &Record) -> String {
+    let mut row = String::with_capacity(1024);
+    let _ = write!(row, "{},{}", r.t, r.phase.name());
+    cells(&mut row, Some(r.truth.iter()), NX);
+    cells(&mut row, r.estimate.as_ref().map(StateVector::iter), NX);
+    cells(&mut row, r.sigma.as_ref().map(StateVector::iter), NX);
+    let sp = r.setpoint.as_ref();
+    for v in [sp.map(|s| s.position), sp.map(|s| s.velocity), sp.map(|s| s.acceleration)] {
+        cells(&mut row, v.as_ref().map(|v| v.iter()), 3);
+    }
+    let c = &r.command;
+    let _ = write!(row, ",{},{},{},{},{}", mode_name(c.mode), c.thrust, c.roll, c.pitch, c.yaw);
+    cells(&mut row, Some(r.vehicle_position.iter()), 3);
+    cells(&mut row, Some(r.deck_position.iter()), 3);
+    row
+}
+
+/// Writes the header and one row per record.
+pub fn write_csv(w: &mut impl Write, series: &[Record]) -> io::Result<()> {
+    writeln!(w, "{}", csv_header().join(","))?;
+    for r in series {
+        writeln!(w, "{}", csv_row(r))?;
+    }
+    Ok(())
+}
+
+/// Kebab-case name of a serde unit enum value (outcome, reason).
+fn tag(v: &impl serde::Serialize) -> String {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => s,
+        Ok(other) => other.to_string(),
+        Err(_) => "?".to_string(),
+    }
+}
+
+/// The short human summary `deckland sim` prints.
+pub fn human_summary(s: &Summary) -> String {
+    let mut o = String::new();
+    let _ = writeln!(o, "scenario {} (seed {}), {:.2} s simulated", s.scenario, s.seed, s.sim_time);
+    let _ = writeln!(
+        o,
+        "outcome: {} ({}), {} retries",
+        tag(&s.outcome),
+        if s.safe { "safe" } else { "NOT safe" },
+        s.retries
+    );
+    match &s.touchdown {
+        Some(td) => {
+            let v = td.rel_velocity;
+            let _ = writeln!(
+                o,
+                "touchdown at t = {:.2} s{}: velocity relative to deck [{:+.3}, {:+.3}, {:+.3}] m/s \
+                 (vertical {:.3}, horizontal {:.3}), miss {:.1} cm, tilt {:.2} deg{}",
+                td.t,
+                s.time_to_touchdown.map_or(String::new(), |t| format!(" ({t:.2} s after autonomy on)")),
+                v[0],
+                v[1],
+                v[2],
+                v[2].abs(),
+                v[0].hypot(v[1]),
+                td.miss * 100.0,
+                td.tilt.to_degrees(),
+                if td.on_deck { "" } else { ", OFF the deck" }
+            );
+        }
+        None => {
+            let _ = writeln!(o, "no touchdown");
+        }
+    }
+    if let Some(e) = &s.error_at_touchdown {
+        let _ = writeln!(
+            o,
+            "estimate error at touchdown: position {:.2} cm, attitude {:.3} deg",
+            e.position * 100.0,
+            e.attitude.to_degrees()
+        );
+    }
+    match s.nees_mean {
+        Some(n) => {
+            let _ = writeln!(o, "NEES mean {n:.2} over {} samples ({NX} states)", s.nees_samples);
+        }
+        None => {
+            let _ = writeln!(o, "NEES mean: no samples");
+        }
+    }
+    let _ = writeln!(o, "phase events:");
+    if s.phase_events.is_empty() {
+        let _ = writeln!(o, "  (none)");
+    }
+    for e in &s.phase_events {
+        let _ = writeln!(o, "  {:8.3} s  {} -> {} ({})", e.t, e.from.name(), e.to.name(), tag(&e.reason));
+    }
+    o
+}

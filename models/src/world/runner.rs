@@ -1,0 +1,498 @@
+//! The lockstep runner: the world and [`FlightCore`] stepped at fixed rates in one thread. The
+//! same scenario and seed give the same flight, bit for bit.
+
+use std::collections::VecDeque;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::Serialize;
+
+use crate::flight::camera::BearingTracker;
+use crate::flight::estimator::EstimatorStats;
+use crate::flight::frames::{quat_to_r, r_to_euler, rz, wrap_pi};
+use crate::flight::phases::{Phase, PhaseEvent};
+use crate::flight::types::{
+    ATT, AutopilotStatus, Command, CommandMode, NX, OperatorCommand, PixelFrame, Setpoint, StateVector,
+};
+use crate::flight::ukf::UkfStats;
+use crate::flight::{FlightCore, FlightConfig};
+
+use super::camera::GeometricCamera;
+use super::deck::{DeckMotion, DeckState};
+use super::imu::Imu;
+use super::scenario::Scenario;
+use super::vehicle::{AutopilotInput, Vehicle, VehicleState, Wind};
+
+/// Seeds of the independent random streams of one run.
+fn stream_seed(seed: u64, stream: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(stream.wrapping_mul(0xD1B5_4A32_D192_ED03)) ^ stream
+}
+
+/// The true relative deck state (1) of a vehicle over a deck.
+pub fn true_relative_state(v: &VehicleState, d: &DeckState) -> StateVector {
+    let r_hi = quat_to_r(&v.attitude).transpose();
+    let r = r_hi * (d.position - v.position);
+    let att = r_to_euler(&(r_hi * d.r_id));
+    let r_dot = -v.omega.cross(&r) + r_hi * (d.velocity - v.velocity);
+    let mut x = StateVector::zeros();
+    x.fixed_rows_mut::<3>(0).copy_from(&r);
+    x.fixed_rows_mut::<3>(3).copy_from(&att);
+    x.fixed_rows_mut::<3>(6).copy_from(&r_dot);
+    x.fixed_rows_mut::<3>(9).copy_from(&d.omega);
+    x
+}
+
+/// Estimate minus truth, angles wrapped.
+pub fn state_error(est: &StateVector, truth: &StateVector) -> StateVector {
+    let mut e = est - truth;
+    for i in ATT..ATT + 3 {
+        e[i] = wrap_pi(e[i]);
+    }
+    e
+}
+
+/// Rotation angle between two relative attitudes (Euler triples), rad.
+pub fn attitude_error(est: &Vector3<f64>, truth: &Vector3<f64>) -> f64 {
+    use crate::flight::frames::euler_to_r;
+    let d = euler_to_r(est.x, est.y, est.z).transpose() * euler_to_r(truth.x, truth.y, truth.z);
+    ((d.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos()
+}
+
+/// The simulated world: deck, vehicle with its autopilot, wind, IMU and camera.
+pub struct World {
+    pub deck: DeckMotion,
+    pub vehicle: Vehicle,
+    pub wind: Wind,
+    pub imu: Imu,
+    pub camera: GeometricCamera,
+    pub markers: Vec<Vector3<f64>>,
+    /// Where the pilot (or the autopilot's own position hold) keeps the vehicle when there is no
+    /// offboard command: the start point, moving with the deck's mean motion.
+    hold_origin: Vector3<f64>,
+    hold_velocity: Vector3<f64>,
+    hold_yaw: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("deck: {0}")]
+    Deck(String),
+    #[error("flight configuration: {0}")]
+    Flight(#[from] crate::flight::core::FlightConfigError),
+    #[error("scenario: {0}")]
+    Invalid(String),
+}
+
+impl World {
+    pub fn new(sc: &Scenario, seed: u64) -> Result<Self, RunError> {
+        let deck = DeckMotion::new(&sc.deck, stream_seed(seed, 1)).map_err(|e| RunError::Deck(e.to_string()))?;
+        let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(seed, 2));
+        let d0 = deck.state(0.0);
+        let deck_yaw = d0.euler().z;
+        let s = &sc.start;
+        let mut offset = Vector3::from(s.position);
+        for i in 0..3 {
+            offset[i] += s.position_sigma[i] * rng.sample::<f64, _>(StandardNormal);
+        }
+        let yaw = deck_yaw + (s.yaw_deg + s.yaw_sigma_deg * rng.sample::<f64, _>(StandardNormal)).to_radians();
+        // Mean deck pose: the oscillation-free heading and the position at t = 0.
+        let hold_origin = d0.position + rz(deck_yaw) * offset;
+        let hold_velocity = deck.mean_velocity();
+        let initial = VehicleState {
+            position: hold_origin,
+            velocity: hold_velocity,
+            attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+            omega: Vector3::zeros(),
+            thrust: sc.vehicle.mass * crate::flight::frames::G0,
+        };
+        let vehicle = Vehicle::new(sc.vehicle.clone(), initial);
+        Ok(World {
+            deck,
+            vehicle,
+            wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
+            imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4)),
+            camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
+            markers: sc.markers.iter().map(|m| Vector3::from(*m)).collect(),
+            hold_origin,
+            hold_velocity,
+            hold_yaw: yaw,
+        })
+    }
+
+    /// The autopilot input for a flight command.
+    pub fn autopilot_input(&self, t: f64, c: &Command) -> AutopilotInput {
+        match c.mode {
+            CommandMode::Attitude => {
+                AutopilotInput::Attitude { thrust: c.thrust, roll: c.roll, pitch: c.pitch, yaw: c.yaw }
+            }
+            CommandMode::Hold => AutopilotInput::Hold {
+                position: self.hold_origin + self.hold_velocity * t,
+                velocity: self.hold_velocity,
+                yaw: self.hold_yaw,
+            },
+            CommandMode::Idle => AutopilotInput::Idle,
+        }
+    }
+}
+
+/// The touchdown as the contact model saw it.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Touchdown {
+    pub t: f64,
+    /// Vehicle velocity relative to the deck point it touches, deck axes, m/s.
+    pub rel_velocity: [f64; 3],
+    /// Horizontal distance of the CG from the touchdown point, deck axes, m.
+    pub miss: f64,
+    /// Angle between the vehicle's and the deck's z axes, rad.
+    pub tilt: f64,
+    /// Within the deck's extent.
+    pub on_deck: bool,
+}
+
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct TouchdownError {
+    /// |r̂ − r|, m.
+    pub position: f64,
+    /// Rotation angle between estimated and true relative attitude, rad.
+    pub attitude: f64,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Outcome {
+    Landed,
+    Aborted,
+    Crashed,
+    Timeout,
+}
+
+/// What `summary.json` holds.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub seed: u64,
+    pub outcome: Outcome,
+    pub safe: bool,
+    pub touchdown: Option<Touchdown>,
+    /// From autonomy on to contact, s.
+    pub time_to_touchdown: Option<f64>,
+    pub error_at_touchdown: Option<TouchdownError>,
+    /// Time-averaged NEES over the tracked part of the flight (12 states).
+    pub nees_mean: Option<f64>,
+    pub nees_samples: u64,
+    pub sim_time: f64,
+    pub retries: u32,
+    pub phase_events: Vec<PhaseEvent>,
+    pub estimator: EstimatorStats,
+    pub ukf: UkfStats,
+    pub imu_rejected: u64,
+}
+
+/// One row of the time series.
+#[derive(Clone, Debug)]
+pub struct Record {
+    pub t: f64,
+    pub phase: Phase,
+    pub truth: StateVector,
+    pub estimate: Option<StateVector>,
+    pub sigma: Option<StateVector>,
+    pub setpoint: Option<Setpoint>,
+    pub command: Command,
+    pub vehicle_position: Vector3<f64>,
+    pub deck_position: Vector3<f64>,
+}
+
+pub struct RunResult {
+    pub summary: Summary,
+    pub series: Vec<Record>,
+    pub commands: Vec<Command>,
+}
+
+/// Options of one run.
+#[derive(Clone, Copy, Debug)]
+pub struct RunOptions {
+    pub seed: u64,
+    pub record: bool,
+    /// Keep every command (for equality tests between runners).
+    pub keep_commands: bool,
+}
+
+fn nees(err: &StateVector, p: &nalgebra::SMatrix<f64, NX, NX>) -> Option<f64> {
+    let c = p.cholesky()?;
+    Some(err.dot(&c.solve(err)))
+}
+
+/// The lockstep runner.
+pub struct Lockstep {
+    pub scenario: Scenario,
+    pub world: World,
+    pub core: FlightCore,
+    pub tracker: BearingTracker,
+    opts: RunOptions,
+    k: u64,
+    t: f64,
+    steps: u64,
+    imu_every: u64,
+    rec_every: u64,
+    cam_period: f64,
+    next_cam: f64,
+    frame_seq: u64,
+    in_flight: VecDeque<(f64, PixelFrame)>,
+    input: AutopilotInput,
+    autonomy_t: Option<f64>,
+    series: Vec<Record>,
+    commands: Vec<Command>,
+    nees_sum: f64,
+    nees_n: u64,
+    init_t: Option<f64>,
+    events: Vec<PhaseEvent>,
+    imu_rejected: u64,
+    imu_count: u64,
+    touchdown: Option<Touchdown>,
+    err_td: Option<TouchdownError>,
+    last_phase: Phase,
+    abort_since: Option<f64>,
+    ended: Option<Outcome>,
+}
+
+impl Lockstep {
+    pub fn new(scenario: &Scenario, opts: RunOptions) -> Result<Self, RunError> {
+        let world = World::new(scenario, opts.seed)?;
+        let flight: FlightConfig = scenario.flight_config();
+        let core = FlightCore::new(&flight)?;
+        let sc = scenario;
+        let dt = sc.sim.physics_dt;
+        if !(dt > 0.0 && dt <= 0.01 && sc.sim.duration > 0.0 && sc.imu.rate_hz > 0.0 && sc.camera.rate_hz > 0.0) {
+            return Err(RunError::Invalid(
+                "sim.physics_dt must be in (0, 0.01], sim.duration, imu.rate_hz and camera.rate_hz positive".into(),
+            ));
+        }
+        let input = world.autopilot_input(0.0, &Command::hold(0.0));
+        Ok(Lockstep {
+            scenario: scenario.clone(),
+            world,
+            core,
+            tracker: BearingTracker::new(sc.sim.tracker_gate, 2.5 / sc.camera.rate_hz),
+            opts,
+            k: 0,
+            t: 0.0,
+            steps: (sc.sim.duration / dt).ceil() as u64,
+            imu_every: (1.0 / (sc.imu.rate_hz * dt)).round().max(1.0) as u64,
+            rec_every: (sc.imu.rate_hz / sc.sim.record_rate_hz).round().max(1.0) as u64,
+            cam_period: 1.0 / sc.camera.rate_hz,
+            next_cam: 0.0,
+            frame_seq: 0,
+            in_flight: VecDeque::new(),
+            input,
+            autonomy_t: None,
+            series: Vec::new(),
+            commands: Vec::new(),
+            nees_sum: 0.0,
+            nees_n: 0,
+            init_t: None,
+            events: Vec::new(),
+            imu_rejected: 0,
+            imu_count: 0,
+            touchdown: None,
+            err_td: None,
+            last_phase: Phase::Idle,
+            abort_since: None,
+            ended: None,
+        })
+    }
+
+    /// Simulated time of the last step.
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.ended.is_some()
+    }
+
+    /// Steps until `t_end` or the end of the flight.
+    pub fn advance(&mut self, t_end: f64) {
+        while self.t < t_end && self.step() {}
+    }
+
+    /// One physics step; false once the flight has ended.
+    pub fn step(&mut self) -> bool {
+        if self.ended.is_some() {
+            return false;
+        }
+        if self.k >= self.steps {
+            self.ended = Some(if self.last_phase == Phase::Abort { Outcome::Aborted } else { Outcome::Timeout });
+            return false;
+        }
+        let sc = &self.scenario;
+        let dt = sc.sim.physics_dt;
+        let k = self.k;
+        let t = k as f64 * dt;
+        self.t = t;
+        self.k += 1;
+        let deck = self.world.deck.state(t);
+        let vs = *self.world.vehicle.state();
+        // Contact: the bottom of the landing gear meets the deck plane.
+        let r_ih = quat_to_r(&vs.attitude);
+        let gear = vs.position + r_ih * Vector3::new(0.0, 0.0, sc.vehicle.gear_height);
+        let gear_d = deck.r_id.transpose() * (gear - deck.position);
+        if gear_d.z >= 0.0 {
+            let on_deck = gear_d.x.abs() <= sc.deck_half_size[0] && gear_d.y.abs() <= sc.deck_half_size[1];
+            if on_deck || gear_d.z > 0.5 {
+                let target_td = Vector3::from(sc.guidance.touchdown_point);
+                let v_rel = deck.r_id.transpose() * (vs.velocity - deck.point_velocity(&gear_d));
+                let cg_d = deck.r_id.transpose() * (vs.position - deck.position) - target_td;
+                let z_h: Vector3<f64> = r_ih.column(2).into();
+                let z_d: Vector3<f64> = deck.r_id.column(2).into();
+                let td = Touchdown {
+                    t,
+                    rel_velocity: v_rel.into(),
+                    miss: cg_d.xy().norm(),
+                    tilt: z_h.dot(&z_d).clamp(-1.0, 1.0).acos(),
+                    on_deck,
+                };
+                self.touchdown = Some(td);
+                if let Some(e) = self.core.estimator.estimate() {
+                    let truth = true_relative_state(&vs, &deck);
+                    self.err_td = Some(TouchdownError {
+                        position: (e.r() - truth.fixed_rows::<3>(0)).norm(),
+                        attitude: attitude_error(&e.euler(), &truth.fixed_rows::<3>(3).into_owned()),
+                    });
+                }
+                let c = &sc.criteria;
+                let crashed = !td.on_deck
+                    || td.rel_velocity[2].abs() > c.crash_vertical_speed
+                    || td.tilt > c.crash_tilt_deg.to_radians();
+                self.ended = Some(if crashed { Outcome::Crashed } else { Outcome::Landed });
+                return false;
+            }
+        }
+        if k % self.imu_every == 0 {
+            self.imu_tick(t, &vs, &deck);
+            if self.ended.is_some() {
+                return false;
+            }
+        }
+        if t + 1e-12 >= self.next_cam {
+            self.next_cam += self.cam_period;
+            let px = self.world.camera.capture(t, self.frame_seq, &vs, &deck, &self.world.markers);
+            self.frame_seq += 1;
+            self.in_flight.push_back((t + self.scenario.camera.latency_s, px));
+        }
+        let wind = self.world.wind.step(dt);
+        self.world.vehicle.step(dt, &self.input, &wind);
+        true
+    }
+
+    /// IMU sample, due frames, operator and autopilot inputs, then one FlightCore tick.
+    fn imu_tick(&mut self, t: f64, vs: &VehicleState, deck: &DeckState) {
+        let sc = &self.scenario;
+        self.imu_count += 1;
+        let sample = self.world.imu.sample(t, vs, &self.world.vehicle.acceleration());
+        if self.core.on_imu(&sample).is_err() {
+            self.imu_rejected += 1;
+        }
+        let intr = sc.intrinsics();
+        while self.in_flight.front().is_some_and(|(td, _)| *td <= t) {
+            let (_, px) = self.in_flight.pop_front().expect("front");
+            let frame = self.tracker.process(&intr, &px);
+            self.core.on_frame(&frame);
+        }
+        if self.autonomy_t.is_none() && t >= sc.sim.autonomy_at {
+            self.autonomy_t = Some(t);
+            self.core.on_operator(OperatorCommand::EnableAutonomy);
+        }
+        self.core.on_autopilot(&AutopilotStatus { t, landed: false });
+        let tick = self.core.tick(t);
+        self.events.extend(tick.events.iter().copied());
+        self.input = self.world.autopilot_input(t, &tick.command);
+        if self.opts.keep_commands {
+            self.commands.push(tick.command);
+        }
+        let truth = true_relative_state(vs, deck);
+        if let Some(e) = &tick.estimate {
+            let t0 = *self.init_t.get_or_insert(t);
+            if t - t0 >= 1.0
+                && let Some(v) = nees(&state_error(&e.x, &truth), &e.p)
+            {
+                self.nees_sum += v;
+                self.nees_n += 1;
+            }
+        } else {
+            self.init_t = None;
+        }
+        if self.opts.record && (self.imu_count - 1) % self.rec_every == 0 {
+            self.series.push(Record {
+                t,
+                phase: tick.phase,
+                truth,
+                estimate: tick.estimate.map(|e| e.x),
+                sigma: tick.estimate.map(|e| e.sigma()),
+                setpoint: tick.setpoint,
+                command: tick.command,
+                vehicle_position: vs.position,
+                deck_position: deck.position,
+            });
+        }
+        if tick.phase == Phase::Abort {
+            let since = *self.abort_since.get_or_insert(t);
+            let exhausted = self.core.guidance.retries() >= sc.phases.max_retries;
+            if exhausted && t - since > sc.phases.retry_settle_s + 5.0 {
+                self.ended = Some(Outcome::Aborted);
+            }
+        } else {
+            self.abort_since = None;
+        }
+        self.last_phase = tick.phase;
+    }
+
+    /// Flies the scenario to its end.
+    pub fn run(mut self) -> RunResult {
+        while self.step() {}
+        self.finish()
+    }
+
+    /// The summary and records of the flight so far.
+    pub fn finish(self) -> RunResult {
+        let sc = &self.scenario;
+        let outcome = self.ended.unwrap_or(Outcome::Timeout);
+        let touchdown = self.touchdown;
+        let safe = outcome == Outcome::Landed
+            && touchdown.is_some_and(|td| {
+                let c = &sc.criteria;
+                let v = td.rel_velocity;
+                v[2].abs() <= c.max_vertical_speed
+                    && (v[0] * v[0] + v[1] * v[1]).sqrt() <= c.max_horizontal_speed
+                    && td.miss <= c.max_miss
+                    && td.tilt <= c.max_tilt_deg.to_radians()
+            });
+        let summary = Summary {
+            scenario: sc.name.clone(),
+            seed: self.opts.seed,
+            outcome,
+            safe,
+            touchdown,
+            time_to_touchdown: match (touchdown, self.autonomy_t) {
+                (Some(td), Some(ta)) => Some(td.t - ta),
+                _ => None,
+            },
+            error_at_touchdown: self.err_td,
+            nees_mean: (self.nees_n > 0).then(|| self.nees_sum / self.nees_n as f64),
+            nees_samples: self.nees_n,
+            sim_time: self.t,
+            retries: self.core.guidance.retries(),
+            phase_events: self.events,
+            estimator: *self.core.estimator.stats(),
+            ukf: self.core.estimator.ukf_stats(),
+            imu_rejected: self.imu_rejected,
+        };
+        RunResult { summary, series: self.series, commands: self.commands }
+    }
+}
+
+/// Flies one scenario with one seed.
+pub fn run(scenario: &Scenario, opts: RunOptions) -> Result<RunResult, RunError> {
+    Ok(Lockstep::new(scenario, opts)?.run())
+}

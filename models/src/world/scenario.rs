@@ -1,0 +1,116 @@
+//! A scenario: the simulated world, the flight configuration, the start and the criteria of a safe
+//! touchdown, as one serde structure (the CLI reads it from TOML).
+
+use serde::{Deserialize, Serialize};
+
+use crate::flight::camera::Intrinsics;
+use crate::flight::control::ControlConfig;
+use crate::flight::estimator::EstimatorConfig;
+use crate::flight::guidance::GuidanceConfig;
+use crate::flight::phases::PhaseConfig;
+use crate::flight::FlightConfig;
+
+use super::camera::CameraSimConfig;
+use super::deck::DeckMotionConfig;
+use super::imu::ImuConfig;
+use super::vehicle::{VehicleConfig, WindConfig};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub sim: SimConfig,
+    pub start: StartConfig,
+    pub criteria: Criteria,
+    pub deck: DeckMotionConfig,
+    /// Deck extent for contact: half length and half width around the deck origin, m.
+    pub deck_half_size: [f64; 2],
+    /// Marker positions `b_i` in deck axes, m (Table 3).
+    pub markers: Vec<[f64; 3]>,
+    pub vehicle: VehicleConfig,
+    #[serde(default)]
+    pub wind: WindConfig,
+    pub imu: ImuConfig,
+    pub camera: CameraSimConfig,
+    pub estimator: EstimatorConfig,
+    pub guidance: GuidanceConfig,
+    pub control: ControlConfig,
+    pub phases: PhaseConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Longest flight simulated, s.
+    pub duration: f64,
+    /// Physics step, s.
+    pub physics_dt: f64,
+    /// When the operator enables autonomy, s.
+    pub autonomy_at: f64,
+    /// Time-series rows per second in the CSV.
+    #[serde(default = "default_record_rate")]
+    pub record_rate_hz: f64,
+    /// Bearing tracker gate between consecutive frames, rad.
+    #[serde(default = "default_tracker_gate")]
+    pub tracker_gate: f64,
+}
+
+fn default_record_rate() -> f64 {
+    50.0
+}
+fn default_tracker_gate() -> f64 {
+    0.05
+}
+
+/// The vehicle's start: hovering relative to the deck's mean pose.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartConfig {
+    /// CG relative to the deck origin, mean deck axes, m (z negative: above).
+    pub position: [f64; 3],
+    /// Heading relative to the deck heading, deg.
+    #[serde(default)]
+    pub yaw_deg: f64,
+    /// σ of a per-seed random offset of the start position, m.
+    #[serde(default)]
+    pub position_sigma: [f64; 3],
+    /// σ of a per-seed random heading offset, deg.
+    #[serde(default)]
+    pub yaw_sigma_deg: f64,
+}
+
+/// Safe touchdown (paper scale: |v_z| ≤ 0.5, |v_xy| ≤ 0.3 m/s, miss ≤ 0.10 m, tilt ≤ 10°), and
+/// what counts as a crash.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Criteria {
+    pub max_vertical_speed: f64,
+    pub max_horizontal_speed: f64,
+    pub max_miss: f64,
+    pub max_tilt_deg: f64,
+    /// Contact faster than this vertically, or more tilted, is a crash.
+    pub crash_vertical_speed: f64,
+    pub crash_tilt_deg: f64,
+}
+
+impl Scenario {
+    /// The flight side's configuration: what the vehicle knows about itself and the deck.
+    pub fn flight_config(&self) -> FlightConfig {
+        FlightConfig {
+            vehicle_mass: self.vehicle.mass,
+            markers: self.markers.clone(),
+            mount: self.camera.mount,
+            estimator: self.estimator.clone(),
+            guidance: self.guidance,
+            control: self.control,
+            phases: self.phases.clone(),
+        }
+    }
+
+    /// The camera calibration the flight side undistorts with.
+    pub fn intrinsics(&self) -> Intrinsics {
+        self.camera.intrinsics
+    }
+}

@@ -1,5 +1,6 @@
 //! The command line: `deckland sim`, `deckland scenarios`, `deckland check-config`.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -9,7 +10,11 @@ use crate::config::{self, DEFAULT_SCENARIO};
 use crate::sim;
 
 #[derive(Debug, Parser)]
-#[command(name = "deckland", version, about = "Vision-based landing of a multirotor on a moving deck")]
+#[command(
+    name = "deckland",
+    version,
+    about = "Vision-based landing of a multirotor on a moving deck"
+)]
 pub struct Cli {
     /// Log line format (on stderr). The level filter comes from `RUST_LOG` (default `info`).
     #[arg(long, global = true, value_enum, default_value_t = LogFormat::Text)]
@@ -54,7 +59,11 @@ pub struct SimArgs {
 pub fn init_tracing(format: LogFormat) {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let ansi = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(ansi);
     // A second initialisation (tests) is not an error worth reporting.
     let _ = match format {
         LogFormat::Text => builder.try_init(),
@@ -69,13 +78,24 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Scenarios => {
             for b in config::builtins() {
                 let kind = if b.is_scenario() { "scenario" } else { "base" };
-                println!("{:<18} {:<9} {:<40} {}", b.name, kind, b.path, b.description());
+                println!(
+                    "{:<18} {:<9} {:<40} {}",
+                    b.name,
+                    kind,
+                    b.path,
+                    b.description()
+                );
             }
             Ok(())
         }
         Command::CheckConfig { file } => {
             let loaded = config::load(&file)?;
-            println!("ok: {} (scenario `{}`; files: {})", file, loaded.scenario.name, loaded.files.join(" <- "));
+            println!(
+                "ok: {} (scenario `{}`; files: {})",
+                file,
+                loaded.scenario.name,
+                loaded.files.join(" <- ")
+            );
             Ok(())
         }
     }
@@ -90,7 +110,7 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
     tracing::info!(
         wall_s = started.elapsed().as_secs_f64(),
         sim_s = result.summary.sim_time,
-        outcome = ?result.summary.outcome,
+        outcome = %sim::tag(&result.summary.outcome),
         "run finished"
     );
     let written = sim::write_outputs(&args.out, &result)

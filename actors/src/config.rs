@@ -86,7 +86,11 @@ impl Builtin {
 
 /// Every built-in file, scenarios first.
 pub fn builtins() -> impl Iterator<Item = Builtin> {
-    BUILTIN.iter().map(|&(name, path, contents)| Builtin { name, path, contents })
+    BUILTIN.iter().map(|&(name, path, contents)| Builtin {
+        name,
+        path,
+        contents,
+    })
 }
 
 /// The built-in file called `name`.
@@ -135,7 +139,11 @@ pub enum ConfigError {
 }
 
 fn builtin_names() -> String {
-    builtins().filter(Builtin::is_scenario).map(|b| b.name).collect::<Vec<_>>().join(", ")
+    builtins()
+        .filter(Builtin::is_scenario)
+        .map(|b| b.name)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Where one file of the chain came from.
@@ -143,7 +151,10 @@ fn builtin_names() -> String {
 enum Source {
     Builtin(Builtin),
     /// As named (for messages) and canonical (for the cycle check).
-    File { shown: PathBuf, canonical: PathBuf },
+    File {
+        shown: PathBuf,
+        canonical: PathBuf,
+    },
 }
 
 impl fmt::Display for Source {
@@ -225,10 +236,12 @@ fn normalize(path: &Path) -> PathBuf {
 fn read(source: &Source) -> Result<String, ConfigError> {
     match source {
         Source::Builtin(b) => Ok(b.contents.to_string()),
-        Source::File { canonical, .. } => std::fs::read_to_string(canonical).map_err(|e| ConfigError::Read {
-            file: source.to_string(),
-            source: e,
-        }),
+        Source::File { canonical, .. } => {
+            std::fs::read_to_string(canonical).map_err(|e| ConfigError::Read {
+                file: source.to_string(),
+                source: e,
+            })
+        }
     }
 }
 
@@ -250,7 +263,7 @@ fn load_chain(source: Source, stack: &mut Vec<Source>) -> Result<Vec<Layer>, Con
             file: file.clone(),
             line,
             column,
-            message: e.message().trim().replace('\n', ", "),
+            message: message(&e),
         }
     })?;
     let base = table.remove("base");
@@ -263,7 +276,11 @@ fn load_chain(source: Source, stack: &mut Vec<Source>) -> Result<Vec<Layer>, Con
                 message,
             })?;
             if let Some(i) = stack.iter().position(|s| same(s, &base)) {
-                let cycle: Vec<String> = stack[i..].iter().chain([&base]).map(|s| s.to_string()).collect();
+                let cycle: Vec<String> = stack[i..]
+                    .iter()
+                    .chain([&base])
+                    .map(|s| s.to_string())
+                    .collect();
                 return Err(ConfigError::Base {
                     file,
                     message: format!("inheritance cycle: {}", cycle.join(" -> ")),
@@ -403,22 +420,50 @@ fn backticked_after<'a>(reason: &'a str, prefix: &str) -> Option<&'a str> {
     rest.split('`').next()
 }
 
+fn segments(path: &serde_path_to_error::Path) -> Vec<Seg> {
+    path.iter()
+        .map_while(|s| match s {
+            serde_path_to_error::Segment::Seq { index } => Some(Seg::Index(*index)),
+            serde_path_to_error::Segment::Map { key }
+            | serde_path_to_error::Segment::Enum { variant: key } => Some(Seg::Key(key.clone())),
+            _ => None,
+        })
+        .collect()
+}
+
+fn message(e: &toml::de::Error) -> String {
+    e.message().trim().replace('\n', ", ")
+}
+
+/// serde reports an error inside the internally tagged `deck` at `deck`; deserializing the
+/// variant's own struct finds the key inside it.
+fn refine_deck(deck: Option<&Value>) -> Option<(Vec<Seg>, String)> {
+    use deckland_models::world::deck::{IrregularSeaConfig, StationaryDeckConfig, StewartConfig};
+    let mut t = deck?.as_table()?.clone();
+    let kind = t.remove("kind")?;
+    let v = Value::Table(t);
+    let e = match kind.as_str()? {
+        "stationary" => serde_path_to_error::deserialize::<_, StationaryDeckConfig>(v).err(),
+        "stewart" => serde_path_to_error::deserialize::<_, StewartConfig>(v).err(),
+        "irregular-sea" => serde_path_to_error::deserialize::<_, IrregularSeaConfig>(v).err(),
+        _ => None,
+    }?;
+    let mut segs = vec![Seg::Key("deck".to_string())];
+    segs.extend(segments(e.path()));
+    Some((segs, message(e.inner())))
+}
+
 fn deserialize(chain: &[Layer], merged: Table) -> Result<Scenario, ConfigError> {
+    let deck = merged.get("deck").cloned();
     serde_path_to_error::deserialize(Value::Table(merged)).map_err(|e| {
-        let reason = e.inner().message().trim().replace('\n', ", ");
-        let mut segs: Vec<Seg> = e
-            .path()
-            .iter()
-            .map_while(|s| match s {
-                serde_path_to_error::Segment::Seq { index } => Some(Seg::Index(*index)),
-                serde_path_to_error::Segment::Map { key } | serde_path_to_error::Segment::Enum { variant: key } => {
-                    Some(Seg::Key(key.clone()))
-                }
-                _ => None,
-            })
-            .collect();
+        let mut reason = message(e.inner());
+        let mut segs = segments(e.path());
+        if segs == [Seg::Key("deck".to_string())]
+            && let Some((s, r)) = refine_deck(deck.as_ref())
+        {
+            (segs, reason) = (s, r);
+        }
         let missing = backticked_after(&reason, "missing field ");
-        // An unknown field inside an internally tagged enum is reported at the enum.
         let unknown = backticked_after(&reason, "unknown field ");
         if let Some(k) = missing.or(unknown)
             && segs.last() != Some(&Seg::Key(k.to_string()))
@@ -430,15 +475,31 @@ fn deserialize(chain: &[Layer], merged: Table) -> Result<Scenario, ConfigError> 
         } else {
             file_defining(chain, &segs)
         };
-        let key = if segs.is_empty() { ".".to_string() } else { show_path(&segs) };
+        let key = if segs.is_empty() {
+            ".".to_string()
+        } else {
+            show_path(&segs)
+        };
         ConfigError::Key { file, key, reason }
     })
 }
 
 /// Top-level sections of a scenario, for naming the section of a semantic error.
 const SECTIONS: &[&str] = &[
-    "sim", "start", "criteria", "deck", "deck_half_size", "markers", "vehicle", "wind", "imu", "camera",
-    "estimator", "guidance", "control", "phases",
+    "sim",
+    "start",
+    "criteria",
+    "deck",
+    "deck_half_size",
+    "markers",
+    "vehicle",
+    "wind",
+    "imu",
+    "camera",
+    "estimator",
+    "guidance",
+    "control",
+    "phases",
 ];
 
 /// A semantic error: the section, the key (dotted, for finding the file) and the reason.
@@ -465,7 +526,11 @@ impl Semantic {
             .copied()
             .find(|s| key.split('.').next() == Some(s))
             .unwrap_or(section);
-        Semantic { section, key, reason }
+        Semantic {
+            section,
+            key,
+            reason,
+        }
     }
 
     fn into_error(self, chain: &[Layer]) -> ConfigError {
@@ -473,7 +538,11 @@ impl Semantic {
         for l in chain {
             merge(&mut merged, l.table.clone());
         }
-        let mut segs: Vec<Seg> = self.key.split('.').map(|k| Seg::Key(k.to_string())).collect();
+        let mut segs: Vec<Seg> = self
+            .key
+            .split('.')
+            .map(|k| Seg::Key(k.to_string()))
+            .collect();
         // A field the models attribute to one section but that lives in another
         // (the controller checks `mass`, which is `vehicle.mass`).
         if !defines(&merged, &segs)
@@ -506,18 +575,24 @@ fn quoted_field(msg: &str) -> Option<&str> {
     parts.next().filter(|f| !f.is_empty() && !f.contains(' '))
 }
 
+/// The section (and key) of a flight configuration error; the reason is the innermost message,
+/// since the section is named anyway.
 fn flight_error(e: &FlightConfigError) -> Semantic {
-    let reason = e.to_string();
     match e {
-        FlightConfigError::Estimator(EstimatorConfigError::MarkerCount(_)) | FlightConfigError::Markers => {
-            Semantic::new("markers", None, reason)
+        FlightConfigError::Estimator(m @ EstimatorConfigError::MarkerCount(_)) => {
+            Semantic::new("markers", None, m.to_string())
         }
-        FlightConfigError::Estimator(EstimatorConfigError::Invalid(field, _)) => {
-            Semantic::new("estimator", Some(field), reason)
+        FlightConfigError::Markers => Semantic::new("markers", None, e.to_string()),
+        FlightConfigError::Estimator(m @ EstimatorConfigError::Invalid(field, _)) => {
+            Semantic::new("estimator", Some(field), m.to_string())
         }
-        FlightConfigError::Phases(PhaseConfigError::Guidance(g)) => Semantic::new("guidance", Some(g.field), reason),
-        FlightConfigError::Phases(PhaseConfigError::Invalid(field, _)) => Semantic::new("phases", Some(field), reason),
-        FlightConfigError::Control(c) => Semantic::new("control", Some(c.field), reason),
+        FlightConfigError::Phases(PhaseConfigError::Guidance(g)) => {
+            Semantic::new("guidance", Some(g.field), g.to_string())
+        }
+        FlightConfigError::Phases(p @ PhaseConfigError::Invalid(field, _)) => {
+            Semantic::new("phases", Some(field), p.to_string())
+        }
+        FlightConfigError::Control(c) => Semantic::new("control", Some(c.field), c.to_string()),
     }
 }
 
@@ -529,7 +604,11 @@ fn run_error(e: &RunError) -> Semantic {
         RunError::Invalid(msg) => match quoted_field(msg) {
             Some(f) => {
                 let first = f.split('.').next().unwrap_or(f);
-                let section = SECTIONS.iter().copied().find(|s| *s == first).unwrap_or("sim");
+                let section = SECTIONS
+                    .iter()
+                    .copied()
+                    .find(|s| *s == first)
+                    .unwrap_or("sim");
                 Semantic::new(section, Some(f), reason)
             }
             None => Semantic::new("sim", None, reason),
@@ -598,7 +677,9 @@ mod tests {
         assert_eq!(n, 3);
         for b in builtins() {
             assert!(builtin_by_path(b.path).is_some());
-            b.contents.parse::<Table>().unwrap_or_else(|e| panic!("{}: {e}", b.path));
+            b.contents
+                .parse::<Table>()
+                .unwrap_or_else(|e| panic!("{}: {e}", b.path));
         }
     }
 
@@ -606,7 +687,11 @@ mod tests {
     fn unknown_key_names_file_key_and_reason() {
         let d = tmp_dir();
         full_base(&d);
-        let f = write(&d, "typo.toml", "base = \"base.toml\"\n[estimator]\nsigam = 0.01\n");
+        let f = write(
+            &d,
+            "typo.toml",
+            "base = \"base.toml\"\n[estimator]\nsigam = 0.01\n",
+        );
         let m = err(&f);
         assert!(m.contains(&f), "{m}");
         assert!(m.contains("estimator.sigam"), "{m}");
@@ -616,9 +701,37 @@ mod tests {
     #[test]
     fn unknown_key_in_deck_names_the_key() {
         let d = tmp_dir();
-        let f = write(&d, "deck.toml", "base = \"paper-moving\"\n[deck]\nsurgee = 1.0\n");
+        let f = write(
+            &d,
+            "deck.toml",
+            "base = \"paper-moving\"\n[deck]\nsurgee = 1.0\n",
+        );
         let m = err(&f);
-        assert!(m.contains(&f) && m.contains("deck.surgee") && m.contains("unknown field"), "{m}");
+        assert!(
+            m.contains(&f) && m.contains("deck.surgee") && m.contains("unknown field"),
+            "{m}"
+        );
+        // A wrong type inside the tagged deck names the key inside it.
+        let f = write(
+            &d,
+            "deck2.toml",
+            "base = \"paper-moving\"\n[deck.roll]\namplitude_deg = \"x\"\n",
+        );
+        let m = err(&f);
+        assert!(
+            m.contains(&f) && m.contains("`deck.roll.amplitude_deg`") && m.contains("invalid type"),
+            "{m}"
+        );
+        let f = write(
+            &d,
+            "deck3.toml",
+            "base = \"paper-moving\"\n[deck]\nkind = \"stewrt\"\n",
+        );
+        let m = err(&f);
+        assert!(
+            m.contains(&f) && m.contains("`deck.kind`") && m.contains("unknown variant"),
+            "{m}"
+        );
     }
 
     #[test]
@@ -626,14 +739,21 @@ mod tests {
         let d = tmp_dir();
         let f = write(&d, "top.toml", "base = \"paper-moving\"\nnmae = \"x\"\n");
         let m = err(&f);
-        assert!(m.contains(&f) && m.contains("`nmae`") && m.contains("unknown field"), "{m}");
+        assert!(
+            m.contains(&f) && m.contains("`nmae`") && m.contains("unknown field"),
+            "{m}"
+        );
     }
 
     #[test]
     fn wrong_type_names_file_key_and_reason() {
         let d = tmp_dir();
         full_base(&d);
-        let f = write(&d, "type.toml", "base = \"base.toml\"\n[estimator]\nsigma_bearing = \"small\"\n");
+        let f = write(
+            &d,
+            "type.toml",
+            "base = \"base.toml\"\n[estimator]\nsigma_bearing = \"small\"\n",
+        );
         let m = err(&f);
         assert!(m.contains(&f), "{m}");
         assert!(m.contains("estimator.sigma_bearing"), "{m}");
@@ -644,8 +764,16 @@ mod tests {
     #[test]
     fn error_names_the_base_file_that_defines_the_key() {
         let d = tmp_dir();
-        let b = write(&d, "mid.toml", "base = \"paper-moving\"\n[estimator]\nsigma_bearing = [1]\n");
-        let f = write(&d, "top.toml", "base = \"mid.toml\"\n[sim]\nduration = 20.0\n");
+        let b = write(
+            &d,
+            "mid.toml",
+            "base = \"paper-moving\"\n[estimator]\nsigma_bearing = [1]\n",
+        );
+        let f = write(
+            &d,
+            "top.toml",
+            "base = \"mid.toml\"\n[sim]\nduration = 20.0\n",
+        );
         let m = err(&f);
         assert!(m.starts_with(&b), "{m}");
         assert!(m.contains("estimator.sigma_bearing"), "{m}");
@@ -686,7 +814,11 @@ mod tests {
     fn relative_base_and_chain() {
         let d = tmp_dir();
         std::fs::create_dir_all(d.join("sub")).unwrap();
-        write(&d, "a.toml", "base = \"paper-stationary\"\n[sim]\nduration = 11.0\n");
+        write(
+            &d,
+            "a.toml",
+            "base = \"paper-stationary\"\n[sim]\nduration = 11.0\n",
+        );
         let f = write(&d, "sub/b.toml", "base = \"../a.toml\"\nname = \"b\"\n");
         let s = load(&f).unwrap().scenario;
         assert_eq!((s.name.as_str(), s.sim.duration), ("b", 11.0));
@@ -725,13 +857,31 @@ mod tests {
     #[test]
     fn semantic_error_names_file_and_section() {
         let d = tmp_dir();
-        let f = write(&d, "neg.toml", "base = \"paper-moving\"\n[estimator]\nsigma_bearing = -1.0\n");
+        let f = write(
+            &d,
+            "neg.toml",
+            "base = \"paper-moving\"\n[estimator]\nsigma_bearing = -1.0\n",
+        );
         let m = err(&f);
-        assert!(m.contains(&f) && m.contains("[estimator]") && m.contains("sigma_bearing"), "{m}");
-        let f = write(&d, "mass.toml", "base = \"paper-moving\"\n[vehicle]\nmass = -1.0\n");
+        assert!(
+            m.contains(&f) && m.contains("[estimator]") && m.contains("sigma_bearing"),
+            "{m}"
+        );
+        let f = write(
+            &d,
+            "mass.toml",
+            "base = \"paper-moving\"\n[vehicle]\nmass = -1.0\n",
+        );
         let m = err(&f);
-        assert!(m.contains(&f) && m.contains("[vehicle]") && m.contains("mass"), "{m}");
-        let f = write(&d, "few.toml", "base = \"paper-moving\"\nmarkers = [[0.1, 0.0, 0.0]]\n");
+        assert!(
+            m.contains(&f) && m.contains("[vehicle]") && m.contains("mass"),
+            "{m}"
+        );
+        let f = write(
+            &d,
+            "few.toml",
+            "base = \"paper-moving\"\nmarkers = [[0.1, 0.0, 0.0]]\n",
+        );
         let m = err(&f);
         assert!(m.contains(&f) && m.contains("[markers]"), "{m}");
     }
@@ -739,16 +889,28 @@ mod tests {
     #[test]
     fn not_found() {
         let m = err("no-such-scenario");
-        assert!(m.contains("no-such-scenario") && m.contains("paper-moving"), "{m}");
+        assert!(
+            m.contains("no-such-scenario") && m.contains("paper-moving"),
+            "{m}"
+        );
     }
 
     #[test]
     fn helpers() {
-        assert_eq!(normalize(Path::new("a/./b/../c.toml")), PathBuf::from("a/c.toml"));
-        assert_eq!(normalize(Path::new("../x.toml")), PathBuf::from("../x.toml"));
+        assert_eq!(
+            normalize(Path::new("a/./b/../c.toml")),
+            PathBuf::from("a/c.toml")
+        );
+        assert_eq!(
+            normalize(Path::new("../x.toml")),
+            PathBuf::from("../x.toml")
+        );
         assert_eq!(line_column("ab\ncd\nef", 4), (2, 2));
         assert_eq!(line_column("", 0), (1, 1));
-        assert_eq!(quoted_field("invalid config: `stewart.position` = NaN: x"), Some("stewart.position"));
+        assert_eq!(
+            quoted_field("invalid config: `stewart.position` = NaN: x"),
+            Some("stewart.position")
+        );
         let s = Semantic::new("deck", Some("stewart.surge.period"), String::new());
         assert_eq!((s.section, s.key.as_str()), ("deck", "deck.surge.period"));
         let s = Semantic::new("camera", Some("camera.intrinsics.fx"), String::new());

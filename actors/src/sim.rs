@@ -12,7 +12,9 @@ use deckland_models::world::runner::{self, Record, RunOptions, RunResult, Summar
 use deckland_models::world::scenario::Scenario;
 
 /// Names of the 12 relative states (1), in order.
-pub const STATE_NAMES: [&str; NX] = ["x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r"];
+pub const STATE_NAMES: [&str; NX] = [
+    "x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r",
+];
 
 /// Where a run's files went.
 #[derive(Clone, Debug)]
@@ -39,11 +41,13 @@ pub fn fly(scenario: &Scenario, seed: u64) -> anyhow::Result<RunResult> {
 pub fn write_outputs(dir: &Path, result: &RunResult) -> anyhow::Result<Written> {
     fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let summary = dir.join("summary.json");
-    let mut json = serde_json::to_string_pretty(&result.summary).context("cannot serialize the summary")?;
+    let mut json =
+        serde_json::to_string_pretty(&result.summary).context("cannot serialize the summary")?;
     json.push('\n');
     fs::write(&summary, json).with_context(|| format!("cannot write {}", summary.display()))?;
     let timeseries = dir.join("timeseries.csv");
-    let file = File::create(&timeseries).with_context(|| format!("cannot create {}", timeseries.display()))?;
+    let file = File::create(&timeseries)
+        .with_context(|| format!("cannot create {}", timeseries.display()))?;
     let mut w = BufWriter::new(file);
     write_csv(&mut w, &result.series)
         .and_then(|()| w.flush())
@@ -99,11 +103,23 @@ pub fn csv_row(r: &Record) -> String {
     cells(&mut row, r.estimate.as_ref().map(StateVector::iter), NX);
     cells(&mut row, r.sigma.as_ref().map(StateVector::iter), NX);
     let sp = r.setpoint.as_ref();
-    for v in [sp.map(|s| s.position), sp.map(|s| s.velocity), sp.map(|s| s.acceleration)] {
+    for v in [
+        sp.map(|s| s.position),
+        sp.map(|s| s.velocity),
+        sp.map(|s| s.acceleration),
+    ] {
         cells(&mut row, v.as_ref().map(|v| v.iter()), 3);
     }
     let c = &r.command;
-    let _ = write!(row, ",{},{},{},{},{}", mode_name(c.mode), c.thrust, c.roll, c.pitch, c.yaw);
+    let _ = write!(
+        row,
+        ",{},{},{},{},{}",
+        mode_name(c.mode),
+        c.thrust,
+        c.roll,
+        c.pitch,
+        c.yaw
+    );
     cells(&mut row, Some(r.vehicle_position.iter()), 3);
     cells(&mut row, Some(r.deck_position.iter()), 3);
     row
@@ -119,7 +135,7 @@ pub fn write_csv(w: &mut impl Write, series: &[Record]) -> io::Result<()> {
 }
 
 /// Kebab-case name of a serde unit enum value (outcome, reason).
-fn tag(v: &impl serde::Serialize) -> String {
+pub fn tag(v: &impl serde::Serialize) -> String {
     match serde_json::to_value(v) {
         Ok(serde_json::Value::String(s)) => s,
         Ok(other) => other.to_string(),
@@ -130,7 +146,11 @@ fn tag(v: &impl serde::Serialize) -> String {
 /// The short human summary `deckland sim` prints.
 pub fn human_summary(s: &Summary) -> String {
     let mut o = String::new();
-    let _ = writeln!(o, "scenario {} (seed {}), {:.2} s simulated", s.scenario, s.seed, s.sim_time);
+    let _ = writeln!(
+        o,
+        "scenario {} (seed {}), {:.2} s simulated",
+        s.scenario, s.seed, s.sim_time
+    );
     let _ = writeln!(
         o,
         "outcome: {} ({}), {} retries",
@@ -146,7 +166,8 @@ pub fn human_summary(s: &Summary) -> String {
                 "touchdown at t = {:.2} s{}: velocity relative to deck [{:+.3}, {:+.3}, {:+.3}] m/s \
                  (vertical {:.3}, horizontal {:.3}), miss {:.1} cm, tilt {:.2} deg{}",
                 td.t,
-                s.time_to_touchdown.map_or(String::new(), |t| format!(" ({t:.2} s after autonomy on)")),
+                s.time_to_touchdown
+                    .map_or(String::new(), |t| format!(" ({t:.2} s after autonomy on)")),
                 v[0],
                 v[1],
                 v[2],
@@ -171,7 +192,11 @@ pub fn human_summary(s: &Summary) -> String {
     }
     match s.nees_mean {
         Some(n) => {
-            let _ = writeln!(o, "NEES mean {n:.2} over {} samples ({NX} states)", s.nees_samples);
+            let _ = writeln!(
+                o,
+                "NEES mean {n:.2} over {} samples ({NX} states)",
+                s.nees_samples
+            );
         }
         None => {
             let _ = writeln!(o, "NEES mean: no samples");
@@ -182,7 +207,14 @@ pub fn human_summary(s: &Summary) -> String {
         let _ = writeln!(o, "  (none)");
     }
     for e in &s.phase_events {
-        let _ = writeln!(o, "  {:8.3} s  {} -> {} ({})", e.t, e.from.name(), e.to.name(), tag(&e.reason));
+        let _ = writeln!(
+            o,
+            "  {:8.3} s  {} -> {} ({})",
+            e.t,
+            e.from.name(),
+            e.to.name(),
+            tag(&e.reason)
+        );
     }
     o
 }

@@ -12,7 +12,8 @@ fn deckland(args: &[&str]) -> Output {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-{name}-{}", std::process::id()));
+    let d =
+        Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -28,7 +29,15 @@ fn text(o: &Output) -> String {
 }
 
 fn sim(out: &Path) -> Output {
-    deckland(&["sim", "--scenario", "paper-stationary", "--seed", "3", "--out", out.to_str().unwrap()])
+    deckland(&[
+        "sim",
+        "--scenario",
+        "paper-stationary",
+        "--seed",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ])
 }
 
 #[test]
@@ -41,10 +50,23 @@ fn sim_writes_summary_and_timeseries_deterministically() {
 
     let summary = std::fs::read_to_string(a.join("summary.json")).unwrap();
     let v: serde_json::Value = serde_json::from_str(&summary).unwrap();
-    for key in ["outcome", "safe", "touchdown", "time_to_touchdown", "error_at_touchdown", "nees_mean"] {
-        assert!(v.get(key).is_some(), "summary.json lacks `{key}`:\n{summary}");
+    for key in [
+        "outcome",
+        "safe",
+        "touchdown",
+        "time_to_touchdown",
+        "error_at_touchdown",
+        "nees_mean",
+    ] {
+        assert!(
+            v.get(key).is_some(),
+            "summary.json lacks `{key}`:\n{summary}"
+        );
     }
-    assert!(v["outcome"].is_string() && v["safe"].is_boolean(), "{summary}");
+    assert!(
+        v["outcome"].is_string() && v["safe"].is_boolean(),
+        "{summary}"
+    );
     // A stationary deck from a hover above it must touch down.
     let td = &v["touchdown"];
     assert!(td.is_object(), "no touchdown:\n{summary}");
@@ -53,14 +75,27 @@ fn sim_writes_summary_and_timeseries_deterministically() {
     }
     let e = &v["error_at_touchdown"];
     if !e.is_null() {
-        assert!(e.get("position").is_some() && e.get("attitude").is_some(), "{summary}");
+        assert!(
+            e.get("position").is_some() && e.get("attitude").is_some(),
+            "{summary}"
+        );
     }
 
     let csv = std::fs::read_to_string(a.join("timeseries.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert_eq!(header.len(), 2 + 36 + 9 + 5 + 6);
-    for col in ["t", "phase", "truth_x", "est_psi", "sigma_r", "sp_acc_z", "cmd_mode", "vehicle_d", "deck_n"] {
+    for col in [
+        "t",
+        "phase",
+        "truth_x",
+        "est_psi",
+        "sigma_r",
+        "sp_acc_z",
+        "cmd_mode",
+        "vehicle_d",
+        "deck_n",
+    ] {
         assert!(header.contains(&col), "header lacks {col}: {header:?}");
     }
     let mut rows = 0;
@@ -88,11 +123,17 @@ fn bad_config_fails_with_file_and_key() {
     let f = d.join("bad.toml");
     std::fs::write(&f, "base = \"paper-moving\"\n[estimator]\nsigam = 0.01\n").unwrap();
     let f = f.to_str().unwrap();
-    for args in [vec!["check-config", f], vec!["sim", "--scenario", f, "--out", d.to_str().unwrap()]] {
+    for args in [
+        vec!["check-config", f],
+        vec!["sim", "--scenario", f, "--out", d.to_str().unwrap()],
+    ] {
         let o = deckland(&args);
         assert!(!o.status.success(), "{}", text(&o));
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains(f) && err.contains("estimator.sigam") && err.contains("unknown field"), "{err}");
+        assert!(
+            err.contains(f) && err.contains("estimator.sigam") && err.contains("unknown field"),
+            "{err}"
+        );
     }
     assert!(!d.join("summary.json").exists());
 }

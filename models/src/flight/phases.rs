@@ -83,6 +83,9 @@ pub struct PhaseConfig {
     pub nis_window: usize,
     /// False-alarm probability of the windowed NIS test.
     pub nis_false_alarm: f64,
+    /// The window fails only if its mean NIS per degree of freedom also exceeds this: a bound on
+    /// model mismatch the filter tolerates (a diverged filter is far beyond it).
+    pub nis_max_ratio: f64,
     /// Abort hold: at least this high above the touchdown target, m (climbs if lower).
     pub abort_height: f64,
     /// Approaches that may follow an abort.
@@ -98,13 +101,14 @@ pub struct NisMonitor {
     window: ArrayVec<(f64, usize), 64>,
     n: usize,
     false_alarm: f64,
+    max_ratio: f64,
     /// Windows that failed.
     pub failures: u64,
 }
 
 impl NisMonitor {
-    pub fn new(n: usize, false_alarm: f64) -> Self {
-        NisMonitor { window: ArrayVec::new(), n: n.clamp(1, 64), false_alarm, failures: 0 }
+    pub fn new(n: usize, false_alarm: f64, max_ratio: f64) -> Self {
+        NisMonitor { window: ArrayVec::new(), n: n.clamp(1, 64), false_alarm, max_ratio, failures: 0 }
     }
     pub fn clear(&mut self) {
         self.window.clear();
@@ -120,14 +124,16 @@ impl NisMonitor {
         let dof: usize = self.window.iter().map(|w| w.1).sum();
         (dof > 0).then(|| self.window.iter().map(|w| w.0).sum::<f64>() / dof as f64)
     }
-    /// False once the window is full and its NIS sum is beyond the upper quantile.
+    /// False once the window is full and its NIS sum is beyond both the upper chi-square
+    /// quantile and `max_ratio` per degree of freedom.
     pub fn consistent(&self) -> bool {
         if self.window.len() < self.n {
             return true;
         }
-        let dof: usize = self.window.iter().map(|w| w.1).sum();
+        let dof = self.window.iter().map(|w| w.1).sum::<usize>() as f64;
         let sum: f64 = self.window.iter().map(|w| w.0).sum();
-        sum.is_finite() && sum <= chi2_quantile(1.0 - self.false_alarm, dof as f64)
+        let bound = chi2_quantile(1.0 - self.false_alarm, dof).max(self.max_ratio * dof);
+        sum.is_finite() && sum <= bound
     }
 }
 
@@ -238,6 +244,7 @@ impl Guidance {
             ("max_sigma_position", cfg.max_sigma_position),
             ("abort_height", cfg.abort_height),
             ("retry_settle_s", cfg.retry_settle_s),
+            ("nis_max_ratio", cfg.nis_max_ratio),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(PhaseConfigError::Invalid(name, format!("must be a positive number, got {v}")));
@@ -261,7 +268,7 @@ impl Guidance {
             yaw_hold: 0.0,
             abort_since: 0.0,
             switch_gap,
-            nis: NisMonitor::new(cfg.nis_window, cfg.nis_false_alarm),
+            nis: NisMonitor::new(cfg.nis_window, cfg.nis_false_alarm, cfg.nis_max_ratio),
         })
     }
 

@@ -239,8 +239,9 @@ fn evaluate(prob: &PoseProblem, assign: &[Option<usize>; MAX_MARKERS], best: &mu
         .unwrap_or_else(SMatrix::<f64, 6, 6>::identity);
     let mut assignment = [None; MAX_MARKERS];
     assignment[..prob.markers.len()].copy_from_slice(&assign[..prob.markers.len()]);
-    let mut euler = Vector3::new(q[3], q[4], q[5]);
-    euler.z = wrap_pi(euler.z);
+    // The canonical triple (|θ| ≤ π/2) of the solved rotation: Gauss–Newton may end on the
+    // equivalent (φ + π, π − θ, ψ + π).
+    let euler = r_to_euler(&euler_to_r(q[3], q[4], q[5]));
     *best = Some(PoseSolution {
         r: Vector3::new(q[0], q[1], q[2]),
         euler,
@@ -309,3 +310,4 @@ mod tests {
         assert_eq!(sol.assignment[..4], [Some(3), Some(0), Some(1), Some(2)]);
     }
 }
+

@@ -1,0 +1,3 @@
+//! Estimator behaviour on bad input and over long runs.
+
+mod common;

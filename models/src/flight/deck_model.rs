@@ -13,7 +13,7 @@
 
 use nalgebra::{Matrix3, SVector, Vector3, Vector4};
 
-use super::frames::{euler_rates_matrix, euler_to_r};
+use super::frames::euler_to_r;
 use super::types::{ATT, NX, POS, RATE, StateVector, VEL};
 
 /// Process noise dimension: deck linear (3, NED) and angular (3, deck axes) acceleration.
@@ -44,6 +44,44 @@ impl ProcessInput {
     }
 }
 
+/// Sines and cosines of the attitude angles of a state, taken once per derivative.
+#[derive(Clone, Copy, Debug)]
+pub struct AttitudeTrig {
+    s: [f64; 3],
+    c: [f64; 3],
+}
+
+impl AttitudeTrig {
+    pub fn new(x: &StateVector) -> Self {
+        let mut t = AttitudeTrig { s: [0.0; 3], c: [0.0; 3] };
+        for i in 0..3 {
+            (t.s[i], t.c[i]) = x[ATT + i].sin_cos();
+        }
+        t
+    }
+
+    /// `euler_to_r(φ, θ, ψ)` and `euler_rates_matrix(φ, θ)`.
+    #[inline]
+    pub fn rotation_and_rates_matrix(&self) -> (Matrix3<f64>, Matrix3<f64>) {
+        let [sf, st, sp] = self.s;
+        let [cf, ct, cp] = self.c;
+        let r = Matrix3::new(
+            ct * cp,
+            sf * st * cp - cf * sp,
+            cf * st * cp + sf * sp,
+            ct * sp,
+            sf * st * sp + cf * cp,
+            cf * st * sp - sf * cp,
+            -st,
+            sf * ct,
+            cf * ct,
+        );
+        let tt = st / ct;
+        let e = Matrix3::new(1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct, cf / ct);
+        (r, e)
+    }
+}
+
 /// Continuous-time relative deck dynamics `ẋ = f(x, u, w)`: (11) for the translation, (13) with
 /// erratum 6 for the attitude, (12) and (14) for the noise. `r_hi` rotates the inertial deck
 /// acceleration noise into helicopter axes.
@@ -57,10 +95,10 @@ pub fn derivative(
     let att = x.fixed_rows::<3>(ATT);
     let v = x.fixed_rows::<3>(VEL);
     let omega_d = x.fixed_rows::<3>(RATE);
-    let r_hd = euler_to_r(att[0], att[1], att[2]);
+    let (r_hd, e) = AttitudeTrig::new(x).rotation_and_rates_matrix();
     // Deck rate relative to the helicopter, deck axes.
     let omega_rel_d = omega_d - r_hd.tr_mul(&u.omega);
-    let att_dot = euler_rates_matrix(att[0], att[1]) * omega_rel_d;
+    let att_dot = e * omega_rel_d;
     let a_d = Vector3::new(w[0], w[1], w[2]);
     let w_h = &u.omega;
     let v_dot = r_hi * a_d
@@ -152,6 +190,31 @@ pub fn predict_marker(
     let z = bearings(&s, 1.0);
     let zr = bearing_rates(&s, &s_dot, 1.0);
     Vector4::new(z[0], z[1], zr[0], zr[1])
+}
+
+/// [`predict_marker`] for every marker of a layout, four rows each, sharing one `r_hd`.
+pub fn predict_markers(
+    x: &StateVector,
+    omega_h: &Vector3<f64>,
+    markers: &[Vector3<f64>],
+    s_c: &Vector3<f64>,
+    r_ch: &Matrix3<f64>,
+    out: &mut [f64],
+) {
+    let r = x.fixed_rows::<3>(POS);
+    let att = x.fixed_rows::<3>(ATT);
+    let v = x.fixed_rows::<3>(VEL);
+    let omega_d = x.fixed_rows::<3>(RATE);
+    let r_hd = euler_to_r(att[0], att[1], att[2]);
+    let omega_rel_h = r_hd * omega_d - omega_h;
+    for (i, b) in markers.iter().enumerate() {
+        let b_h = r_hd * b;
+        let s = r_ch * (r + b_h - s_c);
+        let s_dot = r_ch * (v + omega_rel_h.cross(&b_h));
+        let z = bearings(&s, 1.0);
+        let zr = bearing_rates(&s, &s_dot, 1.0);
+        out[4 * i..4 * i + 4].copy_from_slice(&[z[0], z[1], zr[0], zr[1]]);
+    }
 }
 
 /// The vehicle CG relative to the deck origin in deck axes, `p = −r_dh·r`, and its rate in the
@@ -303,6 +366,23 @@ mod tests {
             for k in 0..2 {
                 let fd = (zp[k] - zm[k]) / (2.0 * h);
                 assert!((fd - an[k]).abs() < 1e-7, "f {f} k {k}: fd {fd} an {}", an[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn predict_markers_equals_predict_marker() {
+        let tr = Truth::new();
+        let x = tr.state(0.3);
+        let markers = [Vector3::new(-0.128, 0.0, 0.0), Vector3::new(0.0, 0.102, 0.01)];
+        let s_c = Vector3::new(0.0, 0.0, 0.05);
+        let r_ch = down_looking_r_ch(&Vector3::zeros());
+        let mut out = [0.0; 8];
+        predict_markers(&x, &tr.w_h, &markers, &s_c, &r_ch, &mut out);
+        for (i, b) in markers.iter().enumerate() {
+            let z = predict_marker(&x, &tr.w_h, b, &s_c, &r_ch);
+            for k in 0..4 {
+                assert_eq!(out[4 * i + k], z[k]);
             }
         }
     }

@@ -12,7 +12,7 @@ use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::camera::Mount;
-use super::deck_model::{NW, NoiseVector, ProcessInput, predict_marker, rk4_step};
+use super::deck_model::{NW, NoiseVector, ProcessInput, predict_markers, rk4_step};
 use super::frames::{gravity_ned, quat_to_r};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
 use super::types::{
@@ -575,14 +575,8 @@ impl DeckEstimator {
         }
         let markers = self.markers.clone();
         let (s_c, r_ch, omega) = (self.mount.s_c, self.mount.r_ch, u.omega);
-        let inn: Innovation<NX, MZ> = f.predict_measurement(4 * nm, |x, out| {
-            for (i, b) in markers.iter().enumerate() {
-                let z = predict_marker(x, &omega, b, &s_c, &r_ch);
-                out[4 * i] = z[0];
-                out[4 * i + 1] = z[1];
-                out[4 * i + 2] = z[2];
-                out[4 * i + 3] = z[3];
-            }
+        let inn: Innovation<NX, MZ> = f.predict_measurement(4 * nm, |x, out: &mut SVector<f64, MZ>| {
+            predict_markers(x, &omega, &markers, &s_c, &r_ch, out.as_mut_slice());
         })?;
         let r_b = self.cfg.sigma_bearing.powi(2);
         let r_r = self.cfg.sigma_bearing_rate.powi(2);

@@ -68,6 +68,8 @@ pub struct World {
     pub imu: Imu,
     pub camera: GeometricCamera,
     pub markers: Vec<Vector3<f64>>,
+    /// Deck motion time at simulation time 0 (a per-seed phase of the deck motion).
+    deck_t0: f64,
     /// Where the pilot (or the autopilot's own position hold) keeps the vehicle when there is no
     /// offboard command: the start point, moving with the deck's mean motion.
     hold_origin: Vector3<f64>,
@@ -89,9 +91,10 @@ impl World {
     pub fn new(sc: &Scenario, seed: u64) -> Result<Self, RunError> {
         let deck = DeckMotion::new(&sc.deck, stream_seed(seed, 1)).map_err(|e| RunError::Deck(e.to_string()))?;
         let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(seed, 2));
-        let d0 = deck.state(0.0);
-        let deck_yaw = d0.euler().z;
         let s = &sc.start;
+        let deck_t0 = if s.deck_time_offset_max > 0.0 { rng.random_range(0.0..s.deck_time_offset_max) } else { 0.0 };
+        let d0 = deck.state(deck_t0);
+        let deck_yaw = d0.euler().z;
         let mut offset = Vector3::from(s.position);
         for i in 0..3 {
             offset[i] += s.position_sigma[i] * rng.sample::<f64, _>(StandardNormal);
@@ -115,10 +118,16 @@ impl World {
             imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4)),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
             markers: sc.markers.iter().map(|m| Vector3::from(*m)).collect(),
+            deck_t0,
             hold_origin,
             hold_velocity,
             hold_yaw: yaw,
         })
+    }
+
+    /// The deck at simulation time `t`.
+    pub fn deck_state(&self, t: f64) -> DeckState {
+        self.deck.state(self.deck_t0 + t)
     }
 
     /// The autopilot input for a flight command.
@@ -332,7 +341,7 @@ impl Lockstep {
         let t = k as f64 * dt;
         self.t = t;
         self.k += 1;
-        let deck = self.world.deck.state(t);
+        let deck = self.world.deck_state(t);
         let vs = *self.world.vehicle.state();
         // Contact: the bottom of the landing gear meets the deck plane.
         let r_ih = quat_to_r(&vs.attitude);

@@ -79,6 +79,10 @@ pub struct StartConfig {
     /// σ of a per-seed random heading offset, deg.
     #[serde(default)]
     pub yaw_sigma_deg: f64,
+    /// The deck motion starts at a per-seed time drawn uniformly from `[0, this)`, s, so that
+    /// runs meet the deck in different phases of its motion.
+    #[serde(default)]
+    pub deck_time_offset_max: f64,
 }
 
 /// Safe touchdown (paper scale: |v_z| ≤ 0.5, |v_xy| ≤ 0.3 m/s, miss ≤ 0.10 m, tilt ≤ 10°), and

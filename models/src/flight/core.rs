@@ -177,6 +177,10 @@ impl FlightCore {
             },
             &mut events,
         );
+        if g.reset_estimator {
+            self.estimator.reset();
+            self.last_fusion_seen = None;
+        }
         let (command, control) = control_step(&self.controller, t, &g, rel.as_ref());
         Tick { t, command, phase: g.phase, setpoint: g.setpoint, estimate, rel, control, events }
     }

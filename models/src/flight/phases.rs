@@ -197,6 +197,9 @@ pub struct GuidanceOutput {
     pub mode: Option<ControlMode>,
     pub setpoint: Option<Setpoint>,
     pub yaw_hold: f64,
+    /// The estimate failed its consistency check: the estimator is to be reset (guidance has
+    /// stopped using it; the autopilot holds until a new estimate converges).
+    pub reset_estimator: bool,
 }
 
 /// Everything guidance needs from the estimator at a step.
@@ -330,6 +333,7 @@ impl Guidance {
         let sigma_ok = est.is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
         let consistent = self.nis.consistent();
         let autonomous = matches!(self.phase, Phase::Approach | Phase::Touchdown | Phase::Abort);
+        let mut reset_estimator = false;
 
         if inp.landed && matches!(self.phase, Phase::Approach | Phase::Touchdown) {
             self.tau.stop();
@@ -367,7 +371,9 @@ impl Guidance {
             Phase::Approach | Phase::Touchdown => {
                 let reason = if est.is_none() {
                     Some(Reason::EstimatorReset)
-                } else if !vision_fresh {
+                } else if !vision_fresh && self.phase == Phase::Approach {
+                    // Close to the deck the lights leave the view: the touchdown controller goes on
+                    // with the IMU-propagated estimate while it stays consistent.
                     Some(Reason::LostTrack)
                 } else if !consistent {
                     Some(Reason::Inconsistent)
@@ -378,6 +384,8 @@ impl Guidance {
                 };
                 if let Some(reason) = reason {
                     self.enter_abort(events, t, rel, reason);
+                    // An estimate that failed its check is not flown on.
+                    reset_estimator = matches!(reason, Reason::Inconsistent | Reason::CovarianceTooLarge);
                 } else if self.phase == Phase::Approach
                     && let Some(r) = rel
                 {
@@ -389,6 +397,9 @@ impl Guidance {
                 }
             }
             Phase::Abort => {
+                if est.is_some() && (!consistent || !sigma_ok) {
+                    reset_estimator = true;
+                }
                 let settled = rel.is_some_and(|r| {
                     (r.position - self.hold_gap).norm() < 0.25 * self.cfg.abort_height && r.velocity.norm() < 0.5
                 });
@@ -409,17 +420,22 @@ impl Guidance {
             }
             Phase::Landed => {}
         }
+        let usable = rel.is_some() && !reset_estimator;
         let mode = match self.phase {
-            Phase::Approach if rel.is_some() => Some(ControlMode::Follow),
-            Phase::Touchdown if rel.is_some() => Some(ControlMode::Touchdown),
-            Phase::Abort if rel.is_some() => Some(ControlMode::Hold { gap: self.hold_gap }),
+            Phase::Approach if usable => Some(ControlMode::Follow),
+            Phase::Touchdown if usable => Some(ControlMode::Touchdown),
+            Phase::Abort if usable => Some(ControlMode::Hold { gap: self.hold_gap }),
             _ => None,
         };
+        if reset_estimator {
+            self.nis.clear();
+        }
         GuidanceOutput {
             phase: self.phase,
             mode,
             setpoint: if self.phase == Phase::Approach { self.tau.setpoint(t) } else { None },
             yaw_hold: self.yaw_hold,
+            reset_estimator,
         }
     }
 }

@@ -14,7 +14,18 @@ pub fn scenario(name: &str) -> Scenario {
 pub fn fly_seeds(sc: &Scenario, seeds: impl IntoParallelIterator<Item = u64>) -> Vec<Summary> {
     let mut out: Vec<Summary> = seeds
         .into_par_iter()
-        .map(|seed| run(sc, RunOptions { seed, record: false, keep_commands: false }).expect("runs").summary)
+        .map(|seed| {
+            run(
+                sc,
+                RunOptions {
+                    seed,
+                    record: false,
+                    keep_commands: false,
+                },
+            )
+            .expect("runs")
+            .summary
+        })
         .collect();
     out.sort_by_key(|s| s.seed);
     out
@@ -23,15 +34,32 @@ pub fn fly_seeds(sc: &Scenario, seeds: impl IntoParallelIterator<Item = u64>) ->
 pub fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 /// One line per run for the test log.
 pub fn describe(s: &Summary) -> String {
     let td = s.touchdown.map(|t| {
-        format!("v=[{:+.3},{:+.3},{:+.3}] miss={:.3} tilt={:.1}deg", t.rel_velocity[0], t.rel_velocity[1], t.rel_velocity[2], t.miss, t.tilt.to_degrees())
+        format!(
+            "v=[{:+.3},{:+.3},{:+.3}] miss={:.3} tilt={:.1}deg",
+            t.rel_velocity[0],
+            t.rel_velocity[1],
+            t.rel_velocity[2],
+            t.miss,
+            t.tilt.to_degrees()
+        )
     });
-    let err = s.error_at_touchdown.map(|e| format!("err pos={:.2}cm att={:.2}deg", e.position * 100.0, e.attitude.to_degrees()));
+    let err = s.error_at_touchdown.map(|e| {
+        format!(
+            "err pos={:.2}cm att={:.2}deg",
+            e.position * 100.0,
+            e.attitude.to_degrees()
+        )
+    });
     format!(
         "seed {:3}: {:?} safe={} {} {} nees={:.2} retries={}",
         s.seed,

@@ -3,7 +3,9 @@
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use deckland::config::load_scenario;
-use deckland_models::flight::deck_model::{NW, NoiseVector, ProcessInput, predict_marker, rk4_step};
+use deckland_models::flight::deck_model::{
+    NW, NoiseVector, ProcessInput, predict_marker, rk4_step,
+};
 use deckland_models::flight::estimator::MZ;
 use deckland_models::flight::frames::G0;
 use deckland_models::flight::types::{NX, StateMatrix, StateVector};
@@ -23,7 +25,9 @@ fn state() -> (StateVector, StateMatrix) {
     (x, p)
 }
 
-const ANGLES: [bool; NX] = [false, false, false, true, true, true, false, false, false, false, false, false];
+const ANGLES: [bool; NX] = [
+    false, false, false, true, true, true, false, false, false, false, false, false,
+];
 
 fn bench_ukf(c: &mut Criterion) {
     let (x, p) = state();
@@ -38,8 +42,17 @@ fn bench_ukf(c: &mut Criterion) {
     c.bench_function("ukf_predict_one_imu_step", |b| {
         b.iter(|| {
             let mut f = Ukf::new(x, p, UkfParams::default(), ANGLES);
-            f.predict(&q, |x, w| rk4_step(x, &u, &u, &r_hi, &NoiseVector::from_column_slice(w.as_slice()), 0.005))
-                .unwrap();
+            f.predict(&q, |x, w| {
+                rk4_step(
+                    x,
+                    &u,
+                    &u,
+                    &r_hi,
+                    &NoiseVector::from_column_slice(w.as_slice()),
+                    0.005,
+                )
+            })
+            .unwrap();
             black_box(f.x)
         })
     });
@@ -83,7 +96,15 @@ fn bench_ukf(c: &mut Criterion) {
 fn bench_core(c: &mut Criterion) {
     let sc = load_scenario("paper-moving").expect("built-in scenario");
     // Fly 6 s (tracking, approach under way), then time ticks from that state.
-    let mut ls = Lockstep::new(&sc, RunOptions { seed: 1, record: false, keep_commands: false }).unwrap();
+    let mut ls = Lockstep::new(
+        &sc,
+        RunOptions {
+            seed: 1,
+            record: false,
+            keep_commands: false,
+        },
+    )
+    .unwrap();
     ls.advance(6.0);
     let core = ls.core.clone();
     let t = ls.time();
@@ -98,8 +119,15 @@ fn bench_core(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("lockstep_paper_moving_full_run", |b| {
         b.iter(|| {
-            let res = deckland_models::world::runner::run(&sc, RunOptions { seed: 1, record: false, keep_commands: false })
-                .unwrap();
+            let res = deckland_models::world::runner::run(
+                &sc,
+                RunOptions {
+                    seed: 1,
+                    record: false,
+                    keep_commands: false,
+                },
+            )
+            .unwrap();
             black_box(res.summary.sim_time)
         })
     });

@@ -6,14 +6,19 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::camera::{Mount, MountConfig};
-use super::control::{ControlConfig, ControlConfigError, ControlOutput, Controller, RelativeKinematics};
+use super::control::{
+    ControlConfig, ControlConfigError, ControlOutput, Controller, RelativeKinematics,
+};
 use super::deck_model::vehicle_in_deck;
 use super::estimator::{DeckEstimator, EstimatorConfig, EstimatorConfigError, ImuRejection};
 use super::frames::{euler_to_r, heading_of, quat_to_r};
 use super::guidance::GuidanceConfig;
-use super::phases::{Guidance, GuidanceInput, GuidanceOutput, Phase, PhaseConfig, PhaseConfigError, PhaseEvent};
+use super::phases::{
+    Guidance, GuidanceInput, GuidanceOutput, Phase, PhaseConfig, PhaseConfigError, PhaseEvent,
+};
 use super::types::{
-    AutopilotStatus, Command, CommandMode, DeckEstimate, Frame, ImuSample, OperatorCommand, Setpoint,
+    AutopilotStatus, Command, CommandMode, DeckEstimate, Frame, ImuSample, OperatorCommand,
+    Setpoint,
 };
 
 /// Everything the flight side is configured with.
@@ -45,7 +50,11 @@ pub enum FlightConfigError {
 
 /// Relative kinematics for control: the vehicle CG relative to the touchdown target in deck
 /// axes, its rate, `r_id = r_ih·r_hd` and the vehicle heading.
-pub fn relative_kinematics(e: &DeckEstimate, imu: &ImuSample, target: &Vector3<f64>) -> RelativeKinematics {
+pub fn relative_kinematics(
+    e: &DeckEstimate,
+    imu: &ImuSample,
+    target: &Vector3<f64>,
+) -> RelativeKinematics {
     let (p, p_dot) = vehicle_in_deck(&e.x, &imu.gyro);
     let att = e.euler();
     let r_ih = quat_to_r(&imu.attitude);
@@ -65,7 +74,13 @@ pub fn control_step(
     rel: Option<&RelativeKinematics>,
 ) -> (Command, Option<ControlOutput>) {
     match (g.phase, g.mode, rel) {
-        (Phase::Landed, _, _) => (Command { mode: CommandMode::Idle, ..Command::hold(t) }, None),
+        (Phase::Landed, _, _) => (
+            Command {
+                mode: CommandMode::Idle,
+                ..Command::hold(t)
+            },
+            None,
+        ),
         (_, Some(mode), Some(rel)) => {
             let out = controller.solve(t, &mode, g.setpoint.as_ref(), rel, g.yaw_hold);
             (out.command, Some(out))
@@ -112,8 +127,16 @@ impl FlightCore {
         let markers: Vec<Vector3<f64>> = cfg.markers.iter().map(|m| Vector3::from(*m)).collect();
         let estimator = DeckEstimator::new(&cfg.estimator, &markers, Mount::from(&cfg.mount))?;
         let guidance = Guidance::new(&cfg.phases, &cfg.guidance, cfg.control.touchdown_switch_gap)?;
-        let controller = Controller::new(cfg.control, cfg.vehicle_mass, &cfg.guidance.target_point())?;
-        Ok(FlightCore { estimator, guidance, controller, landed: false, last_fusion_seen: None, stats: CoreStats::default() })
+        let controller =
+            Controller::new(cfg.control, cfg.vehicle_mass, &cfg.guidance.target_point())?;
+        Ok(FlightCore {
+            estimator,
+            guidance,
+            controller,
+            landed: false,
+            last_fusion_seen: None,
+            stats: CoreStats::default(),
+        })
     }
 
     pub fn stats(&self) -> &CoreStats {
@@ -182,6 +205,15 @@ impl FlightCore {
             self.last_fusion_seen = None;
         }
         let (command, control) = control_step(&self.controller, t, &g, rel.as_ref());
-        Tick { t, command, phase: g.phase, setpoint: g.setpoint, estimate, rel, control, events }
+        Tick {
+            t,
+            command,
+            phase: g.phase,
+            setpoint: g.setpoint,
+            estimate,
+            rel,
+            control,
+            events,
+        }
     }
 }

@@ -53,7 +53,10 @@ pub struct AttitudeTrig {
 
 impl AttitudeTrig {
     pub fn new(x: &StateVector) -> Self {
-        let mut t = AttitudeTrig { s: [0.0; 3], c: [0.0; 3] };
+        let mut t = AttitudeTrig {
+            s: [0.0; 3],
+            c: [0.0; 3],
+        };
         for i in 0..3 {
             (t.s[i], t.c[i]) = x[ATT + i].sin_cos();
         }
@@ -92,7 +95,6 @@ pub fn derivative(
     w: &NoiseVector,
 ) -> StateVector {
     let r = x.fixed_rows::<3>(POS);
-    let att = x.fixed_rows::<3>(ATT);
     let v = x.fixed_rows::<3>(VEL);
     let omega_d = x.fixed_rows::<3>(RATE);
     let (r_hd, e) = AttitudeTrig::new(x).rotation_and_rates_matrix();
@@ -319,7 +321,12 @@ mod tests {
         let w = NoiseVector::new(tr.ad.x, tr.ad.y, tr.ad.z, 0.0, 0.0, 0.0);
         let an = derivative(&tr.state(t), &tr.input(t), &r_hi, &w);
         for i in 0..9 {
-            assert!((fd[i] - an[i]).abs() < 1e-5, "state {i}: fd {} analytic {}", fd[i], an[i]);
+            assert!(
+                (fd[i] - an[i]).abs() < 1e-5,
+                "state {i}: fd {} analytic {}",
+                fd[i],
+                an[i]
+            );
         }
     }
 
@@ -365,7 +372,11 @@ mod tests {
             let an = bearing_rates(&s0, &sd, f);
             for k in 0..2 {
                 let fd = (zp[k] - zm[k]) / (2.0 * h);
-                assert!((fd - an[k]).abs() < 1e-7, "f {f} k {k}: fd {fd} an {}", an[k]);
+                assert!(
+                    (fd - an[k]).abs() < 1e-7,
+                    "f {f} k {k}: fd {fd} an {}",
+                    an[k]
+                );
             }
         }
     }
@@ -374,7 +385,10 @@ mod tests {
     fn predict_markers_equals_predict_marker() {
         let tr = Truth::new();
         let x = tr.state(0.3);
-        let markers = [Vector3::new(-0.128, 0.0, 0.0), Vector3::new(0.0, 0.102, 0.01)];
+        let markers = [
+            Vector3::new(-0.128, 0.0, 0.0),
+            Vector3::new(0.0, 0.102, 0.01),
+        ];
         let s_c = Vector3::new(0.0, 0.0, 0.05);
         let r_ch = down_looking_r_ch(&Vector3::zeros());
         let mut out = [0.0; 8];

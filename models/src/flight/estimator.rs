@@ -16,8 +16,8 @@ use super::deck_model::{NW, NoiseVector, ProcessInput, predict_markers, rk4_step
 use super::frames::{gravity_ned, quat_to_r};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
 use super::types::{
-    ATT, DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, NX, RATE, StateMatrix, StateVector,
-    VEL,
+    ATT, DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, NX, RATE, StateMatrix,
+    StateVector, VEL,
 };
 use super::ukf::{Innovation, Ukf, UkfError, UkfParams, UkfStats};
 
@@ -124,13 +124,21 @@ struct History {
 
 impl History {
     fn new() -> Self {
-        History { buf: Box::new([None; HISTORY]), head: 0, len: 0 }
+        History {
+            buf: Box::new([None; HISTORY]),
+            head: 0,
+            len: 0,
+        }
     }
     fn get(&self, i: usize) -> &Entry {
-        self.buf[(self.head + i) % HISTORY].as_ref().expect("entry within len")
+        self.buf[(self.head + i) % HISTORY]
+            .as_ref()
+            .expect("entry within len")
     }
     fn get_mut(&mut self, i: usize) -> &mut Entry {
-        self.buf[(self.head + i) % HISTORY].as_mut().expect("entry within len")
+        self.buf[(self.head + i) % HISTORY]
+            .as_mut()
+            .expect("entry within len")
     }
     fn push(&mut self, e: Entry) {
         if self.len == HISTORY {
@@ -183,11 +191,16 @@ fn positive(name: &'static str, v: f64) -> Result<(), EstimatorConfigError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(EstimatorConfigError::Invalid(name, format!("must be a positive number, got {v}")))
+        Err(EstimatorConfigError::Invalid(
+            name,
+            format!("must be a positive number, got {v}"),
+        ))
     }
 }
 
-const ANGLES: [bool; NX] = [false, false, false, true, true, true, false, false, false, false, false, false];
+const ANGLES: [bool; NX] = [
+    false, false, false, true, true, true, false, false, false, false, false, false,
+];
 
 impl DeckEstimator {
     pub fn new(
@@ -210,7 +223,10 @@ impl DeckEstimator {
         positive("gyro_range", cfg.gyro_range)?;
         for (name, q) in [("q_trans", cfg.q_trans), ("q_rot", cfg.q_rot)] {
             if !q.iter().all(|v| v.is_finite() && *v >= 0.0) {
-                return Err(EstimatorConfigError::Invalid(name, format!("must be ≥ 0, got {q:?}")));
+                return Err(EstimatorConfigError::Invalid(
+                    name,
+                    format!("must be ≥ 0, got {q:?}"),
+                ));
             }
         }
         if let AngularAcceleration::GyroDifference { tau } = cfg.angular_acceleration {
@@ -219,12 +235,19 @@ impl DeckEstimator {
         if cfg.init_min_markers < 3 || cfg.init_min_markers > markers.len() {
             return Err(EstimatorConfigError::Invalid(
                 "init_min_markers",
-                format!("must be between 3 and the marker count {}, got {}", markers.len(), cfg.init_min_markers),
+                format!(
+                    "must be between 3 and the marker count {}, got {}",
+                    markers.len(),
+                    cfg.init_min_markers
+                ),
             ));
         }
         let w = super::ukf::Weights::new(&cfg.ukf, NX + NW);
         if !(w.gamma.is_finite() && w.gamma > 0.0) {
-            return Err(EstimatorConfigError::Invalid("ukf", "alpha/kappa give L + λ ≤ 0".into()));
+            return Err(EstimatorConfigError::Invalid(
+                "ukf",
+                "alpha/kappa give L + λ ≤ 0".into(),
+            ));
         }
         Ok(DeckEstimator {
             cfg: cfg.clone(),
@@ -255,7 +278,9 @@ impl DeckEstimator {
     }
     /// Capture time of the newest fused frame.
     pub fn last_fused_capture(&self) -> Option<f64> {
-        self.last_fused_capture.is_finite().then_some(self.last_fused_capture)
+        self.last_fused_capture
+            .is_finite()
+            .then_some(self.last_fused_capture)
     }
     pub fn markers(&self) -> &[Vector3<f64>] {
         &self.markers
@@ -353,7 +378,9 @@ impl DeckEstimator {
         self.stats.imu_accepted += 1;
         let r_ih = quat_to_r(&s.attitude);
         let r_hi = r_ih.transpose();
-        if let (Some(p), AngularAcceleration::GyroDifference { tau }) = (&prev, self.cfg.angular_acceleration) {
+        if let (Some(p), AngularAcceleration::GyroDifference { tau }) =
+            (&prev, self.cfg.angular_acceleration)
+        {
             let dt = s.t - p.imu.t;
             let raw = (s.gyro - p.imu.gyro) / dt;
             let a = (dt / (tau + dt)).min(1.0);
@@ -365,13 +392,20 @@ impl DeckEstimator {
             omega_dot: self.omega_dot_lp,
             g_body: r_hi * gravity_ned(),
         };
-        let mut entry = Entry { imu: *s, input, r_hi, state: None };
+        let mut entry = Entry {
+            imu: *s,
+            input,
+            r_hi,
+            state: None,
+        };
         let mut failed = false;
         if let Some(p) = &prev
             && let Some((x, cov)) = p.state
         {
             let mut f = Ukf::new(x, cov, self.cfg.ukf, ANGLES);
-            let ok = self.propagate(&mut f, &p.input, &input, &p.r_hi, s.t - p.imu.t).is_ok();
+            let ok = self
+                .propagate(&mut f, &p.input, &input, &p.r_hi, s.t - p.imu.t)
+                .is_ok();
             self.absorb(&mut f);
             if ok {
                 entry.state = Some((f.x, f.p));
@@ -404,13 +438,19 @@ impl DeckEstimator {
             self.stats.frames_dropped_pending += 1;
         }
         // Keep pending frames in capture order.
-        let pos = self.pending.iter().position(|f| f.t_capture > frame.t_capture).unwrap_or(self.pending.len());
+        let pos = self
+            .pending
+            .iter()
+            .position(|f| f.t_capture > frame.t_capture)
+            .unwrap_or(self.pending.len());
         self.pending.insert(pos, frame.clone());
         self.fuse_pending();
     }
 
     fn fuse_pending(&mut self) {
-        let Some(newest) = self.history.last().map(|e| e.imu.t) else { return };
+        let Some(newest) = self.history.last().map(|e| e.imu.t) else {
+            return;
+        };
         while let Some(f) = self.pending.first() {
             if f.t_capture > newest {
                 break;
@@ -460,7 +500,9 @@ impl DeckEstimator {
                 let mut f = Ukf::new(x, p, self.cfg.ukf, ANGLES);
                 let dt = frame.t_capture - t0;
                 let r = match self.propagate(&mut f, &u0, &u_c, &entry.r_hi, dt) {
-                    Ok(()) => self.update(&mut f, &u_c, &dets, frame.t_capture).map(|fused| (f, fused)),
+                    Ok(()) => self
+                        .update(&mut f, &u_c, &dets, frame.t_capture)
+                        .map(|fused| (f, fused)),
                     Err(e) => Err(e),
                 };
                 self.absorb(&mut f);
@@ -496,7 +538,9 @@ impl DeckEstimator {
         let mut r_prev = entry.r_hi;
         for i in k + 1..self.history.len {
             let e = *self.history.get(i);
-            let ok = self.propagate(&mut f, &u_prev, &e.input, &r_prev, e.imu.t - t_prev).is_ok();
+            let ok = self
+                .propagate(&mut f, &u_prev, &e.input, &r_prev, e.imu.t - t_prev)
+                .is_ok();
             self.absorb(&mut f);
             if !ok {
                 self.stats.filter_errors += 1;
@@ -525,7 +569,8 @@ impl DeckEstimator {
             return None;
         }
         self.stats.init_attempts += 1;
-        let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> = dets.iter().map(|d| (d.0, d.1)).collect();
+        let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> =
+            dets.iter().map(|d| (d.0, d.1)).collect();
         let prob = PoseProblem {
             markers: &self.markers,
             bearings: &bearings,
@@ -575,9 +620,10 @@ impl DeckEstimator {
         }
         let markers = self.markers.clone();
         let (s_c, r_ch, omega) = (self.mount.s_c, self.mount.r_ch, u.omega);
-        let inn: Innovation<NX, MZ> = f.predict_measurement(4 * nm, |x, out: &mut SVector<f64, MZ>| {
-            predict_markers(x, &omega, &markers, &s_c, &r_ch, out.as_mut_slice());
-        })?;
+        let inn: Innovation<NX, MZ> =
+            f.predict_measurement(4 * nm, |x, out: &mut SVector<f64, MZ>| {
+                predict_markers(x, &omega, &markers, &s_c, &r_ch, out.as_mut_slice());
+            })?;
         let r_b = self.cfg.sigma_bearing.powi(2);
         let r_r = self.cfg.sigma_bearing_rate.powi(2);
         // Squared Mahalanobis distances of each detection's bearings to each marker.
@@ -589,7 +635,9 @@ impl DeckEstimator {
                 inn.s[(4 * i + 1, 4 * i)],
                 inn.s[(4 * i + 1, 4 * i + 1)] + r_b,
             );
-            let Some(s_inv) = s.try_inverse() else { continue };
+            let Some(s_inv) = s.try_inverse() else {
+                continue;
+            };
             for (j, d) in dets.iter().enumerate() {
                 let nu = Vector2::new(d.0 - inn.z_hat[4 * i], d.1 - inn.z_hat[4 * i + 1]);
                 let v = (nu.transpose() * s_inv * nu)[0];
@@ -627,7 +675,12 @@ impl DeckEstimator {
         }
         let sel = inn.select(&rows)?;
         let c = f.correct(&sel, &z, &r)?;
-        self.last_report = Some(FusionReport { t_capture: t, markers: matched, rows: c.m, nis: c.nis });
+        self.last_report = Some(FusionReport {
+            t_capture: t,
+            markers: matched,
+            rows: c.m,
+            nis: c.nis,
+        });
         Ok(true)
     }
 }
@@ -655,8 +708,10 @@ pub fn associate(
     // Candidates per marker, nearest first, at most 4.
     let mut cands = [[usize::MAX; 4]; MAX_MARKERS];
     for i in 0..nm {
-        let mut list: ArrayVec<(f64, usize), MAX_DETECTIONS> =
-            (0..nd).filter(|&j| d2[i][j].is_finite()).map(|j| (d2[i][j], j)).collect();
+        let mut list: ArrayVec<(f64, usize), MAX_DETECTIONS> = (0..nd)
+            .filter(|&j| d2[i][j].is_finite())
+            .map(|j| (d2[i][j], j))
+            .collect();
         list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         for (k, c) in list.iter().take(4).enumerate() {
             cands[i][k] = c.1;

@@ -3,15 +3,15 @@
 //! No I/O and no allocation in a step.
 
 pub mod camera;
-pub mod frames;
-pub mod types;
-pub mod deck_model;
-pub mod ukf;
-pub mod guidance;
 pub mod control;
-pub mod pose;
-pub mod estimator;
-pub mod phases;
 pub mod core;
+pub mod deck_model;
+pub mod estimator;
+pub mod frames;
+pub mod guidance;
+pub mod phases;
+pub mod pose;
+pub mod types;
+pub mod ukf;
 
 pub use core::{FlightConfig, FlightCore, Tick};

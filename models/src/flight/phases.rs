@@ -108,7 +108,13 @@ pub struct NisMonitor {
 
 impl NisMonitor {
     pub fn new(n: usize, false_alarm: f64, max_ratio: f64) -> Self {
-        NisMonitor { window: ArrayVec::new(), n: n.clamp(1, 64), false_alarm, max_ratio, failures: 0 }
+        NisMonitor {
+            window: ArrayVec::new(),
+            n: n.clamp(1, 64),
+            false_alarm,
+            max_ratio,
+            failures: 0,
+        }
     }
     pub fn clear(&mut self) {
         self.window.clear();
@@ -145,7 +151,7 @@ pub fn normal_quantile(p: f64) -> f64 {
         -3.969683028665376e+01,
         2.209460984245205e+02,
         -2.759285104469687e+02,
-        1.383577518672690e+02,
+        1.383_577_518_672_69e2,
         -3.066479806614716e+01,
         2.506628277459239e+00,
     ];
@@ -164,7 +170,12 @@ pub fn normal_quantile(p: f64) -> f64 {
         4.374664141464968e+00,
         2.938163982698783e+00,
     ];
-    const D: [f64; 4] = [7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00];
+    const D: [f64; 4] = [
+        7.784695709041462e-03,
+        3.224671290700398e-01,
+        2.445134137142996e+00,
+        3.754408661907416e+00,
+    ];
     let tail = |q: f64| {
         (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
             / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
@@ -239,10 +250,17 @@ pub enum PhaseConfigError {
 }
 
 impl Guidance {
-    pub fn new(cfg: &PhaseConfig, guidance: &GuidanceConfig, switch_gap: f64) -> Result<Self, PhaseConfigError> {
+    pub fn new(
+        cfg: &PhaseConfig,
+        guidance: &GuidanceConfig,
+        switch_gap: f64,
+    ) -> Result<Self, PhaseConfigError> {
         for (name, v) in [
             ("converged_sigma_position", cfg.converged_sigma_position),
-            ("converged_sigma_attitude_deg", cfg.converged_sigma_attitude_deg),
+            (
+                "converged_sigma_attitude_deg",
+                cfg.converged_sigma_attitude_deg,
+            ),
             ("lost_track_s", cfg.lost_track_s),
             ("max_sigma_position", cfg.max_sigma_position),
             ("abort_height", cfg.abort_height),
@@ -250,14 +268,23 @@ impl Guidance {
             ("nis_max_ratio", cfg.nis_max_ratio),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(PhaseConfigError::Invalid(name, format!("must be a positive number, got {v}")));
+                return Err(PhaseConfigError::Invalid(
+                    name,
+                    format!("must be a positive number, got {v}"),
+                ));
             }
         }
         if !(cfg.nis_false_alarm > 0.0 && cfg.nis_false_alarm < 0.5) {
-            return Err(PhaseConfigError::Invalid("nis_false_alarm", "must be in (0, 0.5)".into()));
+            return Err(PhaseConfigError::Invalid(
+                "nis_false_alarm",
+                "must be in (0, 0.5)".into(),
+            ));
         }
         if cfg.nis_window == 0 || cfg.nis_window > 64 {
-            return Err(PhaseConfigError::Invalid("nis_window", "must be in 1..=64".into()));
+            return Err(PhaseConfigError::Invalid(
+                "nis_window",
+                "must be in 1..=64".into(),
+            ));
         }
         Ok(Guidance {
             cfg: cfg.clone(),
@@ -303,19 +330,31 @@ impl Guidance {
         let s = e.sigma();
         let pos = s.fixed_rows::<3>(POS).max();
         let att = s.fixed_rows::<3>(ATT).max();
-        pos < self.cfg.converged_sigma_position && att < self.cfg.converged_sigma_attitude_deg.to_radians()
+        pos < self.cfg.converged_sigma_position
+            && att < self.cfg.converged_sigma_attitude_deg.to_radians()
     }
 
     fn go(&mut self, events: &mut ArrayVec<PhaseEvent, 4>, t: f64, to: Phase, reason: Reason) {
         if self.phase != to {
             if !events.is_full() {
-                events.push(PhaseEvent { t, from: self.phase, to, reason });
+                events.push(PhaseEvent {
+                    t,
+                    from: self.phase,
+                    to,
+                    reason,
+                });
             }
             self.phase = to;
         }
     }
 
-    fn enter_abort(&mut self, events: &mut ArrayVec<PhaseEvent, 4>, t: f64, rel: Option<&RelativeKinematics>, reason: Reason) {
+    fn enter_abort(
+        &mut self,
+        events: &mut ArrayVec<PhaseEvent, 4>,
+        t: f64,
+        rel: Option<&RelativeKinematics>,
+        reason: Reason,
+    ) {
         self.tau.stop();
         let p = rel.map(|r| r.position).unwrap_or_default();
         self.hold_gap = Vector3::new(p.x, p.y, p.z.min(-self.cfg.abort_height));
@@ -324,15 +363,25 @@ impl Guidance {
     }
 
     /// One guidance step: phase transitions, then the trajectory for the controller.
-    pub fn step(&mut self, inp: &GuidanceInput, events: &mut ArrayVec<PhaseEvent, 4>) -> GuidanceOutput {
+    pub fn step(
+        &mut self,
+        inp: &GuidanceInput,
+        events: &mut ArrayVec<PhaseEvent, 4>,
+    ) -> GuidanceOutput {
         let t = inp.t;
         let est = inp.estimate.filter(|e| e.x.iter().all(|v| v.is_finite()));
         let rel = inp.rel.filter(|r| r.is_finite() && est.is_some());
-        let vision_fresh = inp.last_fused_capture.is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
+        let vision_fresh = inp
+            .last_fused_capture
+            .is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
         let converged = est.is_some_and(|e| self.converged(e));
-        let sigma_ok = est.is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
+        let sigma_ok = est
+            .is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
         let consistent = self.nis.consistent();
-        let autonomous = matches!(self.phase, Phase::Approach | Phase::Touchdown | Phase::Abort);
+        let autonomous = matches!(
+            self.phase,
+            Phase::Approach | Phase::Touchdown | Phase::Abort
+        );
         let mut reset_estimator = false;
 
         if inp.landed && matches!(self.phase, Phase::Approach | Phase::Touchdown) {
@@ -341,14 +390,25 @@ impl Guidance {
         }
         if self.abort_requested {
             self.abort_requested = false;
-            if matches!(self.phase, Phase::Approach | Phase::Touchdown | Phase::Tracking | Phase::Idle) {
-                let reason = if self.escalated { Reason::Escalation } else { Reason::OperatorAbort };
+            if matches!(
+                self.phase,
+                Phase::Approach | Phase::Touchdown | Phase::Tracking | Phase::Idle
+            ) {
+                let reason = if self.escalated {
+                    Reason::Escalation
+                } else {
+                    Reason::OperatorAbort
+                };
                 self.enter_abort(events, t, rel, reason);
             }
         }
         if !self.autonomy && autonomous {
             self.tau.stop();
-            let to = if converged { Phase::Tracking } else { Phase::Idle };
+            let to = if converged {
+                Phase::Tracking
+            } else {
+                Phase::Idle
+            };
             self.go(events, t, to, Reason::AutonomyDisabled);
         }
         match self.phase {
@@ -360,7 +420,10 @@ impl Guidance {
             Phase::Tracking => {
                 if est.is_none() {
                     self.go(events, t, Phase::Idle, Reason::EstimateLost);
-                } else if self.autonomy && converged && vision_fresh && consistent
+                } else if self.autonomy
+                    && converged
+                    && vision_fresh
+                    && consistent
                     && let Some(r) = rel
                 {
                     self.tau.start(t, r.position);
@@ -385,7 +448,8 @@ impl Guidance {
                 if let Some(reason) = reason {
                     self.enter_abort(events, t, rel, reason);
                     // An estimate that failed its check is not flown on.
-                    reset_estimator = matches!(reason, Reason::Inconsistent | Reason::CovarianceTooLarge);
+                    reset_estimator =
+                        matches!(reason, Reason::Inconsistent | Reason::CovarianceTooLarge);
                 } else if self.phase == Phase::Approach
                     && let Some(r) = rel
                 {
@@ -401,7 +465,8 @@ impl Guidance {
                     reset_estimator = true;
                 }
                 let settled = rel.is_some_and(|r| {
-                    (r.position - self.hold_gap).norm() < 0.25 * self.cfg.abort_height && r.velocity.norm() < 0.5
+                    (r.position - self.hold_gap).norm() < 0.25 * self.cfg.abort_height
+                        && r.velocity.norm() < 0.5
                 });
                 if !self.escalated
                     && self.autonomy
@@ -433,7 +498,11 @@ impl Guidance {
         GuidanceOutput {
             phase: self.phase,
             mode,
-            setpoint: if self.phase == Phase::Approach { self.tau.setpoint(t) } else { None },
+            setpoint: if self.phase == Phase::Approach {
+                self.tau.setpoint(t)
+            } else {
+                None
+            },
             yaw_hold: self.yaw_hold,
             reset_estimator,
         }

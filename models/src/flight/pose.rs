@@ -7,7 +7,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use super::camera::Mount;
 use super::deck_model::bearings;
 use super::frames::{euler_to_r, r_to_euler, rz, skew, wrap_pi};
-use super::types::{MAX_MARKERS, StateMatrix, StateVector, ATT, POS};
+use super::types::{ATT, MAX_MARKERS, POS, StateMatrix, StateVector};
 
 /// Detections considered for the assignment search; more than this and the frame is skipped.
 pub const MAX_INIT_DETECTIONS: usize = 8;
@@ -118,7 +118,8 @@ fn refine(
         let g = jac.tr_mul(&r0);
         let mut improved = false;
         for _ in 0..8 {
-            let a = jtj + SMatrix::<f64, 6, 6>::from_diagonal(&jtj.diagonal()) * lambda
+            let a = jtj
+                + SMatrix::<f64, 6, 6>::from_diagonal(&jtj.diagonal()) * lambda
                 + SMatrix::<f64, 6, 6>::identity() * 1e-12;
             let Some(ch) = a.cholesky() else {
                 lambda *= 10.0;
@@ -170,7 +171,12 @@ fn level_seed(prob: &PoseProblem, pairs: &[(usize, usize)], psi_i: f64) -> Optio
 pub fn solve(prob: &PoseProblem, min_matched: usize) -> Option<PoseSolution> {
     let nm = prob.markers.len();
     let nd = prob.bearings.len();
-    if nm == 0 || nd < min_matched || nd > MAX_INIT_DETECTIONS || nm > MAX_MARKERS || min_matched < 3 {
+    if nm == 0
+        || nd < min_matched
+        || nd > MAX_INIT_DETECTIONS
+        || nm > MAX_MARKERS
+        || min_matched < 3
+    {
         return None;
     }
     let mut best: Option<PoseSolution> = None;
@@ -209,7 +215,11 @@ fn search(
     search(prob, marker + 1, assign, used, min_matched, best);
 }
 
-fn evaluate(prob: &PoseProblem, assign: &[Option<usize>; MAX_MARKERS], best: &mut Option<PoseSolution>) {
+fn evaluate(
+    prob: &PoseProblem,
+    assign: &[Option<usize>; MAX_MARKERS],
+    best: &mut Option<PoseSolution>,
+) {
     let mut pairs = arrayvec::ArrayVec::<(usize, usize), MAX_MARKERS>::new();
     for (i, a) in assign.iter().take(prob.markers.len()).enumerate() {
         if let Some(d) = a {
@@ -219,7 +229,9 @@ fn evaluate(prob: &PoseProblem, assign: &[Option<usize>; MAX_MARKERS], best: &mu
     let mut local: Option<(SVector<f64, 6>, f64, SMatrix<f64, 6, 6>)> = None;
     for k in 0..8 {
         let psi = k as f64 * std::f64::consts::FRAC_PI_4;
-        let Some(seed) = level_seed(prob, &pairs, psi) else { continue };
+        let Some(seed) = level_seed(prob, &pairs, psi) else {
+            continue;
+        };
         let (q, cost, jtj) = refine(prob, &pairs, seed);
         if local.as_ref().is_none_or(|l| cost < l.1) {
             local = Some((q, cost, jtj));
@@ -270,7 +282,10 @@ mod tests {
 
     #[test]
     fn recovers_pose_from_shuffled_and_cluttered_detections() {
-        let mount = Mount::from(&MountConfig { position: [0.0, 0.0, 0.05], tilt_deg: [0.0; 3] });
+        let mount = Mount::from(&MountConfig {
+            position: [0.0, 0.0, 0.05],
+            tilt_deg: [0.0; 3],
+        });
         let markers = table3();
         let mut x = StateVector::zeros();
         x[0] = 0.3;
@@ -304,10 +319,17 @@ mod tests {
         assert_eq!(sol.matched, 4);
         // The tilt prior pulls the solution slightly off the exact pose.
         assert!(sol.rms < 1e-3, "rms {}", sol.rms);
-        assert!((sol.r - Vector3::new(0.3, -0.2, 1.2)).norm() < 0.02, "r {}", sol.r);
-        assert!((sol.euler - Vector3::new(0.05, -0.08, 2.0)).norm() < 0.03, "e {}", sol.euler);
+        assert!(
+            (sol.r - Vector3::new(0.3, -0.2, 1.2)).norm() < 0.02,
+            "r {}",
+            sol.r
+        );
+        assert!(
+            (sol.euler - Vector3::new(0.05, -0.08, 2.0)).norm() < 0.03,
+            "e {}",
+            sol.euler
+        );
         // Detections are [m1, m2, m3, m0, spurious].
         assert_eq!(sol.assignment[..4], [Some(3), Some(0), Some(1), Some(2)]);
     }
 }
-

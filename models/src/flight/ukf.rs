@@ -26,7 +26,11 @@ pub struct UkfParams {
 
 impl Default for UkfParams {
     fn default() -> Self {
-        UkfParams { alpha: 0.5, beta: 2.0, kappa: 0.0 }
+        UkfParams {
+            alpha: 0.5,
+            beta: 2.0,
+            kappa: 0.0,
+        }
     }
 }
 
@@ -134,12 +138,18 @@ pub struct Ukf<const N: usize> {
 
 mod mask_serde {
     use serde::{Deserialize, Deserializer, Serializer};
-    pub fn serialize<S: Serializer, const N: usize>(m: &[bool; N], s: S) -> Result<S::Ok, S::Error> {
+    pub fn serialize<S: Serializer, const N: usize>(
+        m: &[bool; N],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
         s.collect_seq(m.iter())
     }
-    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<[bool; N], D::Error> {
+    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<[bool; N], D::Error> {
         let v: Vec<bool> = Vec::deserialize(d)?;
-        v.try_into().map_err(|_| serde::de::Error::custom("angle mask length"))
+        v.try_into()
+            .map_err(|_| serde::de::Error::custom("angle mask length"))
     }
 }
 
@@ -148,8 +158,19 @@ fn wrap(a: f64) -> f64 {
 }
 
 impl<const N: usize> Ukf<N> {
-    pub fn new(x: SVector<f64, N>, p: SMatrix<f64, N, N>, params: UkfParams, angles: AngleMask<N>) -> Self {
-        Ukf { x, p, params, angles, stats: UkfStats::default() }
+    pub fn new(
+        x: SVector<f64, N>,
+        p: SMatrix<f64, N, N>,
+        params: UkfParams,
+        angles: AngleMask<N>,
+    ) -> Self {
+        Ukf {
+            x,
+            p,
+            params,
+            angles,
+            stats: UkfStats::default(),
+        }
     }
 
     fn residual(&self, a: &SVector<f64, N>, b: &SVector<f64, N>) -> SVector<f64, N> {
@@ -177,7 +198,12 @@ impl<const N: usize> Ukf<N> {
             return c.l();
         }
         self.stats.cholesky_failures += 1;
-        let scale = self.p.diagonal().iter().fold(0.0f64, |a, v| a.max(v.abs())).max(1e-300);
+        let scale = self
+            .p
+            .diagonal()
+            .iter()
+            .fold(0.0f64, |a, v| a.max(v.abs()))
+            .max(1e-300);
         for k in [1e-12, 1e-10, 1e-8, 1e-6] {
             let jittered = self.p + SMatrix::<f64, N, N>::identity() * (k * scale);
             if let Some(c) = jittered.cholesky() {
@@ -188,7 +214,13 @@ impl<const N: usize> Ukf<N> {
         // Jitter was not enough: drop the correlations, keep the variances.
         self.stats.covariance_repairs += 1;
         let floor = scale * 1e-9;
-        self.p = SMatrix::from_diagonal(&self.p.diagonal().map(|v| if v.is_finite() { v.abs().max(floor) } else { scale }));
+        self.p = SMatrix::from_diagonal(&self.p.diagonal().map(|v| {
+            if v.is_finite() {
+                v.abs().max(floor)
+            } else {
+                scale
+            }
+        }));
         SMatrix::from_diagonal(&self.p.diagonal().map(f64::sqrt))
     }
 
@@ -391,7 +423,11 @@ pub fn cholesky_in_place<const M: usize>(a: &mut SMatrix<f64, M, M>, m: usize) -
 }
 
 /// Solves `L·y = b` in place for the leading `m` rows.
-pub fn forward_substitute<const M: usize>(l: &SMatrix<f64, M, M>, m: usize, b: &mut SVector<f64, M>) {
+pub fn forward_substitute<const M: usize>(
+    l: &SMatrix<f64, M, M>,
+    m: usize,
+    b: &mut SVector<f64, M>,
+) {
     for i in 0..m {
         let mut v = b[i];
         for k in 0..i {
@@ -426,7 +462,14 @@ mod tests {
         let r = Vector2::new(0.05, 0.08);
         let x0 = Vector4::new(1.0, -1.0, 0.5, 0.2);
         let p0 = Matrix4::from_diagonal(&Vector4::new(1.0, 2.0, 0.5, 0.3));
-        for params in [UkfParams::default(), UkfParams { alpha: 1.0, beta: 2.0, kappa: 0.0 }] {
+        for params in [
+            UkfParams::default(),
+            UkfParams {
+                alpha: 1.0,
+                beta: 2.0,
+                kappa: 0.0,
+            },
+        ] {
             let mut ukf = Ukf::new(x0, p0, params, [false; 4]);
             let (mut xk, mut pk) = (x0, p0);
             let mut rng = ChaCha8Rng::seed_from_u64(7);
@@ -434,7 +477,8 @@ mod tests {
                 ukf.predict(&q, |x, w| f * x + g * w).unwrap();
                 xk = f * xk;
                 pk = f * pk * f.transpose() + g * Matrix2::from_diagonal(&q) * g.transpose();
-                let z = Vector2::new(rng.sample(StandardNormal), rng.sample(StandardNormal)) + h * xk;
+                let z =
+                    Vector2::new(rng.sample(StandardNormal), rng.sample(StandardNormal)) + h * xk;
                 let inn = ukf
                     .predict_measurement::<2>(2, |x, out| {
                         let y = h * x;
@@ -448,15 +492,28 @@ mod tests {
                 xk += k * (z - h * xk);
                 pk = (Matrix4::identity() - k * h) * pk;
                 pk = (pk + pk.transpose()) * 0.5;
-                assert!((ukf.x - xk).norm() < 1e-9, "step {step}: x {}", (ukf.x - xk).norm());
-                assert!((ukf.p - pk).norm() < 1e-9, "step {step}: P {}", (ukf.p - pk).norm());
+                assert!(
+                    (ukf.x - xk).norm() < 1e-9,
+                    "step {step}: x {}",
+                    (ukf.x - xk).norm()
+                );
+                assert!(
+                    (ukf.p - pk).norm() < 1e-9,
+                    "step {step}: P {}",
+                    (ukf.p - pk).norm()
+                );
             }
         }
     }
 
     #[test]
     fn select_compacts_rows() {
-        let mut ukf = Ukf::new(Vector2::new(1.0, 2.0), Matrix2::identity(), UkfParams::default(), [false; 2]);
+        let mut ukf = Ukf::new(
+            Vector2::new(1.0, 2.0),
+            Matrix2::identity(),
+            UkfParams::default(),
+            [false; 2],
+        );
         let inn = ukf
             .predict_measurement::<3>(3, |x, out| {
                 out[0] = x[0];
@@ -483,9 +540,21 @@ mod tests {
     #[test]
     fn angle_states_average_across_pi() {
         let x = Vector2::new(std::f64::consts::PI - 0.01, 0.0);
-        let mut ukf = Ukf::new(x, Matrix2::identity() * 0.01, UkfParams::default(), [true, false]);
-        ukf.predict(&Vector2::new(0.0, 0.0), |x, _| Vector2::new(x[0] + 0.02, x[1])).unwrap();
-        assert!((ukf.x[0] - (-std::f64::consts::PI + 0.01)).abs() < 1e-9, "{}", ukf.x[0]);
+        let mut ukf = Ukf::new(
+            x,
+            Matrix2::identity() * 0.01,
+            UkfParams::default(),
+            [true, false],
+        );
+        ukf.predict(&Vector2::new(0.0, 0.0), |x, _| {
+            Vector2::new(x[0] + 0.02, x[1])
+        })
+        .unwrap();
+        assert!(
+            (ukf.x[0] - (-std::f64::consts::PI + 0.01)).abs() < 1e-9,
+            "{}",
+            ukf.x[0]
+        );
         assert!((ukf.p[(0, 0)] - 0.01).abs() < 1e-9);
     }
 }

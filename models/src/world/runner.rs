@@ -14,10 +14,11 @@ use crate::flight::estimator::EstimatorStats;
 use crate::flight::frames::{quat_to_r, r_to_euler, rz, wrap_pi};
 use crate::flight::phases::{Phase, PhaseEvent};
 use crate::flight::types::{
-    ATT, AutopilotStatus, Command, CommandMode, NX, OperatorCommand, PixelFrame, Setpoint, StateVector,
+    ATT, AutopilotStatus, Command, CommandMode, NX, OperatorCommand, PixelFrame, Setpoint,
+    StateVector,
 };
 use crate::flight::ukf::UkfStats;
-use crate::flight::{FlightCore, FlightConfig};
+use crate::flight::{FlightConfig, FlightCore};
 
 use super::camera::GeometricCamera;
 use super::deck::{DeckMotion, DeckState};
@@ -27,7 +28,9 @@ use super::vehicle::{AutopilotInput, Vehicle, VehicleState, Wind};
 
 /// Seeds of the independent random streams of one run.
 fn stream_seed(seed: u64, stream: u64) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(stream.wrapping_mul(0xD1B5_4A32_D192_ED03)) ^ stream
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(stream.wrapping_mul(0xD1B5_4A32_D192_ED03))
+        ^ stream
 }
 
 /// The true relative deck state (1) of a vehicle over a deck.
@@ -89,17 +92,23 @@ pub enum RunError {
 
 impl World {
     pub fn new(sc: &Scenario, seed: u64) -> Result<Self, RunError> {
-        let deck = DeckMotion::new(&sc.deck, stream_seed(seed, 1)).map_err(|e| RunError::Deck(e.to_string()))?;
+        let deck = DeckMotion::new(&sc.deck, stream_seed(seed, 1))
+            .map_err(|e| RunError::Deck(e.to_string()))?;
         let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(seed, 2));
         let s = &sc.start;
-        let deck_t0 = if s.deck_time_offset_max > 0.0 { rng.random_range(0.0..s.deck_time_offset_max) } else { 0.0 };
+        let deck_t0 = if s.deck_time_offset_max > 0.0 {
+            rng.random_range(0.0..s.deck_time_offset_max)
+        } else {
+            0.0
+        };
         let d0 = deck.state(deck_t0);
         let deck_yaw = d0.euler().z;
         let mut offset = Vector3::from(s.position);
         for i in 0..3 {
             offset[i] += s.position_sigma[i] * rng.sample::<f64, _>(StandardNormal);
         }
-        let yaw = deck_yaw + (s.yaw_deg + s.yaw_sigma_deg * rng.sample::<f64, _>(StandardNormal)).to_radians();
+        let yaw = deck_yaw
+            + (s.yaw_deg + s.yaw_sigma_deg * rng.sample::<f64, _>(StandardNormal)).to_radians();
         // Mean deck pose: the oscillation-free heading and the position at t = 0.
         let hold_origin = d0.position + rz(deck_yaw) * offset;
         let hold_velocity = deck.mean_velocity();
@@ -133,9 +142,12 @@ impl World {
     /// The autopilot input for a flight command.
     pub fn autopilot_input(&self, t: f64, c: &Command) -> AutopilotInput {
         match c.mode {
-            CommandMode::Attitude => {
-                AutopilotInput::Attitude { thrust: c.thrust, roll: c.roll, pitch: c.pitch, yaw: c.yaw }
-            }
+            CommandMode::Attitude => AutopilotInput::Attitude {
+                thrust: c.thrust,
+                roll: c.roll,
+                pitch: c.pitch,
+                yaw: c.yaw,
+            },
             CommandMode::Hold => AutopilotInput::Hold {
                 position: self.hold_origin + self.hold_velocity * t,
                 velocity: self.hold_velocity,
@@ -273,7 +285,12 @@ impl Lockstep {
         let core = FlightCore::new(&flight)?;
         let sc = scenario;
         let dt = sc.sim.physics_dt;
-        if !(dt > 0.0 && dt <= 0.01 && sc.sim.duration > 0.0 && sc.imu.rate_hz > 0.0 && sc.camera.rate_hz > 0.0) {
+        if !(dt > 0.0
+            && dt <= 0.01
+            && sc.sim.duration > 0.0
+            && sc.imu.rate_hz > 0.0
+            && sc.camera.rate_hz > 0.0)
+        {
             return Err(RunError::Invalid(
                 "sim.physics_dt must be in (0, 0.01], sim.duration, imu.rate_hz and camera.rate_hz positive".into(),
             ));
@@ -332,7 +349,11 @@ impl Lockstep {
             return false;
         }
         if self.k >= self.steps {
-            self.ended = Some(if self.last_phase == Phase::Abort { Outcome::Aborted } else { Outcome::Timeout });
+            self.ended = Some(if self.last_phase == Phase::Abort {
+                Outcome::Aborted
+            } else {
+                Outcome::Timeout
+            });
             return false;
         }
         let sc = &self.scenario;
@@ -348,7 +369,8 @@ impl Lockstep {
         let gear = vs.position + r_ih * Vector3::new(0.0, 0.0, sc.vehicle.gear_height);
         let gear_d = deck.r_id.transpose() * (gear - deck.position);
         if gear_d.z >= 0.0 {
-            let on_deck = gear_d.x.abs() <= sc.deck_half_size[0] && gear_d.y.abs() <= sc.deck_half_size[1];
+            let on_deck =
+                gear_d.x.abs() <= sc.deck_half_size[0] && gear_d.y.abs() <= sc.deck_half_size[1];
             if on_deck || gear_d.z > 0.5 {
                 let target_td = Vector3::from(sc.guidance.touchdown_point);
                 let v_rel = deck.r_id.transpose() * (vs.velocity - deck.point_velocity(&gear_d));
@@ -367,18 +389,25 @@ impl Lockstep {
                     let truth = true_relative_state(&vs, &deck);
                     self.err_td = Some(TouchdownError {
                         position: (e.r() - truth.fixed_rows::<3>(0)).norm(),
-                        attitude: attitude_error(&e.euler(), &truth.fixed_rows::<3>(3).into_owned()),
+                        attitude: attitude_error(
+                            &e.euler(),
+                            &truth.fixed_rows::<3>(3).into_owned(),
+                        ),
                     });
                 }
                 let c = &sc.criteria;
                 let crashed = !td.on_deck
                     || td.rel_velocity[2].abs() > c.crash_vertical_speed
                     || td.tilt > c.crash_tilt_deg.to_radians();
-                self.ended = Some(if crashed { Outcome::Crashed } else { Outcome::Landed });
+                self.ended = Some(if crashed {
+                    Outcome::Crashed
+                } else {
+                    Outcome::Landed
+                });
                 return false;
             }
         }
-        if k % self.imu_every == 0 {
+        if k.is_multiple_of(self.imu_every) {
             self.imu_tick(t, &vs, &deck);
             if self.ended.is_some() {
                 return false;
@@ -386,9 +415,13 @@ impl Lockstep {
         }
         if t + 1e-12 >= self.next_cam {
             self.next_cam += self.cam_period;
-            let px = self.world.camera.capture(t, self.frame_seq, &vs, &deck, &self.world.markers);
+            let px = self
+                .world
+                .camera
+                .capture(t, self.frame_seq, &vs, &deck, &self.world.markers);
             self.frame_seq += 1;
-            self.in_flight.push_back((t + self.scenario.camera.latency_s, px));
+            self.in_flight
+                .push_back((t + self.scenario.camera.latency_s, px));
         }
         let wind = self.world.wind.step(dt);
         self.world.vehicle.step(dt, &self.input, &wind);
@@ -399,7 +432,10 @@ impl Lockstep {
     fn imu_tick(&mut self, t: f64, vs: &VehicleState, deck: &DeckState) {
         let sc = &self.scenario;
         self.imu_count += 1;
-        let sample = self.world.imu.sample(t, vs, &self.world.vehicle.acceleration());
+        let sample = self
+            .world
+            .imu
+            .sample(t, vs, &self.world.vehicle.acceleration());
         if self.core.on_imu(&sample).is_err() {
             self.imu_rejected += 1;
         }
@@ -413,7 +449,8 @@ impl Lockstep {
             self.autonomy_t = Some(t);
             self.core.on_operator(OperatorCommand::EnableAutonomy);
         }
-        self.core.on_autopilot(&AutopilotStatus { t, landed: false });
+        self.core
+            .on_autopilot(&AutopilotStatus { t, landed: false });
         let tick = self.core.tick(t);
         self.events.extend(tick.events.iter().copied());
         self.input = self.world.autopilot_input(t, &tick.command);
@@ -432,7 +469,7 @@ impl Lockstep {
         } else {
             self.init_t = None;
         }
-        if self.opts.record && (self.imu_count - 1) % self.rec_every == 0 {
+        if self.opts.record && (self.imu_count - 1).is_multiple_of(self.rec_every) {
             self.series.push(Record {
                 t,
                 phase: tick.phase,
@@ -497,7 +534,11 @@ impl Lockstep {
             ukf: self.core.estimator.ukf_stats(),
             imu_rejected: self.imu_rejected,
         };
-        RunResult { summary, series: self.series, commands: self.commands }
+        RunResult {
+            summary,
+            series: self.series,
+            commands: self.commands,
+        }
     }
 }
 

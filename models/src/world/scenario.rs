@@ -3,12 +3,12 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::flight::FlightConfig;
 use crate::flight::camera::Intrinsics;
 use crate::flight::control::ControlConfig;
 use crate::flight::estimator::EstimatorConfig;
 use crate::flight::guidance::GuidanceConfig;
 use crate::flight::phases::PhaseConfig;
-use crate::flight::FlightConfig;
 
 use super::camera::CameraSimConfig;
 use super::deck::DeckMotionConfig;

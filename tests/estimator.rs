@@ -224,3 +224,92 @@ fn same_seed_same_commands() {
     let c = run(&sc, RunOptions { seed: 6, ..o }).unwrap();
     assert_ne!(a.commands, c.commands, "a different seed flies differently");
 }
+
+/// Latency compensation is exact: frames delivered 120 ms after capture give the same estimate
+/// as the same frames delivered at once, because each is fused at its capture time from the
+/// stored history and the stored IMU samples are replayed after it.
+#[test]
+fn late_frames_are_fused_at_their_capture_time() {
+    use deckland_models::flight::camera::Mount;
+    use deckland_models::flight::estimator::DeckEstimator;
+    use deckland_models::flight::frames::G0;
+    use nalgebra::UnitQuaternion;
+
+    let sc = scenario("paper-moving");
+    let flight = sc.flight_config();
+    let markers: Vec<Vector3<f64>> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
+    let mount = Mount::from(&flight.mount);
+    let mut now = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
+    let mut late = now.clone();
+    // A hovering vehicle over a still deck 1.2 m below, slightly yawed.
+    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    truth[0] = 0.2;
+    truth[1] = -0.1;
+    truth[2] = 1.2;
+    truth[5] = 0.3;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let imu = |t: f64| ImuSample {
+        t,
+        specific_force: Vector3::new(0.0, 0.0, -G0),
+        gyro: Vector3::zeros(),
+        attitude: UnitQuaternion::identity(),
+    };
+    let frame_at = |t_c: f64, seq: u64, rng: &mut rand_chacha::ChaCha8Rng| {
+        let mut f = Frame {
+            t_capture: t_c,
+            seq,
+            detections: Default::default(),
+        };
+        for b in &markers {
+            let z = deckland_models::flight::deck_model::predict_marker(
+                &truth,
+                &Vector3::zeros(),
+                b,
+                &mount.s_c,
+                &mount.r_ch,
+            );
+            let n: f64 = rng.random_range(-0.002..0.002);
+            f.detections.push(Detection {
+                azimuth: z[0] + n,
+                depression: z[1] - n,
+                rate: None,
+            });
+        }
+        f
+    };
+    let mut queue: Vec<(f64, Frame)> = Vec::new();
+    for k in 0..600u64 {
+        let t = k as f64 * 0.005;
+        now.on_imu(&imu(t)).unwrap();
+        late.on_imu(&imu(t)).unwrap();
+        if k % 7 == 3 {
+            // Captured between two IMU samples.
+            let f = frame_at(t - 0.0021, k, &mut rng);
+            now.on_frame(&f);
+            queue.push((t + 0.12, f));
+        }
+        while queue.first().is_some_and(|(td, _)| *td <= t) {
+            late.on_frame(&queue.remove(0).1);
+        }
+    }
+    for (_, f) in queue.drain(..) {
+        late.on_frame(&f);
+    }
+    let (a, b) = (now.estimate().unwrap(), late.estimate().unwrap());
+    assert_eq!(now.stats().frames_fused, late.stats().frames_fused);
+    assert!(now.stats().frames_fused > 80);
+    assert!(
+        (a.x - b.x).norm() < 1e-9,
+        "states differ by {}",
+        (a.x - b.x).norm()
+    );
+    assert!(
+        (a.p - b.p).norm() < 1e-12,
+        "covariances differ by {}",
+        (a.p - b.p).norm()
+    );
+    assert!(
+        (a.r() - truth.fixed_rows::<3>(0)).norm() < 0.01,
+        "converged near the truth"
+    );
+}

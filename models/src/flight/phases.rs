@@ -192,8 +192,8 @@ pub fn normal_quantile(p: f64) -> f64 {
     }
 }
 
-/// Chi-square quantile by the Wilson–Hilferty transformation (relative error below 1e-3 for
-/// `k ≥ 10`).
+/// Chi-square quantile by the Wilson–Hilferty transformation (relative error below 5e-3 for
+/// `k ≥ 10`, `p ≤ 0.999`, and below 5e-4 for `k ≥ 100`).
 pub fn chi2_quantile(p: f64, k: f64) -> f64 {
     let z = normal_quantile(p);
     let a = 2.0 / (9.0 * k);
@@ -506,5 +506,214 @@ impl Guidance {
             yaw_hold: self.yaw_hold,
             reset_estimator,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::types::{NX, StateMatrix, StateVector};
+    use nalgebra::Matrix3;
+
+    fn cfg() -> PhaseConfig {
+        PhaseConfig {
+            converged_sigma_position: 0.05,
+            converged_sigma_attitude_deg: 5.0,
+            lost_track_s: 1.0,
+            max_sigma_position: 0.3,
+            nis_window: 4,
+            nis_false_alarm: 0.001,
+            nis_max_ratio: 3.0,
+            abort_height: 1.0,
+            max_retries: 1,
+            retry_settle_s: 2.0,
+        }
+    }
+
+    fn guidance() -> Guidance {
+        let g = GuidanceConfig {
+            k: 0.3,
+            t_g: 8.0,
+            touchdown_point: [0.0; 3],
+            cg_height: 0.1,
+        };
+        Guidance::new(&cfg(), &g, 0.1).unwrap()
+    }
+
+    fn estimate(t: f64, sigma: f64) -> DeckEstimate {
+        DeckEstimate {
+            t,
+            x: StateVector::zeros(),
+            p: StateMatrix::identity() * sigma * sigma,
+        }
+    }
+
+    fn rel(z: f64) -> RelativeKinematics {
+        RelativeKinematics {
+            position: Vector3::new(0.3, 0.0, z),
+            velocity: Vector3::zeros(),
+            r_id: Matrix3::identity(),
+            vehicle_yaw: 0.0,
+        }
+    }
+
+    fn step(
+        g: &mut Guidance,
+        t: f64,
+        e: Option<&DeckEstimate>,
+        r: Option<&RelativeKinematics>,
+        fused: f64,
+    ) -> (GuidanceOutput, Vec<PhaseEvent>) {
+        let mut ev = ArrayVec::new();
+        let out = g.step(
+            &GuidanceInput {
+                t,
+                estimate: e,
+                rel: r,
+                last_fused_capture: Some(fused),
+                landed: false,
+            },
+            &mut ev,
+        );
+        (out, ev.to_vec())
+    }
+
+    #[test]
+    fn idle_tracking_approach_touchdown_landed() {
+        let mut g = guidance();
+        let loose = estimate(0.0, 0.2);
+        assert_eq!(
+            step(&mut g, 0.0, Some(&loose), Some(&rel(-1.2)), 0.0)
+                .0
+                .phase,
+            Phase::Idle
+        );
+        let tight = estimate(0.1, 0.01);
+        let (o, ev) = step(&mut g, 0.1, Some(&tight), Some(&rel(-1.2)), 0.1);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Tracking, Reason::Converged)
+        );
+        assert!(o.mode.is_none(), "no offboard control before autonomy");
+        g.set_autonomy(true);
+        let (o, _) = step(&mut g, 0.2, Some(&tight), Some(&rel(-1.2)), 0.2);
+        assert_eq!(o.phase, Phase::Approach);
+        assert_eq!(o.mode, Some(ControlMode::Follow));
+        assert!(o.setpoint.is_some());
+        let (o, ev) = step(&mut g, 7.0, Some(&tight), Some(&rel(-0.05)), 7.0);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Touchdown, Reason::TouchdownGap)
+        );
+        // Touchdown goes on without vision.
+        let (o, _) = step(&mut g, 9.0, Some(&tight), Some(&rel(-0.02)), 7.0);
+        assert_eq!(o.phase, Phase::Touchdown);
+        let mut ev = ArrayVec::new();
+        let o = g.step(
+            &GuidanceInput {
+                t: 9.1,
+                estimate: Some(&tight),
+                rel: Some(&rel(0.0)),
+                last_fused_capture: Some(7.0),
+                landed: true,
+            },
+            &mut ev,
+        );
+        assert_eq!(o.phase, Phase::Landed);
+    }
+
+    #[test]
+    fn lost_track_aborts_climbs_and_retries_once() {
+        let mut g = guidance();
+        let e = estimate(0.0, 0.01);
+        g.set_autonomy(true);
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        assert_eq!(
+            step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1).0.phase,
+            Phase::Approach
+        );
+        let (o, ev) = step(&mut g, 1.5, Some(&e), Some(&rel(-0.6)), 0.1);
+        assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::LostTrack));
+        // Climbs to the abort height above the target, at the current horizontal position.
+        assert_eq!(
+            o.mode,
+            Some(ControlMode::Hold {
+                gap: Vector3::new(0.3, 0.0, -1.0)
+            })
+        );
+        // Settled at the hold point with vision back: one retry, then no more.
+        let (o, ev) = step(&mut g, 4.0, Some(&e), Some(&rel(-1.0)), 4.0);
+        assert_eq!((o.phase, ev[0].reason), (Phase::Approach, Reason::Retry));
+        assert_eq!(
+            step(&mut g, 6.0, Some(&e), Some(&rel(-1.0)), 4.0).0.phase,
+            Phase::Abort
+        );
+        assert_eq!(
+            step(&mut g, 10.0, Some(&e), Some(&rel(-1.0)), 10.0).0.phase,
+            Phase::Abort
+        );
+        assert_eq!(g.retries(), 1);
+    }
+
+    #[test]
+    fn inconsistent_estimate_aborts_and_is_reset_operator_abort_and_escalation() {
+        let mut g = guidance();
+        let e = estimate(0.0, 0.01);
+        g.set_autonomy(true);
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        for _ in 0..4 {
+            g.nis.push(200.0, 16);
+        }
+        let (o, ev) = step(&mut g, 0.2, Some(&e), Some(&rel(-0.8)), 0.2);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Abort, Reason::Inconsistent)
+        );
+        assert!(
+            o.reset_estimator && o.mode.is_none(),
+            "not flown on; the autopilot holds"
+        );
+
+        let mut g = guidance();
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        g.request_abort();
+        let (o, ev) = step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Abort, Reason::OperatorAbort)
+        );
+
+        let mut g = guidance();
+        g.set_autonomy(true);
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        g.escalate();
+        let (o, ev) = step(&mut g, 0.2, Some(&e), Some(&rel(-0.8)), 0.2);
+        assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::Escalation));
+        // No retry after an escalation.
+        assert_eq!(
+            step(&mut g, 9.0, Some(&e), Some(&rel(-1.0)), 9.0).0.phase,
+            Phase::Abort
+        );
+        let _ = NX;
+    }
+
+    #[test]
+    fn chi_square_quantiles() {
+        // Reference values: regularised incomplete gamma inverted by bisection.
+        for (p, k, q, tol) in [
+            (0.975, 600.0, 669.7692, 5e-4),
+            (0.025, 600.0, 534.0186, 5e-4),
+            (0.999, 16.0, 39.25235, 5e-3),
+            (0.5, 12.0, 11.34032, 5e-3),
+        ] {
+            let v = chi2_quantile(p, k);
+            assert!(
+                (v - q).abs() / q < tol,
+                "chi2({p}, {k}) = {v}, expected {q}"
+            );
+        }
+        assert!((normal_quantile(0.975) - 1.959964).abs() < 1e-6);
     }
 }

@@ -4,7 +4,7 @@
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use deckland::config::load_scenario;
 use deckland_models::flight::deck_model::{
-    NW, NoiseVector, ProcessInput, predict_marker, rk4_step,
+    NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep, predict_markers,
 };
 use deckland_models::flight::estimator::MZ;
 use deckland_models::flight::frames::G0;
@@ -39,18 +39,14 @@ fn bench_ukf(c: &mut Criterion) {
     };
     let q = SVector::<f64, NW>::from_element(0.01 / 0.005);
     let r_hi = Matrix3::identity();
+    // The estimator's time update: the structured RK4 step, rotation-first factor order.
     c.bench_function("ukf_predict_one_imu_step", |b| {
         b.iter(|| {
-            let mut f = Ukf::new(x, p, UkfParams::default(), ANGLES);
+            let mut f =
+                Ukf::new(x, p, UkfParams::default(), ANGLES).with_factor_order(ROTATION_FIRST);
+            let mut step = StructuredStep::new(&u, &u, &r_hi, 0.005);
             f.predict(&q, |x, w| {
-                rk4_step(
-                    x,
-                    &u,
-                    &u,
-                    &r_hi,
-                    &NoiseVector::from_column_slice(w.as_slice()),
-                    0.005,
-                )
+                step.step(x, &NoiseVector::from_column_slice(w.as_slice()))
             })
             .unwrap();
             black_box(f.x)
@@ -65,27 +61,19 @@ fn bench_ukf(c: &mut Criterion) {
     let s_c = Vector3::new(0.0, 0.0, 0.05);
     let r_ch = deckland_models::flight::frames::down_looking_r_ch(&Vector3::zeros());
     let mut z = SVector::<f64, MZ>::zeros();
-    for (i, b) in markers.iter().enumerate() {
-        let m = predict_marker(&x, &u.omega, b, &s_c, &r_ch);
-        for k in 0..4 {
-            z[4 * i + k] = m[k] + 1e-3;
-        }
-    }
+    predict_markers(&x, &u.omega, &markers, &s_c, &r_ch, z.as_mut_slice());
+    z.add_scalar_mut(1e-3);
     let mut r = SVector::<f64, MZ>::zeros();
     for i in 0..16 {
         r[i] = if i % 4 < 2 { 4e-6 } else { 6e-3 };
     }
     c.bench_function("ukf_update_4_markers_bearings_and_rates", |b| {
         b.iter(|| {
-            let mut f = Ukf::new(x, p, UkfParams::default(), ANGLES);
+            let mut f =
+                Ukf::new(x, p, UkfParams::default(), ANGLES).with_factor_order(ROTATION_FIRST);
             let inn: Innovation<NX, MZ> = f
-                .predict_measurement(16, |x, out| {
-                    for (i, b) in markers.iter().enumerate() {
-                        let m = predict_marker(x, &u.omega, b, &s_c, &r_ch);
-                        for k in 0..4 {
-                            out[4 * i + k] = m[k];
-                        }
-                    }
+                .predict_measurement(16, |x, out: &mut SVector<f64, MZ>| {
+                    predict_markers(x, &u.omega, &markers, &s_c, &r_ch, out.as_mut_slice())
                 })
                 .unwrap();
             black_box(f.correct(&inn, &z, &r).unwrap())

@@ -11,9 +11,9 @@
 //! measured; it comes in through [`ProcessInput::omega_dot`], which the estimator fills from a
 //! low-passed difference of the gyro (or zero when configured to neglect it).
 
-use nalgebra::{Matrix3, SVector, Vector3, Vector4};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 
-use super::frames::euler_to_r;
+use super::frames::{euler_to_r, skew};
 use super::types::{ATT, NX, POS, RATE, StateVector, VEL};
 
 /// Process noise dimension: deck linear (3, NED) and angular (3, deck axes) acceleration.
@@ -135,6 +135,152 @@ pub fn rk4_step(
     let k3 = derivative(&(x + k2 * (0.5 * dt)), &um, r_hi, w);
     let k4 = derivative(&(x + k3 * dt), u1, r_hi, w);
     x + (k1 + 2.0 * (k2 + k3) + k4) * (dt / 6.0)
+}
+
+/// The states the translation does not depend on, first: `[Θ, ω_d, r, ṙ]`. As a UKF factor
+/// order it makes the sigma points that spread `r` and `ṙ` leave the attitude at its mean.
+pub const ROTATION_FIRST: [usize; NX] = [3, 4, 5, 9, 10, 11, 0, 1, 2, 6, 7, 8];
+
+/// One RK4 step of the translational part of (11). It is affine in `(r, ṙ)` and in the deck
+/// acceleration noise, with coefficients that depend only on the inputs, and does not depend on
+/// the attitude states, so the step is `[r, ṙ]' = M·[r, ṙ] + c + N·a_d`: the same RK4 formula as
+/// [`rk4_step`], evaluated once on the unit vectors.
+#[derive(Clone, Copy, Debug)]
+pub struct TranslationStep {
+    m: SMatrix<f64, 6, 6>,
+    c: SVector<f64, 6>,
+    n: SMatrix<f64, 6, 3>,
+}
+
+impl TranslationStep {
+    pub fn rk4(u0: &ProcessInput, u1: &ProcessInput, r_hi: &Matrix3<f64>, dt: f64) -> Self {
+        // ẏ = A·y + b + G·a_d with y = [r, ṙ].
+        let a_of = |u: &ProcessInput| {
+            let w = skew(&u.omega);
+            let mut a = SMatrix::<f64, 6, 6>::zeros();
+            a.fixed_view_mut::<3, 3>(0, 3)
+                .copy_from(&Matrix3::identity());
+            a.fixed_view_mut::<3, 3>(3, 0)
+                .copy_from(&(-skew(&u.omega_dot) - w * w));
+            a.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-2.0 * w));
+            a
+        };
+        let b_of = |u: &ProcessInput| {
+            let mut b = SVector::<f64, 6>::zeros();
+            b.fixed_rows_mut::<3>(3).copy_from(&(-u.f - u.g_body));
+            b
+        };
+        let um = u0.lerp(u1, 0.5);
+        let (a0, am, a1) = (a_of(u0), a_of(&um), a_of(u1));
+        let (b0, bm, b1) = (b_of(u0), b_of(&um), b_of(u1));
+        let mut g = SMatrix::<f64, 6, 3>::zeros();
+        g.fixed_view_mut::<3, 3>(3, 0).copy_from(r_hi);
+        let h2 = 0.5 * dt;
+        let i6 = SMatrix::<f64, 6, 6>::identity();
+        // Homogeneous part.
+        let k1 = a0;
+        let k2 = am * (i6 + k1 * h2);
+        let k3 = am * (i6 + k2 * h2);
+        let k4 = a1 * (i6 + k3 * dt);
+        let m = i6 + (k1 + 2.0 * (k2 + k3) + k4) * (dt / 6.0);
+        // Response to the known forcing, from y = 0.
+        let c1 = b0;
+        let c2 = am * (c1 * h2) + bm;
+        let c3 = am * (c2 * h2) + bm;
+        let c4 = a1 * (c3 * dt) + b1;
+        let c = (c1 + 2.0 * (c2 + c3) + c4) * (dt / 6.0);
+        // Response to the noise, from y = 0.
+        let n1 = g;
+        let n2 = am * (n1 * h2) + g;
+        let n3 = am * (n2 * h2) + g;
+        let n4 = a1 * (n3 * dt) + g;
+        let n = (n1 + 2.0 * (n2 + n3) + n4) * (dt / 6.0);
+        TranslationStep { m, c, n }
+    }
+
+    pub fn apply(&self, y: &SVector<f64, 6>, a_d: &Vector3<f64>) -> SVector<f64, 6> {
+        self.m * y + self.c + self.n * a_d
+    }
+}
+
+/// One RK4 step of the attitude part, (13)–(14): `Θ̇ = E(Θ)·(ω_d − r_dh·ω)`, `ω̇_d = α_d`.
+pub fn rotation_rk4(
+    att: &Vector3<f64>,
+    omega_d: &Vector3<f64>,
+    alpha_d: &Vector3<f64>,
+    u0: &ProcessInput,
+    u1: &ProcessInput,
+    dt: f64,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let f = |att: &Vector3<f64>, omega_d: &Vector3<f64>, omega_h: &Vector3<f64>| {
+        let mut x = StateVector::zeros();
+        x.fixed_rows_mut::<3>(ATT).copy_from(att);
+        let (r_hd, e) = AttitudeTrig::new(&x).rotation_and_rates_matrix();
+        e * (omega_d - r_hd.tr_mul(omega_h))
+    };
+    let wm = u0.omega.lerp(&u1.omega, 0.5);
+    let h2 = 0.5 * dt;
+    let k1 = f(att, omega_d, &u0.omega);
+    let k2 = f(&(att + k1 * h2), &(omega_d + alpha_d * h2), &wm);
+    let k3 = f(&(att + k2 * h2), &(omega_d + alpha_d * h2), &wm);
+    let k4 = f(&(att + k3 * dt), &(omega_d + alpha_d * dt), &u1.omega);
+    (
+        att + (k1 + 2.0 * (k2 + k3) + k4) * (dt / 6.0),
+        omega_d + alpha_d * dt,
+    )
+}
+
+/// The RK4 step of [`rk4_step`] computed through the model's structure: the translation by one
+/// [`TranslationStep`] for every sigma point, the attitude by [`rotation_rk4`], reused for the
+/// sigma points whose attitude states and angular noise equal the first point's (with the
+/// [`ROTATION_FIRST`] factor order, all those that spread only `r`, `ṙ` or `a_d`).
+pub struct StructuredStep {
+    u0: ProcessInput,
+    u1: ProcessInput,
+    dt: f64,
+    translation: TranslationStep,
+    cached: Option<([f64; 9], Vector3<f64>, Vector3<f64>)>,
+}
+
+impl StructuredStep {
+    pub fn new(u0: &ProcessInput, u1: &ProcessInput, r_hi: &Matrix3<f64>, dt: f64) -> Self {
+        StructuredStep {
+            u0: *u0,
+            u1: *u1,
+            dt,
+            translation: TranslationStep::rk4(u0, u1, r_hi, dt),
+            cached: None,
+        }
+    }
+
+    pub fn step(&mut self, x: &StateVector, w: &NoiseVector) -> StateVector {
+        let att = Vector3::new(x[ATT], x[ATT + 1], x[ATT + 2]);
+        let omega_d = Vector3::new(x[RATE], x[RATE + 1], x[RATE + 2]);
+        let alpha = Vector3::new(w[3], w[4], w[5]);
+        let key = [
+            att.x, att.y, att.z, omega_d.x, omega_d.y, omega_d.z, alpha.x, alpha.y, alpha.z,
+        ];
+        let (att1, omega1) = match &self.cached {
+            Some((k, a, o)) if *k == key => (*a, *o),
+            _ => {
+                let r = rotation_rk4(&att, &omega_d, &alpha, &self.u0, &self.u1, self.dt);
+                if self.cached.is_none() {
+                    self.cached = Some((key, r.0, r.1));
+                }
+                r
+            }
+        };
+        let y = SVector::<f64, 6>::new(x[0], x[1], x[2], x[VEL], x[VEL + 1], x[VEL + 2]);
+        let y1 = self.translation.apply(&y, &Vector3::new(w[0], w[1], w[2]));
+        let mut out = StateVector::zeros();
+        out.fixed_rows_mut::<3>(POS)
+            .copy_from(&y1.fixed_rows::<3>(0));
+        out.fixed_rows_mut::<3>(VEL)
+            .copy_from(&y1.fixed_rows::<3>(3));
+        out.fixed_rows_mut::<3>(ATT).copy_from(&att1);
+        out.fixed_rows_mut::<3>(RATE).copy_from(&omega1);
+        out
+    }
 }
 
 /// Marker `b` (deck axes) in helicopter axes, `p = r + r_hd·b`, and its rate seen from the
@@ -416,6 +562,31 @@ mod tests {
         let xh = tr.xh + tr.vh * t + 0.5 * tr.ah * t * t;
         let xd = tr.xd + tr.vd * t + 0.5 * tr.ad * t * t;
         assert!((r_id.transpose() * (xh - xd) - p(t)).norm() < 1e-9);
+    }
+
+    /// The structured step is the RK4 step of the whole model, to rounding.
+    #[test]
+    fn structured_step_equals_rk4_step() {
+        let tr = Truth::new();
+        let (u0, u1) = (tr.input(0.3), tr.input(0.305));
+        let u0 = ProcessInput {
+            omega_dot: Vector3::new(0.4, -0.3, 0.2),
+            ..u0
+        };
+        let r_hi = tr.r_ih(0.3).transpose();
+        let mut st = StructuredStep::new(&u0, &u1, &r_hi, 0.005);
+        let x = tr.state(0.3);
+        let w = NoiseVector::new(0.3, -0.2, 0.1, 0.05, -0.04, 0.02);
+        for (x, w) in [
+            (x, w),
+            (x, NoiseVector::zeros()),
+            (x * 1.1, w * -2.0),
+            (x, w),
+        ] {
+            let a = st.step(&x, &w);
+            let b = rk4_step(&x, &u0, &u1, &r_hi, &w, 0.005);
+            assert!((a - b).norm() < 1e-13, "{}", (a - b).norm());
+        }
     }
 
     /// RK4 over 1 s tracks the truth (the truth has constant accelerations).

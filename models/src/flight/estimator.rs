@@ -12,7 +12,9 @@ use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::camera::Mount;
-use super::deck_model::{NW, NoiseVector, ProcessInput, predict_markers, rk4_step};
+use super::deck_model::{
+    NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep, predict_markers,
+};
 use super::frames::{gravity_ned, quat_to_r};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
 use super::types::{
@@ -350,9 +352,9 @@ impl DeckEstimator {
             let a = u0.lerp(u1, k as f64 / n as f64);
             let b = u0.lerp(u1, (k + 1) as f64 / n as f64);
             let q = self.noise_variance(h);
+            let mut step = StructuredStep::new(&a, &b, r_hi, h);
             filter.predict(&q, |x, w| {
-                let w = NoiseVector::from_column_slice(w.as_slice());
-                rk4_step(x, &a, &b, r_hi, &w, h)
+                step.step(x, &NoiseVector::from_column_slice(w.as_slice()))
             })?;
         }
         Ok(())
@@ -402,7 +404,7 @@ impl DeckEstimator {
         if let Some(p) = &prev
             && let Some((x, cov)) = p.state
         {
-            let mut f = Ukf::new(x, cov, self.cfg.ukf, ANGLES);
+            let mut f = Ukf::new(x, cov, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST);
             let ok = self
                 .propagate(&mut f, &p.input, &input, &p.r_hi, s.t - p.imu.t)
                 .is_ok();
@@ -497,7 +499,7 @@ impl DeckEstimator {
         };
         let result = match start {
             Some((x, p, u0, t0)) => {
-                let mut f = Ukf::new(x, p, self.cfg.ukf, ANGLES);
+                let mut f = Ukf::new(x, p, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST);
                 let dt = frame.t_capture - t0;
                 let r = match self.propagate(&mut f, &u0, &u_c, &entry.r_hi, dt) {
                     Ok(()) => self
@@ -602,7 +604,7 @@ impl DeckEstimator {
         }
         let _ = ATT;
         self.stats.initialisations += 1;
-        Some(Ukf::new(x, p, self.cfg.ukf, ANGLES))
+        Some(Ukf::new(x, p, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST))
     }
 
     /// Predicts all marker measurements, associates detections, fuses the matched rows.

@@ -131,25 +131,31 @@ pub struct Ukf<const N: usize> {
     pub x: SVector<f64, N>,
     pub p: SMatrix<f64, N, N>,
     pub params: UkfParams,
-    #[serde(with = "mask_serde")]
+    #[serde(with = "array_serde")]
     pub angles: AngleMask<N>,
+    /// Order in which the covariance is factorised: the sigma-point offsets are the columns of
+    /// `Πᵀ·chol(Π·P·Πᵀ)`. A transition that is separable can place the states that the others
+    /// do not depend on last, so that their offsets leave the others untouched (any square root
+    /// gives a valid unscented transform).
+    #[serde(with = "array_serde")]
+    pub factor_order: [usize; N],
     pub stats: UkfStats,
 }
 
-mod mask_serde {
-    use serde::{Deserialize, Deserializer, Serializer};
-    pub fn serialize<S: Serializer, const N: usize>(
-        m: &[bool; N],
+mod array_serde {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    pub fn serialize<S: Serializer, T: Serialize, const N: usize>(
+        m: &[T; N],
         s: S,
     ) -> Result<S::Ok, S::Error> {
         s.collect_seq(m.iter())
     }
-    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(
+    pub fn deserialize<'de, D: Deserializer<'de>, T: Deserialize<'de>, const N: usize>(
         d: D,
-    ) -> Result<[bool; N], D::Error> {
-        let v: Vec<bool> = Vec::deserialize(d)?;
+    ) -> Result<[T; N], D::Error> {
+        let v: Vec<T> = Vec::deserialize(d)?;
         v.try_into()
-            .map_err(|_| serde::de::Error::custom("angle mask length"))
+            .map_err(|_| serde::de::Error::custom("array length"))
     }
 }
 
@@ -169,6 +175,7 @@ impl<const N: usize> Ukf<N> {
             p,
             params,
             angles,
+            factor_order: std::array::from_fn(|i| i),
             stats: UkfStats::default(),
         }
     }
@@ -191,37 +198,33 @@ impl<const N: usize> Ukf<N> {
         }
     }
 
-    /// Lower Cholesky factor of `P`, repairing `P` if it has lost positive definiteness.
+    /// The factor order of [`Ukf::factor_order`]; must be a permutation of `0..N`.
+    pub fn with_factor_order(mut self, order: [usize; N]) -> Self {
+        let mut seen = [false; N];
+        for &i in &order {
+            assert!(i < N && !seen[i], "factor order must be a permutation");
+            seen[i] = true;
+        }
+        self.factor_order = order;
+        self
+    }
+
+    /// Square root `S` of `P` (`S·Sᵀ = P`) in the factor order, repairing `P` if it has lost
+    /// positive definiteness.
     fn sqrt_p(&mut self) -> SMatrix<f64, N, N> {
-        self.p = (self.p + self.p.transpose()) * 0.5;
-        if let Some(c) = self.p.cholesky() {
-            return c.l();
-        }
-        self.stats.cholesky_failures += 1;
-        let scale = self
-            .p
-            .diagonal()
-            .iter()
-            .fold(0.0f64, |a, v| a.max(v.abs()))
-            .max(1e-300);
-        for k in [1e-12, 1e-10, 1e-8, 1e-6] {
-            let jittered = self.p + SMatrix::<f64, N, N>::identity() * (k * scale);
-            if let Some(c) = jittered.cholesky() {
-                self.p = jittered;
-                return c.l();
+        let ord = self.factor_order;
+        let mut pp = SMatrix::<f64, N, N>::from_fn(|i, j| {
+            0.5 * (self.p[(ord[i], ord[j])] + self.p[(ord[j], ord[i])])
+        });
+        let l = cholesky_repaired(&mut pp, &mut self.stats);
+        let mut s = SMatrix::<f64, N, N>::zeros();
+        for i in 0..N {
+            for j in 0..N {
+                self.p[(ord[i], ord[j])] = pp[(i, j)];
+                s[(ord[i], j)] = l[(i, j)];
             }
         }
-        // Jitter was not enough: drop the correlations, keep the variances.
-        self.stats.covariance_repairs += 1;
-        let floor = scale * 1e-9;
-        self.p = SMatrix::from_diagonal(&self.p.diagonal().map(|v| {
-            if v.is_finite() {
-                v.abs().max(floor)
-            } else {
-                scale
-            }
-        }));
-        SMatrix::from_diagonal(&self.p.diagonal().map(f64::sqrt))
+        s
     }
 
     /// Time update with noise `w` of covariance `diag(q_w)`, augmented into the sigma points.
@@ -396,6 +399,40 @@ impl<const N: usize> Ukf<N> {
     }
 }
 
+/// Lower Cholesky factor of a symmetric `p`; when `p` has lost positive definiteness it is
+/// repaired in place (jitter, then its correlations dropped) and the repair counted.
+fn cholesky_repaired<const N: usize>(
+    p: &mut SMatrix<f64, N, N>,
+    stats: &mut UkfStats,
+) -> SMatrix<f64, N, N> {
+    if let Some(c) = p.cholesky() {
+        return c.l();
+    }
+    stats.cholesky_failures += 1;
+    let scale = p
+        .diagonal()
+        .iter()
+        .fold(0.0f64, |a, v| a.max(v.abs()))
+        .max(1e-300);
+    for k in [1e-12, 1e-10, 1e-8, 1e-6] {
+        let jittered = *p + SMatrix::<f64, N, N>::identity() * (k * scale);
+        if let Some(c) = jittered.cholesky() {
+            *p = jittered;
+            return c.l();
+        }
+    }
+    stats.covariance_repairs += 1;
+    let floor = scale * 1e-9;
+    *p = SMatrix::from_diagonal(&p.diagonal().map(|v| {
+        if v.is_finite() {
+            v.abs().max(floor)
+        } else {
+            scale
+        }
+    }));
+    SMatrix::from_diagonal(&p.diagonal().map(f64::sqrt))
+}
+
 /// Cholesky of the leading `m×m` block in place (lower triangle); false if not positive definite.
 pub fn cholesky_in_place<const M: usize>(a: &mut SMatrix<f64, M, M>, m: usize) -> bool {
     for j in 0..m {
@@ -504,6 +541,29 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Any factor order is exact on a linear transition.
+    #[test]
+    fn factor_order_is_exact_on_linear_systems() {
+        let f = Matrix4::new(
+            1.0, 0.0, 0.1, 0.0, 0.0, 1.0, 0.0, 0.1, 0.0, 0.0, 1.0, 0.0, 0.3, 0.0, 0.0, 1.0,
+        );
+        let mut p0 = Matrix4::from_diagonal(&Vector4::new(1.0, 2.0, 0.5, 0.3));
+        p0[(0, 2)] = 0.2;
+        p0[(2, 0)] = 0.2;
+        let mut a = Ukf::new(
+            Vector4::new(1.0, 2.0, 3.0, 4.0),
+            p0,
+            UkfParams::default(),
+            [false; 4],
+        );
+        let mut b = a.with_factor_order([2, 3, 0, 1]);
+        let q = Vector2::new(0.1, 0.2);
+        let g = SMatrix::<f64, 4, 2>::new(0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0);
+        a.predict(&q, |x, w| f * x + g * w).unwrap();
+        b.predict(&q, |x, w| f * x + g * w).unwrap();
+        assert!((a.x - b.x).norm() < 1e-12 && (a.p - b.p).norm() < 1e-12);
     }
 
     #[test]

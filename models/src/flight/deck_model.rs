@@ -302,7 +302,13 @@ pub fn marker_in_helicopter(
 
 /// Bearings (15): `[atan(f·s_y/s_x), atan(f·s_z/s_x)]`.
 pub fn bearings(s: &Vector3<f64>, f: f64) -> [f64; 2] {
-    [(f * s.y).atan2(s.x), (f * s.z).atan2(s.x)]
+    if s.x > 0.0 {
+        let inv = f / s.x;
+        [(s.y * inv).atan(), (s.z * inv).atan()]
+    } else {
+        // Behind the camera: the quadrant-aware form keeps sigma points there continuous.
+        [(f * s.y).atan2(s.x), (f * s.z).atan2(s.x)]
+    }
 }
 
 /// Bearing rates (17), corrected (erratum 1): `f·(s_x·ṡ_y − s_y·ṡ_x)/(s_x² + f²·s_y²)` and the

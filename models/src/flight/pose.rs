@@ -332,4 +332,48 @@ mod tests {
         // Detections are [m1, m2, m3, m0, spurious].
         assert_eq!(sol.assignment[..4], [Some(3), Some(0), Some(1), Some(2)]);
     }
+
+    /// Three lights only (one out of view): the level-deck prior tells the exact fits apart.
+    #[test]
+    fn recovers_pose_from_three_markers() {
+        let mount = Mount::from(&MountConfig {
+            position: [0.0, 0.0, 0.05],
+            tilt_deg: [0.0; 3],
+        });
+        let markers = table3();
+        let mut x = StateVector::zeros();
+        x[0] = -0.2;
+        x[1] = 0.1;
+        x[2] = 0.9;
+        x[3] = 0.02;
+        x[4] = -0.03;
+        x[5] = -1.0;
+        let r_ih = euler_to_r(0.0, 0.0, 0.4);
+        let bs: Vec<(f64, f64)> = markers[1..]
+            .iter()
+            .map(|b| {
+                let z = predict_marker(&x, &Vector3::zeros(), b, &mount.s_c, &mount.r_ch);
+                (z[0], z[1])
+            })
+            .rev()
+            .collect();
+        let prob = PoseProblem {
+            markers: &markers,
+            bearings: &bs,
+            mount: &mount,
+            r_ih: &r_ih,
+            sigma_bearing: 0.002,
+            sigma_tilt_prior: 0.09,
+            miss_cost: 16.0,
+        };
+        let sol = solve(&prob, 3).expect("solves");
+        assert_eq!(sol.matched, 3);
+        assert_eq!(sol.assignment[..4], [None, Some(2), Some(1), Some(0)]);
+        assert!(
+            (sol.r - Vector3::new(-0.2, 0.1, 0.9)).norm() < 0.02,
+            "r {}",
+            sol.r
+        );
+        assert!((sol.euler.z - -1.0).abs() < 0.02, "heading {}", sol.euler.z);
+    }
 }

@@ -1,0 +1,91 @@
+//! No heap allocation in a filter, guidance or control step: a counting global allocator watches
+//! FlightCore being stepped (IMU samples, frames, ticks) mid-approach.
+
+mod common;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn flight_core_steps_do_not_allocate() {
+    use deckland_models::flight::camera::BearingTracker;
+    use deckland_models::world::runner::{Lockstep, RunOptions};
+    let sc = common::scenario("paper-moving");
+    let mut ls = Lockstep::new(
+        &sc,
+        RunOptions {
+            seed: 2,
+            record: false,
+            keep_commands: false,
+        },
+    )
+    .unwrap();
+    ls.advance(5.0);
+    // Gather one second of the world's sensor data first (the world may allocate), then feed it
+    // to the flight core alone.
+    let mut imu = Vec::new();
+    let mut frames = Vec::new();
+    let intr = sc.intrinsics();
+    let mut tracker = BearingTracker::new(sc.sim.tracker_gate, 0.1);
+    let mut core = ls.core.clone();
+    let t0 = ls.time();
+    for k in 0..200 {
+        let t = t0 + 0.005 * (k + 1) as f64;
+        let vs = *ls.world.vehicle.state();
+        imu.push(
+            ls.world
+                .imu
+                .sample(t, &vs, &ls.world.vehicle.acceleration()),
+        );
+        if k % 7 == 0 {
+            let deck = ls.world.deck_state(t);
+            let px = ls
+                .world
+                .camera
+                .capture(t - 0.03, k as u64, &vs, &deck, &ls.world.markers);
+            frames.push(tracker.process(&intr, &px));
+        }
+    }
+    let before = ALLOCS.load(Ordering::Relaxed);
+    let mut fi = 0;
+    let mut commands = 0u32;
+    for s in &imu {
+        core.on_imu(s).unwrap();
+        while fi < frames.len() && frames[fi].t_capture + 0.03 <= s.t {
+            core.on_frame(&frames[fi]);
+            fi += 1;
+        }
+        let tick = core.tick(s.t);
+        commands += u32::from(tick.command.thrust > 0.0);
+    }
+    let after = ALLOCS.load(Ordering::Relaxed);
+    assert!(
+        fi > 20 && commands > 100,
+        "frames {fi}, commands {commands}"
+    );
+    assert!(core.estimator.stats().frames_fused > 20);
+    assert_eq!(
+        after - before,
+        0,
+        "heap allocations in 200 flight-core steps"
+    );
+}

@@ -68,8 +68,8 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
     );
 
     // The true lights of this instant plus 20 spurious ones, shuffled in among them.
-    let vs = *ls.world.vehicle.state();
-    let deck = ls.world.deck_state(ls.time());
+    let vs = *ls.sim.world.vehicle.state();
+    let deck = ls.sim.world.deck_state(ls.time());
     let truth = true_relative_state(&vs, &deck);
     let mount = *ls.core.estimator.mount();
     let markers: Vec<Vector3<f64>> = ls.core.estimator.markers().to_vec();

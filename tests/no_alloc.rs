@@ -50,18 +50,20 @@ fn flight_core_steps_do_not_allocate() {
     let t0 = ls.time();
     for k in 0..200 {
         let t = t0 + 0.005 * (k + 1) as f64;
-        let vs = *ls.world.vehicle.state();
+        let vs = *ls.sim.world.vehicle.state();
         imu.push(
-            ls.world
+            ls.sim
+                .world
                 .imu
-                .sample(t, &vs, &ls.world.vehicle.acceleration()),
+                .sample(t, &vs, &ls.sim.world.vehicle.acceleration()),
         );
         if k % 7 == 0 {
-            let deck = ls.world.deck_state(t);
-            let px = ls
-                .world
-                .camera
-                .capture(t - 0.03, k as u64, &vs, &deck, &ls.world.markers);
+            let deck = ls.sim.world.deck_state(t);
+            let px =
+                ls.sim
+                    .world
+                    .camera
+                    .capture(t - 0.03, k as u64, &vs, &deck, &ls.sim.world.markers);
             frames.push(tracker.process(&intr, &px));
         }
     }

@@ -14,8 +14,8 @@ use crate::flight::estimator::EstimatorStats;
 use crate::flight::frames::{quat_to_r, r_to_euler, rz, wrap_pi};
 use crate::flight::phases::{Phase, PhaseEvent};
 use crate::flight::types::{
-    ATT, AutopilotStatus, Command, CommandMode, NX, OperatorCommand, PixelFrame, Setpoint,
-    StateVector,
+    ATT, AutopilotStatus, Command, CommandMode, DeckEstimate, ImuSample, NX, OperatorCommand,
+    PixelFrame, Setpoint, StateVector,
 };
 use crate::flight::ukf::UkfStats;
 use crate::flight::{FlightConfig, FlightCore};
@@ -209,6 +209,10 @@ pub struct Summary {
     pub estimator: EstimatorStats,
     pub ukf: UkfStats,
     pub imu_rejected: u64,
+    /// Supervised restarts of flight actors (0 in the lockstep runner).
+    pub restarts: u64,
+    /// Sensor messages that entered the flight side and were never handled.
+    pub lost_messages: u64,
 }
 
 /// One row of the time series.
@@ -245,44 +249,45 @@ fn nees(err: &StateVector, p: &nalgebra::SMatrix<f64, NX, NX>) -> Option<f64> {
     Some(err.dot(&c.solve(err)))
 }
 
-/// The lockstep runner.
-pub struct Lockstep {
+/// What a physics step hands the flight side at its start.
+#[derive(Clone, Copy, Debug)]
+pub struct StepStart {
+    pub t: f64,
+    /// The IMU sample, on IMU ticks.
+    pub imu: Option<ImuSample>,
+    pub vehicle: VehicleState,
+    pub deck: DeckState,
+}
+
+/// What the world delivers at the end of a step, before the next IMU tick: camera frames whose
+/// latency has run out by then, and the scripted operator command.
+#[derive(Clone, Debug, Default)]
+pub struct Deliveries {
+    pub frames: Vec<PixelFrame>,
+    pub operator: Option<OperatorCommand>,
+}
+
+/// The world stepped at the physics rate with its sensor schedule: the part both runners (the
+/// lockstep loop and the actors) share, so that they see the same world.
+pub struct WorldSim {
     pub scenario: Scenario,
     pub world: World,
-    pub core: FlightCore,
-    pub tracker: BearingTracker,
-    opts: RunOptions,
     k: u64,
     t: f64,
     steps: u64,
     imu_every: u64,
-    rec_every: u64,
     cam_period: f64,
     next_cam: f64,
     frame_seq: u64,
     in_flight: VecDeque<(f64, PixelFrame)>,
     input: AutopilotInput,
     autonomy_t: Option<f64>,
-    series: Vec<Record>,
-    commands: Vec<Command>,
-    nees_sum: f64,
-    nees_n: u64,
-    init_t: Option<f64>,
-    events: Vec<PhaseEvent>,
-    imu_rejected: u64,
-    imu_count: u64,
     touchdown: Option<Touchdown>,
-    err_td: Option<TouchdownError>,
-    last_phase: Phase,
-    abort_since: Option<f64>,
     ended: Option<Outcome>,
 }
 
-impl Lockstep {
-    pub fn new(scenario: &Scenario, opts: RunOptions) -> Result<Self, RunError> {
-        let world = World::new(scenario, opts.seed)?;
-        let flight: FlightConfig = scenario.flight_config();
-        let core = FlightCore::new(&flight)?;
+impl WorldSim {
+    pub fn new(scenario: &Scenario, seed: u64) -> Result<Self, RunError> {
         let sc = scenario;
         let dt = sc.sim.physics_dt;
         if !(dt > 0.0
@@ -295,73 +300,60 @@ impl Lockstep {
                 "sim.physics_dt must be in (0, 0.01], sim.duration, imu.rate_hz and camera.rate_hz positive".into(),
             ));
         }
+        let world = World::new(scenario, seed)?;
         let input = world.autopilot_input(0.0, &Command::hold(0.0));
-        Ok(Lockstep {
+        Ok(WorldSim {
             scenario: scenario.clone(),
             world,
-            core,
-            tracker: BearingTracker::new(sc.sim.tracker_gate, 2.5 / sc.camera.rate_hz),
-            opts,
             k: 0,
             t: 0.0,
             steps: (sc.sim.duration / dt).ceil() as u64,
             imu_every: (1.0 / (sc.imu.rate_hz * dt)).round().max(1.0) as u64,
-            rec_every: (sc.imu.rate_hz / sc.sim.record_rate_hz).round().max(1.0) as u64,
             cam_period: 1.0 / sc.camera.rate_hz,
             next_cam: 0.0,
             frame_seq: 0,
             in_flight: VecDeque::new(),
             input,
             autonomy_t: None,
-            series: Vec::new(),
-            commands: Vec::new(),
-            nees_sum: 0.0,
-            nees_n: 0,
-            init_t: None,
-            events: Vec::new(),
-            imu_rejected: 0,
-            imu_count: 0,
             touchdown: None,
-            err_td: None,
-            last_phase: Phase::Idle,
-            abort_since: None,
             ended: None,
         })
     }
 
-    /// Simulated time of the last step.
     pub fn time(&self) -> f64 {
         self.t
     }
-
-    pub fn is_finished(&self) -> bool {
-        self.ended.is_some()
+    pub fn physics_dt(&self) -> f64 {
+        self.scenario.sim.physics_dt
+    }
+    pub fn ended(&self) -> Option<Outcome> {
+        self.ended
+    }
+    pub fn touchdown(&self) -> Option<Touchdown> {
+        self.touchdown
+    }
+    /// When the operator enabled autonomy.
+    pub fn autonomy_time(&self) -> Option<f64> {
+        self.autonomy_t
+    }
+    /// Ends the flight (e.g. aborted for good) if it has not ended.
+    pub fn end(&mut self, outcome: Outcome) {
+        self.ended.get_or_insert(outcome);
     }
 
-    /// Steps until `t_end` or the end of the flight.
-    pub fn advance(&mut self, t_end: f64) {
-        while self.t < t_end && self.step() {}
-    }
-
-    /// One physics step; false once the flight has ended.
-    pub fn step(&mut self) -> bool {
+    /// Starts the next physics step: ends the flight on contact or at the time limit, else
+    /// samples the IMU on IMU ticks.
+    pub fn begin_step(&mut self) -> Option<StepStart> {
         if self.ended.is_some() {
-            return false;
+            return None;
         }
         if self.k >= self.steps {
-            self.ended = Some(if self.last_phase == Phase::Abort {
-                Outcome::Aborted
-            } else {
-                Outcome::Timeout
-            });
-            return false;
+            self.ended = Some(Outcome::Timeout);
+            return None;
         }
         let sc = &self.scenario;
-        let dt = sc.sim.physics_dt;
-        let k = self.k;
-        let t = k as f64 * dt;
+        let t = self.k as f64 * sc.sim.physics_dt;
         self.t = t;
-        self.k += 1;
         let deck = self.world.deck_state(t);
         let vs = *self.world.vehicle.state();
         // Contact: the bottom of the landing gear meets the deck plane.
@@ -385,16 +377,6 @@ impl Lockstep {
                     on_deck,
                 };
                 self.touchdown = Some(td);
-                if let Some(e) = self.core.estimator.estimate() {
-                    let truth = true_relative_state(&vs, &deck);
-                    self.err_td = Some(TouchdownError {
-                        position: (e.r() - truth.fixed_rows::<3>(0)).norm(),
-                        attitude: attitude_error(
-                            &e.euler(),
-                            &truth.fixed_rows::<3>(3).into_owned(),
-                        ),
-                    });
-                }
                 let c = &sc.criteria;
                 let crashed = !td.on_deck
                     || td.rel_velocity[2].abs() > c.crash_vertical_speed
@@ -404,17 +386,35 @@ impl Lockstep {
                 } else {
                     Outcome::Landed
                 });
-                return false;
+                return None;
             }
         }
-        if k.is_multiple_of(self.imu_every) {
-            self.imu_tick(t, &vs, &deck);
-            if self.ended.is_some() {
-                return false;
-            }
+        let imu = self.k.is_multiple_of(self.imu_every).then(|| {
+            self.world
+                .imu
+                .sample(t, &vs, &self.world.vehicle.acceleration())
+        });
+        Some(StepStart {
+            t,
+            imu,
+            vehicle: vs,
+            deck,
+        })
+    }
+
+    /// Ends the step: `command` (the flight side's answer to this step's IMU sample, if any)
+    /// takes effect, the camera captures, the vehicle moves, and what is due before the next IMU
+    /// tick is delivered.
+    pub fn end_step(&mut self, command: Option<&Command>) -> Deliveries {
+        let t = self.t;
+        if let Some(c) = command {
+            self.input = self.world.autopilot_input(t, c);
         }
+        let dt = self.scenario.sim.physics_dt;
+        let vs = *self.world.vehicle.state();
         if t + 1e-12 >= self.next_cam {
             self.next_cam += self.cam_period;
+            let deck = self.world.deck_state(t);
             let px = self
                 .world
                 .camera
@@ -425,40 +425,86 @@ impl Lockstep {
         }
         let wind = self.world.wind.step(dt);
         self.world.vehicle.step(dt, &self.input, &wind);
-        true
+        self.k += 1;
+        let mut out = Deliveries::default();
+        if self.k.is_multiple_of(self.imu_every) {
+            let t_next = self.k as f64 * dt;
+            while self.in_flight.front().is_some_and(|(td, _)| *td <= t_next) {
+                out.frames
+                    .push(self.in_flight.pop_front().expect("front").1);
+            }
+            if self.autonomy_t.is_none() && t_next >= self.scenario.sim.autonomy_at {
+                self.autonomy_t = Some(t_next);
+                out.operator = Some(OperatorCommand::EnableAutonomy);
+            }
+        }
+        out
+    }
+}
+
+/// Records a flight for its summary and time series: both runners feed it the same things.
+pub struct FlightRecorder {
+    record: bool,
+    keep_commands: bool,
+    rec_every: u64,
+    ticks: u64,
+    series: Vec<Record>,
+    commands: Vec<Command>,
+    nees_sum: f64,
+    nees_n: u64,
+    init_t: Option<f64>,
+    events: Vec<PhaseEvent>,
+    err_td: Option<TouchdownError>,
+    last_estimate: Option<DeckEstimate>,
+    last_phase: Phase,
+    abort_since: Option<f64>,
+}
+
+/// One IMU tick as the recorder sees it.
+pub struct TickRecord<'a> {
+    pub start: &'a StepStart,
+    pub phase: Phase,
+    pub estimate: Option<&'a DeckEstimate>,
+    pub setpoint: Option<&'a Setpoint>,
+    pub command: &'a Command,
+    pub events: &'a [PhaseEvent],
+}
+
+impl FlightRecorder {
+    pub fn new(sc: &Scenario, opts: &RunOptions) -> Self {
+        FlightRecorder {
+            record: opts.record,
+            keep_commands: opts.keep_commands,
+            rec_every: (sc.imu.rate_hz / sc.sim.record_rate_hz).round().max(1.0) as u64,
+            ticks: 0,
+            series: Vec::new(),
+            commands: Vec::new(),
+            nees_sum: 0.0,
+            nees_n: 0,
+            init_t: None,
+            events: Vec::new(),
+            err_td: None,
+            last_estimate: None,
+            last_phase: Phase::Idle,
+            abort_since: None,
+        }
     }
 
-    /// IMU sample, due frames, operator and autopilot inputs, then one FlightCore tick.
-    fn imu_tick(&mut self, t: f64, vs: &VehicleState, deck: &DeckState) {
-        let sc = &self.scenario;
-        self.imu_count += 1;
-        let sample = self
-            .world
-            .imu
-            .sample(t, vs, &self.world.vehicle.acceleration());
-        if self.core.on_imu(&sample).is_err() {
-            self.imu_rejected += 1;
+    pub fn phase(&self) -> Phase {
+        self.last_phase
+    }
+
+    /// Records one tick; returns true when the flight has been aborted for good (in abort with
+    /// no retries left for `settle + 5 s`).
+    pub fn on_tick(&mut self, r: &TickRecord, retries_left: bool, settle_s: f64) -> bool {
+        let t = r.start.t;
+        self.ticks += 1;
+        self.events.extend_from_slice(r.events);
+        if self.keep_commands {
+            self.commands.push(*r.command);
         }
-        let intr = sc.intrinsics();
-        while self.in_flight.front().is_some_and(|(td, _)| *td <= t) {
-            let (_, px) = self.in_flight.pop_front().expect("front");
-            let frame = self.tracker.process(&intr, &px);
-            self.core.on_frame(&frame);
-        }
-        if self.autonomy_t.is_none() && t >= sc.sim.autonomy_at {
-            self.autonomy_t = Some(t);
-            self.core.on_operator(OperatorCommand::EnableAutonomy);
-        }
-        self.core
-            .on_autopilot(&AutopilotStatus { t, landed: false });
-        let tick = self.core.tick(t);
-        self.events.extend(tick.events.iter().copied());
-        self.input = self.world.autopilot_input(t, &tick.command);
-        if self.opts.keep_commands {
-            self.commands.push(tick.command);
-        }
-        let truth = true_relative_state(vs, deck);
-        if let Some(e) = &tick.estimate {
+        let truth = true_relative_state(&r.start.vehicle, &r.start.deck);
+        if let Some(e) = r.estimate {
             let t0 = *self.init_t.get_or_insert(t);
             if t - t0 >= 1.0
                 && let Some(v) = nees(&state_error(&e.x, &truth), &e.p)
@@ -469,42 +515,46 @@ impl Lockstep {
         } else {
             self.init_t = None;
         }
-        if self.opts.record && (self.imu_count - 1).is_multiple_of(self.rec_every) {
+        self.last_estimate = r.estimate.copied();
+        if self.record && (self.ticks - 1).is_multiple_of(self.rec_every) {
             self.series.push(Record {
                 t,
-                phase: tick.phase,
+                phase: r.phase,
                 truth,
-                estimate: tick.estimate.map(|e| e.x),
-                sigma: tick.estimate.map(|e| e.sigma()),
-                setpoint: tick.setpoint,
-                command: tick.command,
-                vehicle_position: vs.position,
-                deck_position: deck.position,
+                estimate: r.estimate.map(|e| e.x),
+                sigma: r.estimate.map(|e| e.sigma()),
+                setpoint: r.setpoint.copied(),
+                command: *r.command,
+                vehicle_position: r.start.vehicle.position,
+                deck_position: r.start.deck.position,
             });
         }
-        if tick.phase == Phase::Abort {
+        self.last_phase = r.phase;
+        if r.phase == Phase::Abort {
             let since = *self.abort_since.get_or_insert(t);
-            let exhausted = self.core.guidance.retries() >= sc.phases.max_retries;
-            if exhausted && t - since > sc.phases.retry_settle_s + 5.0 {
-                self.ended = Some(Outcome::Aborted);
-            }
+            !retries_left && t - since > settle_s + 5.0
         } else {
             self.abort_since = None;
+            false
         }
-        self.last_phase = tick.phase;
     }
 
-    /// Flies the scenario to its end.
-    pub fn run(mut self) -> RunResult {
-        while self.step() {}
-        self.finish()
-    }
-
-    /// The summary and records of the flight so far.
-    pub fn finish(self) -> RunResult {
-        let sc = &self.scenario;
-        let outcome = self.ended.unwrap_or(Outcome::Timeout);
-        let touchdown = self.touchdown;
+    /// The summary and records once the flight has ended.
+    pub fn finish(mut self, sim: &WorldSim, seed: u64, flight: FlightStats) -> RunResult {
+        let sc = &sim.scenario;
+        let mut outcome = sim.ended().unwrap_or(Outcome::Timeout);
+        if outcome == Outcome::Timeout && self.last_phase == Phase::Abort {
+            outcome = Outcome::Aborted;
+        }
+        let touchdown = sim.touchdown();
+        if let (Some(_), Some(e)) = (touchdown, self.last_estimate) {
+            let truth =
+                true_relative_state(sim.world.vehicle.state(), &sim.world.deck_state(sim.time()));
+            self.err_td = Some(TouchdownError {
+                position: (e.r() - truth.fixed_rows::<3>(0)).norm(),
+                attitude: attitude_error(&e.euler(), &truth.fixed_rows::<3>(3).into_owned()),
+            });
+        }
         let safe = outcome == Outcome::Landed
             && touchdown.is_some_and(|td| {
                 let c = &sc.criteria;
@@ -516,29 +566,151 @@ impl Lockstep {
             });
         let summary = Summary {
             scenario: sc.name.clone(),
-            seed: self.opts.seed,
+            seed,
             outcome,
             safe,
             touchdown,
-            time_to_touchdown: match (touchdown, self.autonomy_t) {
+            time_to_touchdown: match (touchdown, sim.autonomy_time()) {
                 (Some(td), Some(ta)) => Some(td.t - ta),
                 _ => None,
             },
             error_at_touchdown: self.err_td,
             nees_mean: (self.nees_n > 0).then(|| self.nees_sum / self.nees_n as f64),
             nees_samples: self.nees_n,
-            sim_time: self.t,
-            retries: self.core.guidance.retries(),
+            sim_time: sim.time(),
+            retries: flight.retries,
             phase_events: self.events,
-            estimator: *self.core.estimator.stats(),
-            ukf: self.core.estimator.ukf_stats(),
-            imu_rejected: self.imu_rejected,
+            estimator: flight.estimator,
+            ukf: flight.ukf,
+            imu_rejected: flight.imu_rejected,
+            restarts: flight.restarts,
+            lost_messages: flight.lost_messages,
         };
         RunResult {
             summary,
             series: self.series,
             commands: self.commands,
         }
+    }
+}
+
+/// Counters of the flight side that go into the summary.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FlightStats {
+    pub retries: u32,
+    pub estimator: EstimatorStats,
+    pub ukf: UkfStats,
+    pub imu_rejected: u64,
+    pub restarts: u64,
+    pub lost_messages: u64,
+}
+
+/// The lockstep runner: the world and one [`FlightCore`] in one loop.
+pub struct Lockstep {
+    pub sim: WorldSim,
+    pub core: FlightCore,
+    pub tracker: BearingTracker,
+    recorder: FlightRecorder,
+    opts: RunOptions,
+    imu_rejected: u64,
+}
+
+impl Lockstep {
+    pub fn new(scenario: &Scenario, opts: RunOptions) -> Result<Self, RunError> {
+        let sim = WorldSim::new(scenario, opts.seed)?;
+        let flight: FlightConfig = scenario.flight_config();
+        let core = FlightCore::new(&flight)?;
+        Ok(Lockstep {
+            tracker: BearingTracker::new(scenario.sim.tracker_gate, 2.5 / scenario.camera.rate_hz),
+            recorder: FlightRecorder::new(scenario, &opts),
+            sim,
+            core,
+            opts,
+            imu_rejected: 0,
+        })
+    }
+
+    /// Simulated time of the last step.
+    pub fn time(&self) -> f64 {
+        self.sim.time()
+    }
+
+    /// The simulated world.
+    pub fn world(&self) -> &World {
+        &self.sim.world
+    }
+
+    pub fn is_finished(&self) -> bool {
+        self.sim.ended().is_some()
+    }
+
+    /// Steps until `t_end` or the end of the flight.
+    pub fn advance(&mut self, t_end: f64) {
+        while self.time() < t_end && self.step() {}
+    }
+
+    /// One physics step; false once the flight has ended.
+    pub fn step(&mut self) -> bool {
+        let Some(start) = self.sim.begin_step() else {
+            return false;
+        };
+        let mut command = None;
+        if let Some(imu) = &start.imu {
+            if self.core.on_imu(imu).is_err() {
+                self.imu_rejected += 1;
+            }
+            self.core.on_autopilot(&AutopilotStatus {
+                t: start.t,
+                landed: false,
+            });
+            let tick = self.core.tick(start.t);
+            let phases = &self.sim.scenario.phases;
+            let done = self.recorder.on_tick(
+                &TickRecord {
+                    start: &start,
+                    phase: tick.phase,
+                    estimate: tick.estimate.as_ref(),
+                    setpoint: tick.setpoint.as_ref(),
+                    command: &tick.command,
+                    events: &tick.events,
+                },
+                self.core.guidance.retries() < phases.max_retries,
+                phases.retry_settle_s,
+            );
+            if done {
+                self.sim.end(Outcome::Aborted);
+            }
+            command = Some(tick.command);
+        }
+        let d = self.sim.end_step(command.as_ref());
+        let intr = self.sim.scenario.intrinsics();
+        for px in &d.frames {
+            let frame = self.tracker.process(&intr, px);
+            self.core.on_frame(&frame);
+        }
+        if let Some(op) = d.operator {
+            self.core.on_operator(op);
+        }
+        true
+    }
+
+    /// Flies the scenario to its end.
+    pub fn run(mut self) -> RunResult {
+        while self.step() {}
+        self.finish()
+    }
+
+    /// The summary and records of the flight so far.
+    pub fn finish(self) -> RunResult {
+        let stats = FlightStats {
+            retries: self.core.guidance.retries(),
+            estimator: *self.core.estimator.stats(),
+            ukf: self.core.estimator.ukf_stats(),
+            imu_rejected: self.imu_rejected,
+            restarts: 0,
+            lost_messages: 0,
+        };
+        self.recorder.finish(&self.sim, self.opts.seed, stats)
     }
 }
 

@@ -1,6 +1,7 @@
 //! deckland: the application crate. For now the simulator front end: scenario loading
 //! ([`config`]), one simulated landing with its outputs ([`sim`]) and the command line ([`cli`]).
 
+pub mod app;
 pub mod cli;
 pub mod config;
 pub mod sim;

@@ -10,7 +10,9 @@ use super::control::{
     ControlConfig, ControlConfigError, ControlOutput, Controller, RelativeKinematics,
 };
 use super::deck_model::vehicle_in_deck;
-use super::estimator::{DeckEstimator, EstimatorConfig, EstimatorConfigError, ImuRejection};
+use super::estimator::{
+    DeckEstimator, EstimatorConfig, EstimatorConfigError, FusionReport, ImuRejection,
+};
 use super::frames::{euler_to_r, heading_of, quat_to_r};
 use super::guidance::GuidanceConfig;
 use super::phases::{
@@ -87,6 +89,66 @@ pub fn control_step(
         }
         _ => (Command::hold(t), None),
     }
+}
+
+/// What the estimator hands guidance after each IMU sample.
+#[derive(Clone, Copy, Debug)]
+pub struct EstimatorOutput {
+    pub t: f64,
+    pub estimate: Option<DeckEstimate>,
+    pub imu: Option<ImuSample>,
+    pub last_fused_capture: Option<f64>,
+    pub fusion: Option<FusionReport>,
+}
+
+impl EstimatorOutput {
+    pub fn of(estimator: &DeckEstimator, t: f64) -> Self {
+        EstimatorOutput {
+            t,
+            estimate: estimator.estimate(),
+            imu: estimator.last_imu().copied(),
+            last_fused_capture: estimator.last_fused_capture(),
+            fusion: estimator.last_fusion(),
+        }
+    }
+}
+
+/// The guidance component's step: the NIS of a new fusion into the consistency monitor, the
+/// relative kinematics, the phases and the trajectory. `last_fusion_seen` is guidance's memory of
+/// the fusions it has counted.
+pub fn guidance_step(
+    guidance: &mut Guidance,
+    last_fusion_seen: &mut Option<f64>,
+    landed: bool,
+    inp: &EstimatorOutput,
+) -> (
+    GuidanceOutput,
+    Option<RelativeKinematics>,
+    ArrayVec<PhaseEvent, 4>,
+) {
+    if let Some(f) = inp.fusion
+        && *last_fusion_seen != Some(f.t_capture)
+    {
+        *last_fusion_seen = Some(f.t_capture);
+        guidance.nis.push(f.nis, f.rows);
+    }
+    let target = guidance.tau().target_point();
+    let rel = match (&inp.estimate, &inp.imu) {
+        (Some(e), Some(s)) => Some(relative_kinematics(e, s, &target)),
+        _ => None,
+    };
+    let mut events = ArrayVec::new();
+    let g = guidance.step(
+        &GuidanceInput {
+            t: inp.t,
+            estimate: inp.estimate.as_ref(),
+            rel: rel.as_ref(),
+            last_fused_capture: inp.last_fused_capture,
+            landed,
+        },
+        &mut events,
+    );
+    (g, rel, events)
 }
 
 /// One tick's results.
@@ -176,29 +238,12 @@ impl FlightCore {
     /// Guidance then control at time `t`, on the estimator's newest state.
     pub fn tick(&mut self, t: f64) -> Tick {
         self.stats.ticks += 1;
-        if let Some(f) = self.estimator.last_fusion()
-            && self.last_fusion_seen != Some(f.t_capture)
-        {
-            self.last_fusion_seen = Some(f.t_capture);
-            self.guidance.nis.push(f.nis, f.rows);
-        }
-        let estimate = self.estimator.estimate();
-        let imu = self.estimator.last_imu().copied();
-        let target = self.guidance.tau().target_point();
-        let rel = match (&estimate, &imu) {
-            (Some(e), Some(s)) => Some(relative_kinematics(e, s, &target)),
-            _ => None,
-        };
-        let mut events = ArrayVec::new();
-        let g = self.guidance.step(
-            &GuidanceInput {
-                t,
-                estimate: estimate.as_ref(),
-                rel: rel.as_ref(),
-                last_fused_capture: self.estimator.last_fused_capture(),
-                landed: self.landed,
-            },
-            &mut events,
+        let out = EstimatorOutput::of(&self.estimator, t);
+        let (g, rel, events) = guidance_step(
+            &mut self.guidance,
+            &mut self.last_fusion_seen,
+            self.landed,
+            &out,
         );
         if g.reset_estimator {
             self.estimator.reset();
@@ -210,7 +255,7 @@ impl FlightCore {
             command,
             phase: g.phase,
             setpoint: g.setpoint,
-            estimate,
+            estimate: out.estimate,
             rel,
             control,
             events,

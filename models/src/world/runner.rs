@@ -229,6 +229,7 @@ pub struct Record {
     pub deck_position: Vector3<f64>,
 }
 
+#[derive(Debug)]
 pub struct RunResult {
     pub summary: Summary,
     pub series: Vec<Record>,
@@ -442,8 +443,39 @@ impl WorldSim {
     }
 }
 
+/// The world's state when the flight ends, for the summary.
+#[derive(Clone, Copy, Debug)]
+pub struct WorldEnd {
+    pub outcome: Option<Outcome>,
+    pub touchdown: Option<Touchdown>,
+    pub autonomy_t: Option<f64>,
+    pub sim_time: f64,
+    pub vehicle: VehicleState,
+    pub deck: DeckState,
+}
+
+impl WorldSim {
+    pub fn end_state(&self) -> WorldEnd {
+        WorldEnd {
+            outcome: self.ended,
+            touchdown: self.touchdown,
+            autonomy_t: self.autonomy_t,
+            sim_time: self.t,
+            vehicle: *self.world.vehicle.state(),
+            deck: self.world.deck_state(self.t),
+        }
+    }
+
+    /// A command outside the step cycle (late, or the failsafe's): in force from the next step.
+    pub fn apply_command(&mut self, c: &Command) {
+        self.input = self.world.autopilot_input(self.t, c);
+    }
+}
+
 /// Records a flight for its summary and time series: both runners feed it the same things.
 pub struct FlightRecorder {
+    name: String,
+    criteria: super::scenario::Criteria,
     record: bool,
     keep_commands: bool,
     rec_every: u64,
@@ -473,6 +505,8 @@ pub struct TickRecord<'a> {
 impl FlightRecorder {
     pub fn new(sc: &Scenario, opts: &RunOptions) -> Self {
         FlightRecorder {
+            name: sc.name.clone(),
+            criteria: sc.criteria.clone(),
             record: opts.record,
             keep_commands: opts.keep_commands,
             rec_every: (sc.imu.rate_hz / sc.sim.record_rate_hz).round().max(1.0) as u64,
@@ -540,16 +574,14 @@ impl FlightRecorder {
     }
 
     /// The summary and records once the flight has ended.
-    pub fn finish(mut self, sim: &WorldSim, seed: u64, flight: FlightStats) -> RunResult {
-        let sc = &sim.scenario;
-        let mut outcome = sim.ended().unwrap_or(Outcome::Timeout);
+    pub fn finish(mut self, end: &WorldEnd, seed: u64, flight: FlightStats) -> RunResult {
+        let mut outcome = end.outcome.unwrap_or(Outcome::Timeout);
         if outcome == Outcome::Timeout && self.last_phase == Phase::Abort {
             outcome = Outcome::Aborted;
         }
-        let touchdown = sim.touchdown();
+        let touchdown = end.touchdown;
         if let (Some(_), Some(e)) = (touchdown, self.last_estimate) {
-            let truth =
-                true_relative_state(sim.world.vehicle.state(), &sim.world.deck_state(sim.time()));
+            let truth = true_relative_state(&end.vehicle, &end.deck);
             self.err_td = Some(TouchdownError {
                 position: (e.r() - truth.fixed_rows::<3>(0)).norm(),
                 attitude: attitude_error(&e.euler(), &truth.fixed_rows::<3>(3).into_owned()),
@@ -557,7 +589,7 @@ impl FlightRecorder {
         }
         let safe = outcome == Outcome::Landed
             && touchdown.is_some_and(|td| {
-                let c = &sc.criteria;
+                let c = &self.criteria;
                 let v = td.rel_velocity;
                 v[2].abs() <= c.max_vertical_speed
                     && (v[0] * v[0] + v[1] * v[1]).sqrt() <= c.max_horizontal_speed
@@ -565,19 +597,19 @@ impl FlightRecorder {
                     && td.tilt <= c.max_tilt_deg.to_radians()
             });
         let summary = Summary {
-            scenario: sc.name.clone(),
+            scenario: self.name.clone(),
             seed,
             outcome,
             safe,
             touchdown,
-            time_to_touchdown: match (touchdown, sim.autonomy_time()) {
+            time_to_touchdown: match (touchdown, end.autonomy_t) {
                 (Some(td), Some(ta)) => Some(td.t - ta),
                 _ => None,
             },
             error_at_touchdown: self.err_td,
             nees_mean: (self.nees_n > 0).then(|| self.nees_sum / self.nees_n as f64),
             nees_samples: self.nees_n,
-            sim_time: sim.time(),
+            sim_time: end.sim_time,
             retries: flight.retries,
             phase_events: self.events,
             estimator: flight.estimator,
@@ -710,7 +742,8 @@ impl Lockstep {
             restarts: 0,
             lost_messages: 0,
         };
-        self.recorder.finish(&self.sim, self.opts.seed, stats)
+        self.recorder
+            .finish(&self.sim.end_state(), self.opts.seed, stats)
     }
 }
 

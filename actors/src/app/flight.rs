@@ -1,0 +1,875 @@
+//! The flight actors: thin shells over the `models` components. Each handler runs behind the
+//! panic guard; a caught panic stops the actor, actix's `Supervisor` restarts it on the same
+//! address with its queue intact, and `restarting` restores the actor's checkpoint, so that the
+//! restarted actor resumes exactly where it was and handles the failed message again.
+
+use actix::prelude::*;
+use deckland_models::flight::camera::{BearingTracker, Intrinsics};
+use deckland_models::flight::control::Controller;
+use deckland_models::flight::core::{EstimatorOutput, control_step, guidance_step};
+use deckland_models::flight::estimator::DeckEstimator;
+use deckland_models::flight::phases::{Guidance, Phase};
+use deckland_models::flight::types::{Command, CommandMode, Frame, ImuSample, OperatorCommand};
+use deckland_models::world::runner::{
+    FlightRecorder, FlightStats, RunOptions, RunResult, StepStart, TickRecord,
+};
+use deckland_models::world::scenario::Scenario;
+
+use super::child::{Child, Gate, secs};
+use super::messages::*;
+use super::supervision::guarded;
+
+/// Handles a message behind the fault gate and the panic guard. `$process` is the actor's
+/// `fn(&mut self, msg, &mut Context, inject_panic: bool)`.
+macro_rules! gated {
+    ($self:ident, $ctx:ident, $msg:ident, $t:expr, $process:ident) => {{
+        $self.child.counters.received += 1;
+        match $self.child.gate($t) {
+            Gate::Go => $self.$process($msg, $ctx, false),
+            Gate::Panic => $self.$process($msg, $ctx, true),
+            Gate::Drop => $self.child.counters.dropped_by_fault += 1,
+            Gate::Defer(d) => {
+                $ctx.wait(
+                    actix::clock::sleep(secs(d))
+                        .into_actor($self)
+                        .map(move |_, act, ctx| act.$process($msg, ctx, false)),
+                );
+            }
+        }
+    }};
+}
+
+fn inject(on: bool) {
+    if on {
+        panic!("{INJECTED_PANIC}");
+    }
+}
+
+/// Common restart mechanics: the backoff wait and the retry of the failed message.
+macro_rules! restartable {
+    ($actor:ty, $retry:ident, $process:ident) => {
+        impl Actor for $actor {
+            type Context = Context<Self>;
+            fn started(&mut self, ctx: &mut Context<Self>) {
+                ctx.set_mailbox_capacity(usize::MAX);
+                if let Some(msg) = self.$retry.take() {
+                    let backoff = self.child.pending_restart.map(|p| p.0).unwrap_or(0.0);
+                    ctx.wait(
+                        actix::clock::sleep(secs(backoff))
+                            .into_actor(self)
+                            .map(move |_, act, ctx| act.$process(msg, ctx, false)),
+                    );
+                }
+            }
+        }
+        impl Handler<GetCounters> for $actor {
+            type Result = Counters;
+            fn handle(&mut self, _: GetCounters, _: &mut Context<Self>) -> Counters {
+                self.child.counters
+            }
+        }
+        impl Handler<RestartMsg> for $actor {
+            type Result = ();
+            fn handle(&mut self, m: RestartMsg, ctx: &mut Context<Self>) {
+                // A sibling failed (rest-for-one): restart from the checkpoint.
+                self.child.counters.restarts += 1;
+                let span = self.child.span.clone();
+                let _e = span.enter();
+                tracing::info!(t = m.t, "restarted with a failed sibling");
+                ctx.stop();
+            }
+        }
+    };
+}
+
+// ---------------------------------------------------------------------------------------------
+// Estimator
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Clone, Debug)]
+pub enum EstimatorInput {
+    Imu(ImuSample),
+    Frame(Frame),
+    Reset,
+}
+
+impl EstimatorInput {
+    fn t(&self) -> f64 {
+        match self {
+            EstimatorInput::Imu(s) => s.t,
+            EstimatorInput::Frame(f) => f.t_capture,
+            EstimatorInput::Reset => f64::NEG_INFINITY,
+        }
+    }
+}
+
+/// The deck estimator. Checkpoint: the estimator at its last fusion plus every input since;
+/// a restart restores the checkpoint and replays the inputs (outputs suppressed), so nothing
+/// re-initialises and nothing is lost.
+pub struct EstimatorActor {
+    pub child: Child,
+    est: DeckEstimator,
+    checkpoint: DeckEstimator,
+    replay: Vec<EstimatorInput>,
+    retry: Option<EstimatorInput>,
+    pub guidance: Option<Recipient<EstimateMsg>>,
+}
+
+impl EstimatorActor {
+    pub fn new(child: Child, est: DeckEstimator) -> Self {
+        EstimatorActor {
+            child,
+            checkpoint: est.clone(),
+            est,
+            replay: Vec::new(),
+            retry: None,
+            guidance: None,
+        }
+    }
+
+    fn apply(&mut self, i: &EstimatorInput) -> Option<EstimateMsg> {
+        match i {
+            EstimatorInput::Imu(s) => {
+                if let Err(e) = self.est.on_imu(s) {
+                    tracing::debug!(t = s.t, reason = %e, "IMU sample rejected");
+                }
+                Some(EstimateMsg {
+                    out: EstimatorOutput::of(&self.est, s.t),
+                    stats: *self.est.stats(),
+                    ukf: self.est.ukf_stats(),
+                })
+            }
+            EstimatorInput::Frame(f) => {
+                self.est.on_frame(f);
+                None
+            }
+            EstimatorInput::Reset => {
+                self.est.reset();
+                None
+            }
+        }
+    }
+
+    fn process(&mut self, i: EstimatorInput, ctx: &mut Context<Self>, panic: bool) {
+        let span = self.child.span.clone();
+        let _e = span.enter();
+        let fused = self.est.stats().frames_fused;
+        self.replay.push(i.clone());
+        match guarded(|| {
+            inject(panic);
+            self.apply(&i)
+        }) {
+            Ok(out) => {
+                self.child.handled();
+                if let (Some(o), Some(g)) = (out, &self.guidance) {
+                    g.do_send(o);
+                    self.child.counters.sent += 1;
+                }
+                if self.est.stats().frames_fused != fused || matches!(i, EstimatorInput::Reset) {
+                    self.checkpoint = self.est.clone();
+                    self.replay.clear();
+                }
+            }
+            Err(reason) => {
+                self.child.failed(i.t(), reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+
+restartable!(EstimatorActor, retry, process);
+
+impl Supervised for EstimatorActor {
+    fn restarting(&mut self, _: &mut Context<Self>) {
+        self.est = self.checkpoint.clone();
+        let mut log = std::mem::take(&mut self.replay);
+        // The failed input (if any) is handled again after the backoff; the rest are replayed.
+        if self.child.pending_restart.is_some() {
+            self.retry = log.pop();
+        }
+        for i in &log {
+            let _ = self.apply(i);
+        }
+        self.replay = log;
+    }
+}
+
+impl Handler<ImuMsg> for EstimatorActor {
+    type Result = ();
+    fn handle(&mut self, m: ImuMsg, ctx: &mut Context<Self>) {
+        self.child.counters.sensor_in += 1;
+        let msg = EstimatorInput::Imu(m.0);
+        gated!(self, ctx, msg, m.0.t, process)
+    }
+}
+
+impl Handler<FrameMsg> for EstimatorActor {
+    type Result = ();
+    fn handle(&mut self, m: FrameMsg, ctx: &mut Context<Self>) {
+        self.child.counters.sensor_in += 1;
+        let t = m.0.t_capture;
+        let msg = EstimatorInput::Frame(m.0);
+        gated!(self, ctx, msg, t, process)
+    }
+}
+
+impl Handler<ResetEstimatorMsg> for EstimatorActor {
+    type Result = ();
+    fn handle(&mut self, m: ResetEstimatorMsg, ctx: &mut Context<Self>) {
+        let msg = EstimatorInput::Reset;
+        gated!(self, ctx, msg, m.t, process)
+    }
+}
+
+impl Handler<OperatorMsg> for EstimatorActor {
+    type Result = ();
+    fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {
+        if m.command == OperatorCommand::ResetEstimator {
+            let msg = EstimatorInput::Reset;
+            gated!(self, ctx, msg, m.t, process)
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Guidance
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Clone, Debug)]
+pub enum GuidanceInput {
+    Estimate(EstimateMsg),
+    Operator(OperatorMsg),
+    Escalate(EscalateMsg),
+}
+
+/// Flight phases and tau guidance. Checkpoint: its state before each message.
+pub struct GuidanceActor {
+    pub child: Child,
+    g: Guidance,
+    last_fusion_seen: Option<f64>,
+    checkpoint: (Guidance, Option<f64>),
+    retry: Option<GuidanceInput>,
+    phase_span: tracing::Span,
+    pub control: Option<Recipient<GuidanceMsg>>,
+    pub estimator: Option<Recipient<ResetEstimatorMsg>>,
+}
+
+impl GuidanceActor {
+    pub fn new(child: Child, g: Guidance) -> Self {
+        let phase_span = tracing::info_span!("phase", name = g.phase().name());
+        GuidanceActor {
+            child,
+            checkpoint: (g.clone(), None),
+            g,
+            last_fusion_seen: None,
+            retry: None,
+            phase_span,
+            control: None,
+            estimator: None,
+        }
+    }
+
+    fn apply(&mut self, i: &GuidanceInput) -> Option<(GuidanceMsg, bool)> {
+        match i {
+            GuidanceInput::Estimate(e) => {
+                let (g, rel, events) =
+                    guidance_step(&mut self.g, &mut self.last_fusion_seen, false, &e.out);
+                if g.reset_estimator {
+                    self.last_fusion_seen = None;
+                }
+                Some((
+                    GuidanceMsg {
+                        t: e.out.t,
+                        g,
+                        rel,
+                        events: events.to_vec(),
+                        retries: self.g.retries(),
+                        est: *e,
+                    },
+                    g.reset_estimator,
+                ))
+            }
+            GuidanceInput::Operator(o) => {
+                match o.command {
+                    OperatorCommand::EnableAutonomy => self.g.set_autonomy(true),
+                    OperatorCommand::DisableAutonomy => self.g.set_autonomy(false),
+                    OperatorCommand::Abort => self.g.request_abort(),
+                    OperatorCommand::ResetEstimator => {
+                        self.g.nis.clear();
+                        self.last_fusion_seen = None;
+                    }
+                }
+                None
+            }
+            GuidanceInput::Escalate(_) => {
+                self.g.escalate();
+                None
+            }
+        }
+    }
+
+    fn process(&mut self, i: GuidanceInput, ctx: &mut Context<Self>, panic: bool) {
+        let span = self.child.span.clone();
+        let _e = span.enter();
+        let t = match &i {
+            GuidanceInput::Estimate(e) => e.out.t,
+            GuidanceInput::Operator(o) => o.t,
+            GuidanceInput::Escalate(e) => e.t,
+        };
+        self.checkpoint = (self.g.clone(), self.last_fusion_seen);
+        match guarded(|| {
+            inject(panic);
+            self.apply(&i)
+        }) {
+            Ok(out) => {
+                self.child.handled();
+                if let Some((msg, reset)) = out {
+                    for ev in &msg.events {
+                        {
+                            let _p = self.phase_span.enter();
+                            tracing::info!(t = ev.t, from = ev.from.name(), to = ev.to.name(), reason = ?ev.reason, "phase change");
+                        }
+                        self.phase_span = tracing::info_span!("phase", name = ev.to.name());
+                    }
+                    if reset && let Some(est) = &self.estimator {
+                        est.do_send(ResetEstimatorMsg { t });
+                    }
+                    if let Some(c) = &self.control {
+                        c.do_send(msg);
+                        self.child.counters.sent += 1;
+                    }
+                }
+            }
+            Err(reason) => {
+                self.retry = Some(i);
+                self.child.failed(t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+
+restartable!(GuidanceActor, retry, process);
+
+impl Supervised for GuidanceActor {
+    fn restarting(&mut self, _: &mut Context<Self>) {
+        (self.g, self.last_fusion_seen) = self.checkpoint.clone();
+    }
+}
+
+impl Handler<EstimateMsg> for GuidanceActor {
+    type Result = ();
+    fn handle(&mut self, m: EstimateMsg, ctx: &mut Context<Self>) {
+        let t = m.out.t;
+        let msg = GuidanceInput::Estimate(m);
+        gated!(self, ctx, msg, t, process)
+    }
+}
+
+impl Handler<OperatorMsg> for GuidanceActor {
+    type Result = ();
+    fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {
+        let msg = GuidanceInput::Operator(m);
+        gated!(self, ctx, msg, m.t, process)
+    }
+}
+
+impl Handler<EscalateMsg> for GuidanceActor {
+    type Result = ();
+    fn handle(&mut self, m: EscalateMsg, ctx: &mut Context<Self>) {
+        let msg = GuidanceInput::Escalate(m);
+        gated!(self, ctx, msg, m.t, process)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Control
+// ---------------------------------------------------------------------------------------------
+
+/// The trajectory follower and touchdown controller (stateless between messages).
+pub struct ControlActor {
+    pub child: Child,
+    controller: Controller,
+    retry: Option<GuidanceMsg>,
+    pub autopilot: Option<Recipient<CommandMsg>>,
+    pub log: Option<Recipient<TickLogMsg>>,
+}
+
+impl ControlActor {
+    pub fn new(child: Child, controller: Controller) -> Self {
+        ControlActor {
+            child,
+            controller,
+            retry: None,
+            autopilot: None,
+            log: None,
+        }
+    }
+
+    fn process(&mut self, m: GuidanceMsg, ctx: &mut Context<Self>, panic: bool) {
+        let span = self.child.span.clone();
+        let _e = span.enter();
+        match guarded(|| {
+            inject(panic);
+            control_step(&self.controller, m.t, &m.g, m.rel.as_ref()).0
+        }) {
+            Ok(command) => {
+                self.child.handled();
+                if let Some(a) = &self.autopilot {
+                    a.do_send(CommandMsg {
+                        command,
+                        failsafe: false,
+                    });
+                    self.child.counters.sent += 1;
+                }
+                if let Some(l) = &self.log {
+                    l.do_send(TickLogMsg {
+                        guidance: m,
+                        command,
+                    });
+                }
+            }
+            Err(reason) => {
+                let t = m.t;
+                self.retry = Some(m);
+                self.child.failed(t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+
+restartable!(ControlActor, retry, process);
+
+impl Supervised for ControlActor {}
+
+impl Handler<GuidanceMsg> for ControlActor {
+    type Result = ();
+    fn handle(&mut self, m: GuidanceMsg, ctx: &mut Context<Self>) {
+        let t = m.t;
+        gated!(self, ctx, m, t, process)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sensing: IMU source, camera source, vision
+// ---------------------------------------------------------------------------------------------
+
+/// The IMU source: in simulation it forwards the world's samples (the MAVLink issue reads them
+/// from the autopilot behind the same message).
+pub struct ImuSourceActor {
+    pub child: Child,
+    retry: Option<ImuMsg>,
+    pub estimator: Option<Recipient<ImuMsg>>,
+}
+
+impl ImuSourceActor {
+    pub fn new(child: Child) -> Self {
+        ImuSourceActor {
+            child,
+            retry: None,
+            estimator: None,
+        }
+    }
+    fn process(&mut self, m: ImuMsg, ctx: &mut Context<Self>, panic: bool) {
+        match guarded(|| inject(panic)) {
+            Ok(()) => {
+                self.child.handled();
+                if let Some(e) = &self.estimator {
+                    e.do_send(m);
+                    self.child.counters.sent += 1;
+                }
+            }
+            Err(reason) => {
+                self.retry = Some(m);
+                self.child.failed(m.0.t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+restartable!(ImuSourceActor, retry, process);
+impl Supervised for ImuSourceActor {}
+impl Handler<ImuMsg> for ImuSourceActor {
+    type Result = ();
+    fn handle(&mut self, m: ImuMsg, ctx: &mut Context<Self>) {
+        gated!(self, ctx, m, m.0.t, process)
+    }
+}
+
+/// The camera source: in simulation it forwards the world's frames (the OpenCV issue captures
+/// them from a device or file behind the same message).
+pub struct CameraSourceActor {
+    pub child: Child,
+    retry: Option<PixelFrameMsg>,
+    pub vision: Option<Recipient<PixelFrameMsg>>,
+}
+
+impl CameraSourceActor {
+    pub fn new(child: Child) -> Self {
+        CameraSourceActor {
+            child,
+            retry: None,
+            vision: None,
+        }
+    }
+    fn process(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>, panic: bool) {
+        match guarded(|| inject(panic)) {
+            Ok(()) => {
+                self.child.handled();
+                if let Some(v) = &self.vision {
+                    v.do_send(m);
+                    self.child.counters.sent += 1;
+                }
+            }
+            Err(reason) => {
+                let t = m.0.t_capture;
+                self.retry = Some(m);
+                self.child.failed(t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+restartable!(CameraSourceActor, retry, process);
+impl Supervised for CameraSourceActor {}
+impl Handler<PixelFrameMsg> for CameraSourceActor {
+    type Result = ();
+    fn handle(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>) {
+        let t = m.0.t_capture;
+        gated!(self, ctx, m, t, process)
+    }
+}
+
+/// Vision: pixels to bearings and bearing rates (the tracker's state is checkpointed before
+/// each frame).
+pub struct VisionActor {
+    pub child: Child,
+    intrinsics: Intrinsics,
+    tracker: BearingTracker,
+    checkpoint: BearingTracker,
+    retry: Option<PixelFrameMsg>,
+    pub estimator: Option<Recipient<FrameMsg>>,
+}
+
+impl VisionActor {
+    pub fn new(child: Child, intrinsics: Intrinsics, tracker: BearingTracker) -> Self {
+        VisionActor {
+            child,
+            intrinsics,
+            checkpoint: tracker.clone(),
+            tracker,
+            retry: None,
+            estimator: None,
+        }
+    }
+    fn process(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>, panic: bool) {
+        let span = self.child.span.clone();
+        let _e = span.enter();
+        self.checkpoint = self.tracker.clone();
+        match guarded(|| {
+            inject(panic);
+            self.tracker.process(&self.intrinsics, &m.0)
+        }) {
+            Ok(frame) => {
+                self.child.handled();
+                if let Some(e) = &self.estimator {
+                    e.do_send(FrameMsg(frame));
+                    self.child.counters.sent += 1;
+                }
+            }
+            Err(reason) => {
+                let t = m.0.t_capture;
+                self.retry = Some(m);
+                self.child.failed(t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+restartable!(VisionActor, retry, process);
+impl Supervised for VisionActor {
+    fn restarting(&mut self, _: &mut Context<Self>) {
+        self.tracker = self.checkpoint.clone();
+    }
+}
+impl Handler<PixelFrameMsg> for VisionActor {
+    type Result = ();
+    fn handle(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>) {
+        let t = m.0.t_capture;
+        gated!(self, ctx, m, t, process)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Links
+// ---------------------------------------------------------------------------------------------
+
+/// The autopilot link: commands out to the autopilot (in simulation, the world). After an
+/// escalation only the failsafe's holds go out.
+pub struct AutopilotLinkActor {
+    pub child: Child,
+    escalated: bool,
+    retry: Option<CommandMsg>,
+    pub autopilot: Option<Recipient<CommandMsg>>,
+    pub watchdog: Option<Recipient<HeartbeatMsg>>,
+    pub blocked_after_escalation: u64,
+}
+
+impl AutopilotLinkActor {
+    pub fn new(child: Child) -> Self {
+        AutopilotLinkActor {
+            child,
+            escalated: false,
+            retry: None,
+            autopilot: None,
+            watchdog: None,
+            blocked_after_escalation: 0,
+        }
+    }
+    fn process(&mut self, m: CommandMsg, ctx: &mut Context<Self>, panic: bool) {
+        match guarded(|| inject(panic)) {
+            Ok(()) => {
+                self.child.handled();
+                if self.escalated && !m.failsafe {
+                    self.blocked_after_escalation += 1;
+                    return;
+                }
+                if let Some(a) = &self.autopilot {
+                    a.do_send(m);
+                    self.child.counters.sent += 1;
+                }
+                if let (Some(w), false) = (&self.watchdog, m.failsafe) {
+                    w.do_send(HeartbeatMsg {
+                        command_t: Some(m.command.t),
+                        estimate_t: None,
+                    });
+                }
+            }
+            Err(reason) => {
+                self.retry = Some(m);
+                self.child.failed(m.command.t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+restartable!(AutopilotLinkActor, retry, process);
+impl Supervised for AutopilotLinkActor {}
+impl Handler<CommandMsg> for AutopilotLinkActor {
+    type Result = ();
+    fn handle(&mut self, m: CommandMsg, ctx: &mut Context<Self>) {
+        gated!(self, ctx, m, m.command.t, process)
+    }
+}
+impl Handler<EscalateMsg> for AutopilotLinkActor {
+    type Result = ();
+    fn handle(&mut self, _: EscalateMsg, _: &mut Context<Self>) {
+        self.escalated = true;
+    }
+}
+
+/// The ground-station link: operator commands in (in simulation, scripted by the world).
+pub struct GroundStationLinkActor {
+    pub child: Child,
+    retry: Option<OperatorMsg>,
+    pub guidance: Option<Recipient<OperatorMsg>>,
+    pub estimator: Option<Recipient<OperatorMsg>>,
+}
+
+impl GroundStationLinkActor {
+    pub fn new(child: Child) -> Self {
+        GroundStationLinkActor {
+            child,
+            retry: None,
+            guidance: None,
+            estimator: None,
+        }
+    }
+    fn process(&mut self, m: OperatorMsg, ctx: &mut Context<Self>, panic: bool) {
+        match guarded(|| inject(panic)) {
+            Ok(()) => {
+                self.child.handled();
+                let span = self.child.span.clone();
+                let _e = span.enter();
+                tracing::info!(t = m.t, command = ?m.command, "operator command");
+                if let Some(g) = &self.guidance {
+                    g.do_send(m);
+                }
+                if let (Some(e), OperatorCommand::ResetEstimator) = (&self.estimator, m.command) {
+                    e.do_send(m);
+                }
+                self.child.counters.sent += 1;
+            }
+            Err(reason) => {
+                self.retry = Some(m);
+                self.child.failed(m.t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+restartable!(GroundStationLinkActor, retry, process);
+impl Supervised for GroundStationLinkActor {}
+impl Handler<OperatorMsg> for GroundStationLinkActor {
+    type Result = ();
+    fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {
+        gated!(self, ctx, m, m.t, process)
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Flight log
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Clone, Debug)]
+pub enum LogInput {
+    Truth(StepStart),
+    Tick(TickLogMsg),
+}
+
+/// The flight log writer: the run's records and summary (the MCAP writer of a later issue
+/// plugs in here). Its state is small and is checkpointed before each message… except the
+/// recorder, whose appends are idempotent per tick: a failed message is simply handled again.
+pub struct FlightLogActor {
+    pub child: Child,
+    recorder: Option<FlightRecorder>,
+    truth: Option<StepStart>,
+    last_tick: Option<TickLogMsg>,
+    retries_allowed: u32,
+    settle_s: f64,
+    retry: Option<LogInput>,
+    pub world: Option<Recipient<EndFlightMsg>>,
+    pub result: std::rc::Rc<std::cell::RefCell<Option<(RunResult, FlightStats)>>>,
+    seed: u64,
+}
+
+impl FlightLogActor {
+    pub fn new(child: Child, sc: &Scenario, opts: &RunOptions) -> Self {
+        FlightLogActor {
+            child,
+            recorder: Some(FlightRecorder::new(sc, opts)),
+            truth: None,
+            last_tick: None,
+            retries_allowed: sc.phases.max_retries,
+            settle_s: sc.phases.retry_settle_s,
+            retry: None,
+            world: None,
+            result: Default::default(),
+            seed: opts.seed,
+        }
+    }
+
+    fn process(&mut self, i: LogInput, ctx: &mut Context<Self>, panic: bool) {
+        let t = match &i {
+            LogInput::Truth(s) => s.t,
+            LogInput::Tick(m) => m.guidance.t,
+        };
+        let r = guarded(|| {
+            inject(panic);
+            match &i {
+                LogInput::Truth(s) => {
+                    self.truth = Some(*s);
+                    false
+                }
+                LogInput::Tick(m) => {
+                    let Some(start) = self.truth.filter(|s| s.t == m.guidance.t) else {
+                        return false;
+                    };
+                    let rec = self.recorder.as_mut().expect("recorder until the end");
+                    let done = rec.on_tick(
+                        &TickRecord {
+                            start: &start,
+                            phase: m.guidance.g.phase,
+                            estimate: m.guidance.est.out.estimate.as_ref(),
+                            setpoint: m.guidance.g.setpoint.as_ref(),
+                            command: &m.command,
+                            events: &m.guidance.events,
+                        },
+                        m.guidance.retries < self.retries_allowed,
+                        self.settle_s,
+                    );
+                    self.last_tick = Some(m.clone());
+                    done
+                }
+            }
+        });
+        match r {
+            Ok(done) => {
+                self.child.handled();
+                if done && let Some(w) = &self.world {
+                    w.do_send(EndFlightMsg);
+                }
+            }
+            Err(reason) => {
+                self.retry = Some(i);
+                self.child.failed(t, reason);
+                ctx.stop();
+            }
+        }
+    }
+}
+restartable!(FlightLogActor, retry, process);
+impl Supervised for FlightLogActor {}
+impl Handler<TruthMsg> for FlightLogActor {
+    type Result = ();
+    fn handle(&mut self, m: TruthMsg, ctx: &mut Context<Self>) {
+        let msg = LogInput::Truth(m.0);
+        gated!(self, ctx, msg, m.0.t, process)
+    }
+}
+impl Handler<TickLogMsg> for FlightLogActor {
+    type Result = ();
+    fn handle(&mut self, m: TickLogMsg, ctx: &mut Context<Self>) {
+        let t = m.guidance.t;
+        let msg = LogInput::Tick(m);
+        gated!(self, ctx, msg, t, process)
+    }
+}
+impl Handler<WorldEndMsg> for FlightLogActor {
+    type Result = ();
+    fn handle(&mut self, m: WorldEndMsg, _: &mut Context<Self>) {
+        let Some(rec) = self.recorder.take() else {
+            return;
+        };
+        let stats = FlightStats {
+            retries: self
+                .last_tick
+                .as_ref()
+                .map(|t| t.guidance.retries)
+                .unwrap_or(0),
+            estimator: self
+                .last_tick
+                .as_ref()
+                .map(|t| t.guidance.est.stats)
+                .unwrap_or_default(),
+            ukf: self
+                .last_tick
+                .as_ref()
+                .map(|t| t.guidance.est.ukf)
+                .unwrap_or_default(),
+            imu_rejected: self
+                .last_tick
+                .as_ref()
+                .map(|t| {
+                    let s = t.guidance.est.stats;
+                    s.imu_rejected_nonfinite + s.imu_rejected_order + s.imu_rejected_range
+                })
+                .unwrap_or(0),
+            restarts: 0,
+            lost_messages: 0,
+        };
+        *self.result.borrow_mut() = Some((rec.finish(&m.0, self.seed, stats), stats));
+    }
+}
+
+/// Whether a command leaves the vehicle under offboard control.
+pub fn is_offboard(c: &Command) -> bool {
+    c.mode == CommandMode::Attitude
+}
+
+/// Whether the phase flies the vehicle.
+pub fn is_autonomous(p: Phase) -> bool {
+    matches!(p, Phase::Approach | Phase::Touchdown | Phase::Abort)
+}

@@ -1,0 +1,161 @@
+//! Messages between the actors. Every one carries its sensor or simulation timestamp.
+
+use actix::Message;
+use deckland_models::flight::control::RelativeKinematics;
+use deckland_models::flight::core::EstimatorOutput;
+use deckland_models::flight::estimator::EstimatorStats;
+use deckland_models::flight::phases::{GuidanceOutput, PhaseEvent};
+use deckland_models::flight::types::{Command, Frame, ImuSample, OperatorCommand, PixelFrame};
+use deckland_models::flight::ukf::UkfStats;
+use deckland_models::world::runner::{StepStart, WorldEnd};
+
+/// The actors of the application, in start order (rest-for-one restarts the later ones).
+pub const ACTOR_NAMES: [&str; 10] = [
+    "world",
+    "flight-log",
+    "autopilot-link",
+    "control",
+    "guidance",
+    "estimator",
+    "vision",
+    "camera-source",
+    "imu-source",
+    "ground-station-link",
+];
+
+/// Prefix of injected panics (the quiet panic hook leaves them to tracing).
+pub const INJECTED_PANIC: &str = "injected fault";
+
+/// An IMU sample (world → IMU source → estimator).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct ImuMsg(pub ImuSample);
+
+/// A camera frame of pixel centroids (world → camera source → vision).
+#[derive(Message, Clone, Debug)]
+#[rtype(result = "()")]
+pub struct PixelFrameMsg(pub PixelFrame);
+
+/// Detections with bearings (vision → estimator).
+#[derive(Message, Clone, Debug)]
+#[rtype(result = "()")]
+pub struct FrameMsg(pub Frame);
+
+/// The estimator's output after an IMU sample (estimator → guidance).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct EstimateMsg {
+    pub out: EstimatorOutput,
+    /// Counters, for the flight log.
+    pub stats: EstimatorStats,
+    pub ukf: UkfStats,
+}
+
+/// Guidance's output (guidance → control).
+#[derive(Message, Clone, Debug)]
+#[rtype(result = "()")]
+pub struct GuidanceMsg {
+    pub t: f64,
+    pub g: GuidanceOutput,
+    pub rel: Option<RelativeKinematics>,
+    pub events: Vec<PhaseEvent>,
+    pub retries: u32,
+    pub est: EstimateMsg,
+}
+
+/// A command (control → autopilot link → world), or the watchdog's failsafe hold.
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct CommandMsg {
+    pub command: Command,
+    /// From the failsafe path rather than control.
+    pub failsafe: bool,
+}
+
+/// What one tick produced, for the flight log (control → flight log).
+#[derive(Message, Clone, Debug)]
+#[rtype(result = "()")]
+pub struct TickLogMsg {
+    pub guidance: GuidanceMsg,
+    pub command: Command,
+}
+
+/// An operator command (ground station link → guidance / estimator).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct OperatorMsg {
+    pub t: f64,
+    pub command: OperatorCommand,
+}
+
+/// Guidance asks the estimator to drop an estimate that failed its check.
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct ResetEstimatorMsg {
+    pub t: f64,
+}
+
+/// The world's truth at an IMU tick (world → flight log).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct TruthMsg(pub StepStart);
+
+/// The flight has ended (world → flight log).
+#[derive(Message, Clone, Debug)]
+#[rtype(result = "()")]
+pub struct WorldEndMsg(pub WorldEnd);
+
+/// The flight log asks the world to end (aborted for good).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct EndFlightMsg;
+
+/// A child failed (child → supervisor).
+#[derive(Message, Clone, Debug)]
+#[rtype(result = "()")]
+pub struct ChildFailed {
+    pub child: &'static str,
+    pub t: f64,
+    pub reason: String,
+    pub escalate: bool,
+}
+
+/// Restart now (supervisor → child, for rest-for-one).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct RestartMsg {
+    pub t: f64,
+}
+
+/// Supervisor → guidance and watchdog: intensity exceeded, abort for good.
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct EscalateMsg {
+    pub t: f64,
+}
+
+/// A command left for the autopilot (autopilot link → watchdog); also the estimate's time.
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct HeartbeatMsg {
+    pub command_t: Option<f64>,
+    pub estimate_t: Option<f64>,
+}
+
+/// Message counters of one actor.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, actix::MessageResponse)]
+pub struct Counters {
+    pub received: u64,
+    pub handled: u64,
+    pub sent: u64,
+    /// Dropped on purpose by an injected fault.
+    pub dropped_by_fault: u64,
+    pub restarts: u64,
+    /// Sensor messages (IMU samples and frames) received, for actors that take both.
+    pub sensor_in: u64,
+}
+
+/// Asks an actor for its counters.
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "Counters")]
+pub struct GetCounters;

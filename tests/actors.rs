@@ -54,3 +54,105 @@ fn actors_and_lockstep_agree_float_for_float() {
         assert_eq!(act.restarts, 0);
     }
 }
+
+fn plan(toml_text: &str) -> FaultPlan {
+    let p: FaultPlan = toml::from_str(toml_text).expect("fault plan");
+    p.validate().expect("valid plan");
+    p
+}
+
+/// For each actor, a panic injected mid-approach: it restarts, the landing completes safely, no
+/// message is lost and the estimator does not re-initialise.
+#[test]
+fn a_panic_in_any_actor_mid_approach_is_survived() {
+    let sc = scenario("paper-moving");
+    for target in [
+        "camera-source",
+        "vision",
+        "imu-source",
+        "estimator",
+        "guidance",
+        "control",
+        "autopilot-link",
+        "ground-station-link",
+        "flight-log",
+    ] {
+        let p = plan(&format!(
+            "[[faults]]\nat = 6.0\ntarget = \"{target}\"\nkind = \"panic\"\n"
+        ));
+        let r = run_actors(&sc, &actor_opts(21, p)).unwrap();
+        let s = &r.result.summary;
+        println!(
+            "{target:>20}: {} restarts={} lost={} latency={:?}",
+            describe(s),
+            r.restarts,
+            r.lost_messages,
+            r.restart_latencies
+        );
+        // The ground-station link only carries the operator's one command, before 6 s.
+        if target != "ground-station-link" {
+            assert_eq!(r.restarts, 1, "{target}: one supervised restart");
+        }
+        assert!(s.safe, "{target}: landing safe");
+        assert_eq!(r.lost_messages, 0, "{target}: no message lost");
+        assert_eq!(
+            s.estimator.initialisations, 1,
+            "{target}: the estimator did not re-initialise"
+        );
+    }
+}
+
+/// Panics beyond the restart intensity: the failure escalates, a hold is commanded within 50 ms
+/// of simulated time, and the vehicle ends clear of the deck.
+#[test]
+fn panics_beyond_the_intensity_escalate_to_a_hold() {
+    let sc = scenario("paper-moving");
+    let mut text = String::new();
+    for i in 0..5 {
+        text += &format!(
+            "[[faults]]\nat = {}\ntarget = \"control\"\nkind = \"panic\"\n",
+            6.0 + 0.1 * i as f64
+        );
+    }
+    let r = run_actors(&sc, &actor_opts(22, plan(&text))).unwrap();
+    let s = &r.result.summary;
+    println!(
+        "{} escalations={} hold after {:?} s",
+        describe(s),
+        r.escalations,
+        r.hold_after_escalation
+    );
+    assert!(r.escalations >= 1);
+    let hold = r.hold_after_escalation.expect("a hold was commanded");
+    assert!(hold <= 0.05, "hold {hold} s after the escalation");
+    assert!(s.touchdown.is_none(), "no touchdown after the escalation");
+    assert_eq!(s.outcome, deckland_models::world::runner::Outcome::Aborted);
+    let last = s.phase_events.last().expect("phase events");
+    assert_eq!(last.to, deckland_models::flight::phases::Phase::Abort);
+}
+
+/// A hung control actor: the watchdog holds, the approach is aborted and retried, and the
+/// vehicle never touches down unsafely.
+#[test]
+fn a_hung_control_actor_is_held_by_the_watchdog() {
+    let sc = scenario("paper-moving");
+    let p = plan("[[faults]]\nat = 6.0\ntarget = \"control\"\nkind = \"hang\"\nduration = 0.3\n");
+    let r = run_actors(&sc, &actor_opts(23, p)).unwrap();
+    let s = &r.result.summary;
+    println!(
+        "{} watchdog holds={} retries={}",
+        describe(s),
+        r.watchdog_holds,
+        s.retries
+    );
+    assert!(r.watchdog_holds > 0, "the watchdog held");
+    assert!(
+        r.autopilot_commands.iter().any(|c| c.1),
+        "failsafe commands reached the autopilot"
+    );
+    assert!(
+        s.touchdown.is_none() || s.safe,
+        "never an unsafe touchdown: {:?}",
+        s.outcome
+    );
+}

@@ -729,13 +729,17 @@ pub enum LogInput {
     Tick(TickLogMsg),
 }
 
+/// Truths kept for ticks that arrive late, 5 s at 200 Hz.
+const TRUTHS_KEPT: usize = 1000;
+
 /// The flight log writer: the run's records and summary (the MCAP writer of a later issue
 /// plugs in here). Its state is small and is checkpointed before each message… except the
 /// recorder, whose appends are idempotent per tick: a failed message is simply handled again.
 pub struct FlightLogActor {
     pub child: Child,
     recorder: Option<FlightRecorder>,
-    truth: Option<StepStart>,
+    /// Recent truths by time: a tick may arrive late (a hung or slow actor upstream).
+    truths: std::collections::VecDeque<StepStart>,
     last_tick: Option<TickLogMsg>,
     retries_allowed: u32,
     settle_s: f64,
@@ -750,7 +754,7 @@ impl FlightLogActor {
         FlightLogActor {
             child,
             recorder: Some(FlightRecorder::new(sc, opts)),
-            truth: None,
+            truths: Default::default(),
             last_tick: None,
             retries_allowed: sc.phases.max_retries,
             settle_s: sc.phases.retry_settle_s,
@@ -770,11 +774,20 @@ impl FlightLogActor {
             inject(panic);
             match &i {
                 LogInput::Truth(s) => {
-                    self.truth = Some(*s);
+                    if self.truths.len() == TRUTHS_KEPT {
+                        self.truths.pop_front();
+                    }
+                    self.truths.push_back(*s);
                     false
                 }
                 LogInput::Tick(m) => {
-                    let Some(start) = self.truth.filter(|s| s.t == m.guidance.t) else {
+                    let Some(start) = self
+                        .truths
+                        .iter()
+                        .rev()
+                        .find(|s| s.t == m.guidance.t)
+                        .copied()
+                    else {
                         return false;
                     };
                     let rec = self.recorder.as_mut().expect("recorder until the end");

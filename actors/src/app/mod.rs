@@ -167,7 +167,8 @@ pub fn run_actors(sc: &Scenario, o: &ActorRunOptions) -> anyhow::Result<ActorRun
     o.supervision.validate().map_err(anyhow::Error::msg)?;
     let flight = sc.flight_config();
     let core = FlightCore::new(&flight).context("flight configuration")?;
-    let sim = WorldSim::new(sc, o.run.seed).context("world")?;
+    let mut sim = WorldSim::new(sc, o.run.seed).context("world")?;
+    sim.set_sensor_faults(&o.faults, o.run.seed);
     let sc = sc.clone();
     let o = o.clone();
     let system = actix::System::with_tokio_rt(|| {
@@ -245,6 +246,7 @@ async fn fly(
     let watchdog = {
         let mut w = Watchdog::new(sup_cfg.clone(), clock);
         w.autopilot = Some(autopilot.clone().recipient());
+        w.guidance = Some(guidance.clone().recipient());
         w.start()
     };
     let supervisor = {

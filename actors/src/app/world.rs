@@ -179,6 +179,8 @@ pub struct Watchdog {
     escalated: bool,
     holding: bool,
     pub autopilot: Option<Recipient<CommandMsg>>,
+    /// Told to abort the approach when the watchdog takes over (a retry may follow).
+    pub guidance: Option<Recipient<OperatorMsg>>,
     pub holds: u64,
     pub first_hold_after_escalation: Option<f64>,
     escalated_at: Option<f64>,
@@ -193,6 +195,7 @@ impl Watchdog {
             escalated: false,
             holding: false,
             autopilot: None,
+            guidance: None,
             holds: 0,
             first_hold_after_escalation: None,
             escalated_at: None,
@@ -209,6 +212,12 @@ impl Watchdog {
                     escalated = self.escalated,
                     "watchdog: commanding hold"
                 );
+                if let Some(g) = &self.guidance {
+                    g.do_send(OperatorMsg {
+                        t: now,
+                        command: OperatorCommand::Abort,
+                    });
+                }
             }
             self.holding = true;
             self.holds += 1;

@@ -22,6 +22,7 @@ use crate::flight::{FlightConfig, FlightCore};
 
 use super::camera::GeometricCamera;
 use super::deck::{DeckMotion, DeckState};
+use super::faults::{FaultPlan, SensorFaultStats, SensorFaults};
 use super::imu::Imu;
 use super::scenario::Scenario;
 use super::vehicle::{AutopilotInput, Vehicle, VehicleState, Wind};
@@ -285,6 +286,7 @@ pub struct WorldSim {
     autonomy_t: Option<f64>,
     touchdown: Option<Touchdown>,
     ended: Option<Outcome>,
+    faults: Option<SensorFaults>,
 }
 
 impl WorldSim {
@@ -318,7 +320,19 @@ impl WorldSim {
             autonomy_t: None,
             touchdown: None,
             ended: None,
+            faults: None,
         })
+    }
+
+    /// Injects the sensor faults of a plan (camera dropouts, occlusions, spurious lights, IMU
+    /// NaN and spikes).
+    pub fn set_sensor_faults(&mut self, plan: &FaultPlan, seed: u64) {
+        let f = SensorFaults::new(plan, stream_seed(seed, 6));
+        self.faults = (!f.is_empty()).then_some(f);
+    }
+
+    pub fn sensor_fault_stats(&self) -> Option<SensorFaultStats> {
+        self.faults.as_ref().map(|f| *f.stats())
     }
 
     pub fn time(&self) -> f64 {
@@ -648,6 +662,17 @@ pub struct Lockstep {
 }
 
 impl Lockstep {
+    /// The lockstep runner with the sensor faults of a plan (actor faults need the actors).
+    pub fn with_faults(
+        scenario: &Scenario,
+        opts: RunOptions,
+        plan: &FaultPlan,
+    ) -> Result<Self, RunError> {
+        let mut ls = Lockstep::new(scenario, opts)?;
+        ls.sim.set_sensor_faults(plan, opts.seed);
+        Ok(ls)
+    }
+
     pub fn new(scenario: &Scenario, opts: RunOptions) -> Result<Self, RunError> {
         let sim = WorldSim::new(scenario, opts.seed)?;
         let flight: FlightConfig = scenario.flight_config();

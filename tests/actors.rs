@@ -156,3 +156,42 @@ fn a_hung_control_actor_is_held_by_the_watchdog() {
         s.outcome
     );
 }
+
+/// A random fault campaign of 240 runs: no unsafe outcome, every run ends landed or safely
+/// aborted, no message lost.
+#[test]
+fn random_fault_campaign_has_no_unsafe_outcome() {
+    use deckland::campaign::{self, FaultChoice};
+    use deckland_models::world::runner::Outcome;
+    let sc = scenario("paper-moving");
+    let faults = FaultChoice::parse("random").unwrap();
+    let c = campaign::run(
+        &sc,
+        &SupervisionConfig::default(),
+        &faults,
+        0..240,
+        7,
+        None,
+        false,
+    )
+    .unwrap();
+    println!("{}", campaign::human(&c));
+    assert_eq!(c.runs, 240);
+    assert_eq!(
+        c.unsafe_runs,
+        0,
+        "unsafe runs: {:?}",
+        c.per_run.iter().filter(|r| !r.safe).collect::<Vec<_>>()
+    );
+    assert!(
+        c.per_run
+            .iter()
+            .all(|r| matches!(r.outcome, Outcome::Landed | Outcome::Aborted))
+    );
+    assert_eq!(c.lost_messages, 0);
+    assert!(
+        c.restarts > 50,
+        "the plans did inject panics: {} restarts",
+        c.restarts
+    );
+}

@@ -33,6 +33,14 @@ pub enum LogFormat {
 pub enum Command {
     /// Fly one simulated landing; write summary.json and timeseries.csv.
     Sim(SimArgs),
+    /// Fly many landings through the actors, optionally with random faults; write campaign.json.
+    Campaign(CampaignArgs),
+    /// Print the random fault plan a campaign run with this seed gets (TOML, for `sim --faults`).
+    FaultPlan {
+        /// The run's seed (see `per_run` in campaign.json).
+        #[arg(long)]
+        seed: u64,
+    },
     /// List the built-in scenarios.
     Scenarios,
     /// Load and validate a scenario file (or a built-in name).
@@ -53,6 +61,37 @@ pub struct SimArgs {
     /// Output directory (created if missing).
     #[arg(long, default_value = "out/sim")]
     pub out: PathBuf,
+    /// Which runner flies: the actor application in virtual time, or the lockstep loop.
+    #[arg(long, value_enum, default_value_t = sim::Runner::Actors)]
+    pub runner: sim::Runner,
+    /// A fault plan (TOML) to inject.
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CampaignArgs {
+    /// Built-in scenario name or path to a TOML scenario file.
+    #[arg(long, default_value = DEFAULT_SCENARIO)]
+    pub scenario: String,
+    /// Number of runs.
+    #[arg(long, default_value_t = 100)]
+    pub runs: u64,
+    /// `random` (a random fault plan per run), `none`, or a fault plan file for every run.
+    #[arg(long, default_value = "none")]
+    pub faults: String,
+    /// Campaign seed: run i flies seed `seed·100000 + i`.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output directory (created if missing).
+    #[arg(long, default_value = "out/campaign")]
+    pub out: PathBuf,
+    /// Parallel jobs (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Index of the first run (runs `first..first+runs`), to repeat or split a campaign.
+    #[arg(long, default_value_t = 0)]
+    pub first: u64,
 }
 
 /// Installs the tracing subscriber: `RUST_LOG`-style filter, text or JSON lines on stderr.
@@ -75,6 +114,28 @@ pub fn init_tracing(format: LogFormat) {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
+        Command::Campaign(args) => {
+            let loaded = config::load(&args.scenario)?;
+            let faults = crate::campaign::FaultChoice::parse(&args.faults)?;
+            let c = crate::campaign::run(
+                &loaded.scenario,
+                &loaded.supervision,
+                &faults,
+                args.first..args.first + args.runs,
+                args.seed,
+                args.jobs,
+                true,
+            )?;
+            let path = crate::campaign::write(&args.out, &c)?;
+            println!("{}", crate::campaign::human(&c));
+            println!("wrote {}", path.display());
+            Ok(())
+        }
+        Command::FaultPlan { seed } => {
+            let plan = deckland_models::world::faults::random_plan(seed, &Default::default());
+            print!("{}", toml::to_string(&plan)?);
+            Ok(())
+        }
         Command::Scenarios => {
             for b in config::builtins() {
                 let kind = if b.is_scenario() { "scenario" } else { "base" };
@@ -106,7 +167,11 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
     let sc = &loaded.scenario;
     tracing::info!(scenario = %sc.name, seed = args.seed, files = %loaded.files.join(" <- "), "flying");
     let started = std::time::Instant::now();
-    let result = sim::fly(sc, args.seed)?;
+    let faults = match &args.faults {
+        Some(p) => sim::load_faults(p)?,
+        None => Default::default(),
+    };
+    let result = sim::fly_with(sc, args.seed, args.runner, &faults, &loaded.supervision)?;
     tracing::info!(
         wall_s = started.elapsed().as_secs_f64(),
         sim_s = result.summary.sim_time,

@@ -177,6 +177,8 @@ struct Layer {
 #[derive(Clone, Debug)]
 pub struct Loaded {
     pub scenario: Scenario,
+    /// The `[supervision]` table of the actor application (defaults when absent).
+    pub supervision: crate::app::supervision::SupervisionConfig,
     pub files: Vec<String>,
 }
 
@@ -198,10 +200,29 @@ pub fn load(arg: &str) -> Result<Loaded, ConfigError> {
     for layer in &chain {
         merge(&mut merged, layer.table.clone());
     }
+    let supervision = match merged.remove("supervision") {
+        None => Default::default(),
+        Some(v) => {
+            let file = file_defining(&chain, &[Seg::Key("supervision".to_string())]);
+            let sup: crate::app::supervision::SupervisionConfig =
+                serde_path_to_error::deserialize(v).map_err(|e| ConfigError::Key {
+                    file: file.clone(),
+                    key: format!("supervision.{}", e.path()),
+                    reason: message(e.inner()),
+                })?;
+            sup.validate().map_err(|reason| ConfigError::Invalid {
+                file,
+                section: "supervision".into(),
+                reason,
+            })?;
+            sup
+        }
+    };
     let scenario = deserialize(&chain, merged)?;
     validate(&scenario, &chain)?;
     Ok(Loaded {
         scenario,
+        supervision,
         files: chain.into_iter().map(|l| l.file).collect(),
     })
 }

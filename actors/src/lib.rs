@@ -2,6 +2,7 @@
 //! ([`config`]), one simulated landing with its outputs ([`sim`]) and the command line ([`cli`]).
 
 pub mod app;
+pub mod campaign;
 pub mod cli;
 pub mod config;
 pub mod sim;

@@ -8,8 +8,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use deckland_models::flight::types::{CommandMode, NX, StateVector};
+use deckland_models::world::faults::FaultPlan;
 use deckland_models::world::runner::{self, Record, RunOptions, RunResult, Summary};
 use deckland_models::world::scenario::Scenario;
+
+use crate::app::supervision::SupervisionConfig;
+use crate::app::{ActorRunOptions, run_actors};
 
 /// Names of the 12 relative states (1), in order.
 pub const STATE_NAMES: [&str; NX] = [
@@ -24,17 +28,70 @@ pub struct Written {
     pub rows: usize,
 }
 
+/// Which runner flies the scenario.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Runner {
+    /// The actix application in virtual time.
+    Actors,
+    /// The single-threaded lockstep loop.
+    Lockstep,
+}
+
 /// Flies one landing with the time series recorded.
 pub fn fly(scenario: &Scenario, seed: u64) -> anyhow::Result<RunResult> {
-    runner::run(
+    fly_with(
         scenario,
-        RunOptions {
-            seed,
-            record: true,
-            keep_commands: false,
-        },
+        seed,
+        Runner::Lockstep,
+        &FaultPlan::default(),
+        &SupervisionConfig::default(),
     )
-    .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))
+}
+
+/// Flies one landing through `runner`, with a fault plan (actor faults need the actors).
+pub fn fly_with(
+    scenario: &Scenario,
+    seed: u64,
+    runner: Runner,
+    faults: &FaultPlan,
+    supervision: &SupervisionConfig,
+) -> anyhow::Result<RunResult> {
+    let opts = RunOptions {
+        seed,
+        record: true,
+        keep_commands: false,
+    };
+    match runner {
+        Runner::Lockstep => {
+            if faults.faults.iter().any(|f| f.target.is_actor()) {
+                anyhow::bail!("actor faults need `--runner actors`");
+            }
+            Ok(runner::Lockstep::with_faults(scenario, opts, faults)
+                .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?
+                .run())
+        }
+        Runner::Actors => {
+            let o = ActorRunOptions {
+                run: opts,
+                faults: faults.clone(),
+                supervision: supervision.clone(),
+            };
+            Ok(run_actors(scenario, &o)
+                .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?
+                .result)
+        }
+    }
+}
+
+/// Reads a fault plan from a TOML file.
+pub fn load_faults(path: &Path) -> anyhow::Result<FaultPlan> {
+    let text =
+        fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let plan: FaultPlan =
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    plan.validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(plan)
 }
 
 /// Writes `summary.json` and `timeseries.csv` into `dir` (created if missing).

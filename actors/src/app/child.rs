@@ -60,6 +60,8 @@ pub struct Child {
     pub pending_restart: Option<(f64, f64)>,
     /// Clock seconds from each failure to the next message handled.
     pub restart_latencies: Vec<f64>,
+    /// Failures since the last message handled: a message that keeps failing is dropped.
+    pub consecutive_failures: u32,
     pub span: tracing::Span,
 }
 
@@ -82,6 +84,7 @@ impl Child {
             clock,
             pending_restart: None,
             restart_latencies: Vec::new(),
+            consecutive_failures: 0,
             span: tracing::info_span!("actor", name),
         }
     }
@@ -121,6 +124,7 @@ impl Child {
     pub fn failed(&mut self, t: f64, reason: String) -> f64 {
         let v = self.book.failed(t);
         self.counters.restarts += 1;
+        self.consecutive_failures += 1;
         let span = self.span.clone();
         let _e = span.enter();
         if v.escalate {
@@ -153,11 +157,15 @@ impl Child {
     /// A message has been handled: closes a restart-latency measurement.
     pub fn handled(&mut self) {
         self.counters.handled += 1;
+        self.consecutive_failures = 0;
         if let Some((_, t_fail)) = self.pending_restart.take() {
             self.restart_latencies.push(self.clock.now() - t_fail);
         }
     }
 }
+
+/// A message that failed this many times in a row is dropped (and counted lost), not retried.
+pub const POISON_FAILURES: u32 = 3;
 
 pub fn secs(s: f64) -> Duration {
     Duration::from_secs_f64(s.max(0.0))

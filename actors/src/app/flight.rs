@@ -52,6 +52,17 @@ macro_rules! restartable {
             type Context = Context<Self>;
             fn started(&mut self, ctx: &mut Context<Self>) {
                 ctx.set_mailbox_capacity(usize::MAX);
+                if self.child.consecutive_failures >= super::child::POISON_FAILURES
+                    && self.$retry.take().is_some()
+                {
+                    let span = self.child.span.clone();
+                    let _e = span.enter();
+                    tracing::error!(
+                        failures = self.child.consecutive_failures,
+                        "a message failed repeatedly: dropped"
+                    );
+                    self.child.consecutive_failures = 0;
+                }
                 if let Some(msg) = self.$retry.take() {
                     let backoff = self.child.pending_restart.map(|p| p.0).unwrap_or(0.0);
                     ctx.wait(
@@ -86,6 +97,8 @@ macro_rules! restartable {
 // Estimator
 // ---------------------------------------------------------------------------------------------
 
+// Inputs are moved through the mailboxes by value anyway; boxing would add an allocation.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum EstimatorInput {
     Imu(ImuSample),
@@ -236,6 +249,8 @@ impl Handler<OperatorMsg> for EstimatorActor {
 // Guidance
 // ---------------------------------------------------------------------------------------------
 
+// Inputs are moved through the mailboxes by value anyway; boxing would add an allocation.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum GuidanceInput {
     Estimate(EstimateMsg),
@@ -723,6 +738,8 @@ impl Handler<OperatorMsg> for GroundStationLinkActor {
 // Flight log
 // ---------------------------------------------------------------------------------------------
 
+// Inputs are moved through the mailboxes by value anyway; boxing would add an allocation.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum LogInput {
     Truth(StepStart),
@@ -790,7 +807,10 @@ impl FlightLogActor {
                     else {
                         return false;
                     };
-                    let rec = self.recorder.as_mut().expect("recorder until the end");
+                    // A tick that arrives after the end of the flight is not part of it.
+                    let Some(rec) = self.recorder.as_mut() else {
+                        return false;
+                    };
                     let done = rec.on_tick(
                         &TickRecord {
                             start: &start,

@@ -310,7 +310,7 @@ async fn fly(
     }
     done_rx.await.context("the world ended without reporting")?;
     // Let every queue drain.
-    actix::clock::sleep(std::time::Duration::from_millis(50)).await;
+    actix::clock::sleep(std::time::Duration::from_secs(1)).await;
 
     let mut counters = BTreeMap::new();
     let mut restart_latencies = Vec::new();

@@ -461,7 +461,9 @@ impl Guidance {
                 }
             }
             Phase::Abort => {
-                if est.is_some() && (!consistent || !sigma_ok) {
+                // Holding on an estimate that has lost the lights or failed its check drifts
+                // into the deck: drop it and let the autopilot hold until vision re-acquires.
+                if est.is_some() && (!consistent || !sigma_ok || !vision_fresh) {
                     reset_estimator = true;
                 }
                 let settled = rel.is_some_and(|r| {

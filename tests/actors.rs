@@ -17,6 +17,7 @@ fn actor_opts(seed: u64, faults: FaultPlan) -> ActorRunOptions {
         },
         faults,
         supervision: SupervisionConfig::default(),
+        realtime: false,
     }
 }
 

@@ -122,6 +122,7 @@ pub fn run(
                     },
                     faults: plan.clone(),
                     supervision: sup.clone(),
+                    realtime: false,
                 };
                 let r = run_actors(sc, &o).with_context(|| format!("run {i} (seed {s})"))?;
                 if let Some(b) = &bar {

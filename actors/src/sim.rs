@@ -33,6 +33,8 @@ pub struct Written {
 pub enum Runner {
     /// The actix application in virtual time.
     Actors,
+    /// The actix application in real time (as it flies).
+    Realtime,
     /// The single-threaded lockstep loop.
     Lockstep,
 }
@@ -70,11 +72,12 @@ pub fn fly_with(
                 .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?
                 .run())
         }
-        Runner::Actors => {
+        Runner::Actors | Runner::Realtime => {
             let o = ActorRunOptions {
                 run: opts,
                 faults: faults.clone(),
                 supervision: supervision.clone(),
+                realtime: runner == Runner::Realtime,
             };
             Ok(run_actors(scenario, &o)
                 .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?

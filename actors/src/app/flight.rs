@@ -65,11 +65,15 @@ macro_rules! restartable {
                 }
                 if let Some(msg) = self.$retry.take() {
                     let backoff = self.child.pending_restart.map(|p| p.0).unwrap_or(0.0);
-                    ctx.wait(
-                        actix::clock::sleep(secs(backoff))
-                            .into_actor(self)
-                            .map(move |_, act, ctx| act.$process(msg, ctx, false)),
-                    );
+                    if backoff > 0.0 {
+                        ctx.wait(
+                            actix::clock::sleep(secs(backoff))
+                                .into_actor(self)
+                                .map(move |_, act, ctx| act.$process(msg, ctx, false)),
+                        );
+                    } else {
+                        self.$process(msg, ctx, false);
+                    }
                 }
             }
         }
@@ -102,7 +106,7 @@ macro_rules! restartable {
 #[derive(Clone, Debug)]
 pub enum EstimatorInput {
     Imu(ImuSample),
-    Frame(Frame),
+    Frame(Frame, Option<f64>),
     Reset,
 }
 
@@ -110,7 +114,7 @@ impl EstimatorInput {
     fn t(&self) -> f64 {
         match self {
             EstimatorInput::Imu(s) => s.t,
-            EstimatorInput::Frame(f) => f.t_capture,
+            EstimatorInput::Frame(f, _) => f.t_capture,
             EstimatorInput::Reset => f64::NEG_INFINITY,
         }
     }
@@ -125,6 +129,7 @@ pub struct EstimatorActor {
     checkpoint: DeckEstimator,
     replay: Vec<EstimatorInput>,
     retry: Option<EstimatorInput>,
+    frame_arrival: Option<f64>,
     pub guidance: Option<Recipient<EstimateMsg>>,
 }
 
@@ -136,6 +141,7 @@ impl EstimatorActor {
             est,
             replay: Vec::new(),
             retry: None,
+            frame_arrival: None,
             guidance: None,
         }
     }
@@ -150,10 +156,15 @@ impl EstimatorActor {
                     out: EstimatorOutput::of(&self.est, s.t),
                     stats: *self.est.stats(),
                     ukf: self.est.ukf_stats(),
+                    frame_arrival: self.frame_arrival.take(),
                 })
             }
-            EstimatorInput::Frame(f) => {
+            EstimatorInput::Frame(f, arrival) => {
+                let fused = self.est.stats().frames_fused;
                 self.est.on_frame(f);
+                if self.est.stats().frames_fused != fused {
+                    self.frame_arrival = *arrival;
+                }
                 None
             }
             EstimatorInput::Reset => {
@@ -222,7 +233,7 @@ impl Handler<FrameMsg> for EstimatorActor {
     fn handle(&mut self, m: FrameMsg, ctx: &mut Context<Self>) {
         self.child.counters.sensor_in += 1;
         let t = m.0.t_capture;
-        let msg = EstimatorInput::Frame(m.0);
+        let msg = EstimatorInput::Frame(m.0, m.1);
         gated!(self, ctx, msg, t, process)
     }
 }
@@ -435,6 +446,7 @@ impl ControlActor {
                     a.do_send(CommandMsg {
                         command,
                         failsafe: false,
+                        frame_arrival: m.est.frame_arrival,
                     });
                     self.child.counters.sent += 1;
                 }
@@ -534,7 +546,7 @@ impl CameraSourceActor {
             Ok(()) => {
                 self.child.handled();
                 if let Some(v) = &self.vision {
-                    v.do_send(m);
+                    v.do_send(PixelFrameMsg(m.0, Some(self.child.clock.now())));
                     self.child.counters.sent += 1;
                 }
             }
@@ -590,7 +602,7 @@ impl VisionActor {
             Ok(frame) => {
                 self.child.handled();
                 if let Some(e) = &self.estimator {
-                    e.do_send(FrameMsg(frame));
+                    e.do_send(FrameMsg(frame, m.1));
                     self.child.counters.sent += 1;
                 }
             }
@@ -630,6 +642,8 @@ pub struct AutopilotLinkActor {
     pub autopilot: Option<Recipient<CommandMsg>>,
     pub watchdog: Option<Recipient<HeartbeatMsg>>,
     pub blocked_after_escalation: u64,
+    /// Clock seconds from a frame's arrival to the first command that uses it leaving.
+    pub pipeline_latencies: Vec<f64>,
 }
 
 impl AutopilotLinkActor {
@@ -641,6 +655,7 @@ impl AutopilotLinkActor {
             autopilot: None,
             watchdog: None,
             blocked_after_escalation: 0,
+            pipeline_latencies: Vec::new(),
         }
     }
     fn process(&mut self, m: CommandMsg, ctx: &mut Context<Self>, panic: bool) {
@@ -654,6 +669,10 @@ impl AutopilotLinkActor {
                 if let Some(a) = &self.autopilot {
                     a.do_send(m);
                     self.child.counters.sent += 1;
+                    if let Some(arrived) = m.frame_arrival {
+                        self.pipeline_latencies
+                            .push(self.child.clock.now() - arrived);
+                    }
                 }
                 if let (Some(w), false) = (&self.watchdog, m.failsafe) {
                     w.do_send(HeartbeatMsg {

@@ -34,12 +34,18 @@ pub struct ImuMsg(pub ImuSample);
 /// A camera frame of pixel centroids (world → camera source → vision).
 #[derive(Message, Clone, Debug)]
 #[rtype(result = "()")]
-pub struct PixelFrameMsg(pub PixelFrame);
+pub struct PixelFrameMsg(
+    pub PixelFrame,
+    /** clock time the camera source took it in */ pub Option<f64>,
+);
 
 /// Detections with bearings (vision → estimator).
 #[derive(Message, Clone, Debug)]
 #[rtype(result = "()")]
-pub struct FrameMsg(pub Frame);
+pub struct FrameMsg(
+    pub Frame,
+    /** clock time its pixels arrived */ pub Option<f64>,
+);
 
 /// The estimator's output after an IMU sample (estimator → guidance).
 #[derive(Message, Clone, Copy, Debug)]
@@ -49,6 +55,8 @@ pub struct EstimateMsg {
     /// Counters, for the flight log.
     pub stats: EstimatorStats,
     pub ukf: UkfStats,
+    /// Arrival (clock) of the newest frame fused since the previous output, for latency.
+    pub frame_arrival: Option<f64>,
 }
 
 /// Guidance's output (guidance → control).
@@ -70,6 +78,8 @@ pub struct CommandMsg {
     pub command: Command,
     /// From the failsafe path rather than control.
     pub failsafe: bool,
+    /// Arrival (clock) of the frame this command is the first to use, for latency.
+    pub frame_arrival: Option<f64>,
 }
 
 /// What one tick produced, for the flight log (control → flight log).

@@ -77,6 +77,8 @@ pub struct ActorRunOptions {
     pub run: RunOptions,
     pub faults: FaultPlan,
     pub supervision: SupervisionConfig,
+    /// Run the actors in real time (monotonic clock) instead of virtual time.
+    pub realtime: bool,
 }
 
 /// What an actor run produced.
@@ -95,6 +97,19 @@ pub struct ActorRun {
     /// Commands the autopilot received, in order, and whether each came from the failsafe path.
     pub autopilot_commands: Vec<(Command, bool)>,
     pub failures: Vec<ChildFailed>,
+    /// Clock seconds from a camera frame's arrival to the first command using it leaving.
+    pub pipeline_latencies: Vec<f64>,
+}
+
+#[derive(Message)]
+#[rtype(result = "Vec<f64>")]
+struct TakePipeline;
+
+impl Handler<TakePipeline> for AutopilotLinkActor {
+    type Result = MessageResult<TakePipeline>;
+    fn handle(&mut self, _: TakePipeline, _: &mut Context<Self>) -> Self::Result {
+        MessageResult(std::mem::take(&mut self.pipeline_latencies))
+    }
 }
 
 #[derive(Message)]
@@ -171,10 +186,11 @@ pub fn run_actors(sc: &Scenario, o: &ActorRunOptions) -> anyhow::Result<ActorRun
     sim.set_sensor_faults(&o.faults, o.run.seed);
     let sc = sc.clone();
     let o = o.clone();
-    let system = actix::System::with_tokio_rt(|| {
+    let paused = !o.realtime;
+    let system = actix::System::with_tokio_rt(move || {
         tokio::runtime::Builder::new_current_thread()
             .enable_all()
-            .start_paused(true)
+            .start_paused(paused)
             .build()
             .expect("current-thread runtime")
     });
@@ -310,7 +326,12 @@ async fn fly(
     }
     done_rx.await.context("the world ended without reporting")?;
     // Let every queue drain.
-    actix::clock::sleep(std::time::Duration::from_secs(1)).await;
+    actix::clock::sleep(std::time::Duration::from_millis(if o.realtime {
+        100
+    } else {
+        1000
+    }))
+    .await;
 
     let mut counters = BTreeMap::new();
     let mut restart_latencies = Vec::new();
@@ -331,6 +352,7 @@ async fn fly(
         "imu-source": imu,
         "ground-station-link": gcs
     );
+    let pipeline_latencies = autopilot.send(TakePipeline).await?;
     let (world_counters, autopilot_commands) = world.send(TakeWorld).await?;
     counters.insert("world", world_counters);
     let (restarts, escalations, failures) = supervisor.send(TakeSupervisor).await?;
@@ -354,6 +376,7 @@ async fn fly(
         watchdog_holds,
         autopilot_commands,
         failures,
+        pipeline_latencies,
     })
 }
 

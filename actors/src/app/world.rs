@@ -38,11 +38,13 @@ pub struct WorldActor {
     pub commands: Vec<(Command, bool)>,
     pub failsafe_commands: Vec<f64>,
     span: tracing::Span,
+    clock_start: actix::clock::Instant,
 }
 
 impl WorldActor {
     pub fn new(sim: WorldSim) -> Self {
         WorldActor {
+            clock_start: actix::clock::Instant::now(),
             sim,
             awaiting: None,
             step_id: 0,
@@ -79,7 +81,7 @@ impl WorldActor {
         let d = self.sim.end_step(command.as_ref());
         for f in d.frames {
             if let Some(c) = &self.camera {
-                c.do_send(PixelFrameMsg(f));
+                c.do_send(PixelFrameMsg(f, None));
                 self.counters.sent += 1;
             }
         }
@@ -90,7 +92,10 @@ impl WorldActor {
             });
         }
         self.step_id += 1;
-        ctx.notify_later(Step, secs(self.sim.physics_dt()));
+        // The next step at its deadline on the clock: in real time a late step catches up.
+        let deadline = self.clock_start.elapsed().as_secs_f64();
+        let next = (self.step_id as f64) * self.sim.physics_dt();
+        ctx.notify_later(Step, secs(next - deadline));
     }
 
     fn step(&mut self, ctx: &mut Context<Self>) {
@@ -228,6 +233,7 @@ impl Watchdog {
                 a.do_send(CommandMsg {
                     command: Command::hold(now),
                     failsafe: true,
+                    frame_arrival: None,
                 });
             }
         } else {

@@ -246,7 +246,15 @@ impl Actor for Watchdog {
     type Context = Context<Self>;
     fn started(&mut self, ctx: &mut Context<Self>) {
         ctx.set_mailbox_capacity(usize::MAX);
-        ctx.run_interval(secs(self.cfg.watchdog_period_s), |act, _| act.check());
+        // The interval closure runs behind the guard too: the failsafe path must not die.
+        ctx.run_interval(secs(self.cfg.watchdog_period_s), |act, _| {
+            if let Err(reason) = super::supervision::guarded(|| act.check()) {
+                tracing::error!(
+                    reason,
+                    "watchdog check panicked; it goes on at the next period"
+                );
+            }
+        });
     }
 }
 
@@ -303,6 +311,14 @@ impl Actor for FlightSupervisor {
 impl Handler<ChildFailed> for FlightSupervisor {
     type Result = ();
     fn handle(&mut self, m: ChildFailed, _: &mut Context<Self>) {
+        if let Err(reason) = super::supervision::guarded(|| self.on_failure(m)) {
+            tracing::error!(reason, "supervisor panicked handling a failure");
+        }
+    }
+}
+
+impl FlightSupervisor {
+    fn on_failure(&mut self, m: ChildFailed) {
         self.restarts += 1;
         if self.strategy == Strategy::RestForOne
             && let Some(i) = self.children.iter().position(|c| c.0 == m.child)

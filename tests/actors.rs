@@ -196,3 +196,30 @@ fn random_fault_campaign_has_no_unsafe_outcome() {
         c.restarts
     );
 }
+
+/// A stale estimate (an IMU NaN burst: every sample rejected for 0.3 s) behind offboard
+/// commands: the watchdog holds and the landing still ends safely.
+#[test]
+fn a_stale_estimate_is_held_by_the_watchdog() {
+    let sc = scenario("paper-moving");
+    let p = plan("[[faults]]\nat = 6.0\ntarget = \"imu\"\nkind = \"imu-nan\"\nduration = 0.3\n");
+    let r = run_actors(&sc, &actor_opts(24, p)).unwrap();
+    let s = &r.result.summary;
+    println!(
+        "{} watchdog holds={} imu rejected={}",
+        describe(s),
+        r.watchdog_holds,
+        s.imu_rejected
+    );
+    assert!(
+        s.imu_rejected >= 50,
+        "the NaN samples were rejected: {}",
+        s.imu_rejected
+    );
+    assert!(r.watchdog_holds > 0, "the watchdog held");
+    assert!(
+        s.touchdown.is_none() || s.safe,
+        "never an unsafe touchdown: {:?}",
+        s.outcome
+    );
+}

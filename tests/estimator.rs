@@ -313,3 +313,55 @@ fn late_frames_are_fused_at_their_capture_time() {
         "converged near the truth"
     );
 }
+
+/// Sensor faults of a plan reach the flight side in the lockstep runner: an IMU NaN burst is
+/// rejected sample by sample, a camera dropout leaves frames without lights, spurious lights are
+/// rejected by the gate, an occlusion hides lights; the landing still completes safely.
+#[test]
+fn sensor_faults_reach_the_estimator_and_are_survived() {
+    use deckland_models::world::faults::FaultPlan;
+    let sc = scenario("paper-moving");
+    let plan: FaultPlan = toml::from_str(
+        r#"
+        [[faults]]
+        at = 5.0
+        target = "imu"
+        kind = "imu-nan"
+        duration = 0.05
+        [[faults]]
+        at = 5.5
+        target = "camera"
+        kind = "camera-dropout"
+        duration = 0.3
+        [[faults]]
+        at = 6.0
+        target = "camera"
+        kind = "spurious"
+        duration = 1.0
+        per_frame = 3.0
+        [[faults]]
+        at = 7.5
+        target = "camera"
+        kind = "occlusion"
+        duration = 0.5
+        markers = [0]
+        "#,
+    )
+    .unwrap();
+    let r = Lockstep::with_faults(&sc, opts(31), &plan).unwrap().run();
+    let s = &r.summary;
+    println!("{} {:?}", describe(s), s.estimator);
+    assert!(
+        s.estimator.imu_rejected_nonfinite >= 9,
+        "NaN samples rejected"
+    );
+    assert!(
+        s.estimator.frames_without_match >= 8,
+        "dropout frames carry no lights"
+    );
+    assert!(
+        s.estimator.detections_unassociated >= 60,
+        "spurious lights rejected"
+    );
+    assert!(s.safe, "landing safe: {:?}", s.outcome);
+}

@@ -447,6 +447,9 @@ impl ControlActor {
                         command,
                         failsafe: false,
                         frame_arrival: m.est.frame_arrival,
+                        estimate_t: (command.mode == CommandMode::Attitude)
+                            .then(|| m.est.out.estimate.map(|e| e.t))
+                            .flatten(),
                     });
                     self.child.counters.sent += 1;
                 }
@@ -677,7 +680,7 @@ impl AutopilotLinkActor {
                 if let (Some(w), false) = (&self.watchdog, m.failsafe) {
                     w.do_send(HeartbeatMsg {
                         command_t: Some(m.command.t),
-                        estimate_t: None,
+                        estimate_t: m.estimate_t,
                     });
                 }
             }
@@ -906,7 +909,10 @@ impl Handler<WorldEndMsg> for FlightLogActor {
                 .as_ref()
                 .map(|t| {
                     let s = t.guidance.est.stats;
-                    s.imu_rejected_nonfinite + s.imu_rejected_order + s.imu_rejected_range
+                    s.imu_rejected_nonfinite
+                        + s.imu_rejected_order
+                        + s.imu_rejected_range
+                        + s.imu_rejected_step
                 })
                 .unwrap_or(0),
             restarts: 0,

@@ -80,6 +80,8 @@ pub struct CommandMsg {
     pub failsafe: bool,
     /// Arrival (clock) of the frame this command is the first to use, for latency.
     pub frame_arrival: Option<f64>,
+    /// Time of the estimate the command was computed from.
+    pub estimate_t: Option<f64>,
 }
 
 /// What one tick produced, for the flight log (control → flight log).

@@ -181,6 +181,8 @@ pub struct Watchdog {
     cfg: SupervisionConfig,
     clock: Clock,
     last_command_t: f64,
+    /// The newest offboard command flew on an estimate older than `estimate_timeout_s`.
+    stale_estimate: bool,
     escalated: bool,
     holding: bool,
     pub autopilot: Option<Recipient<CommandMsg>>,
@@ -197,6 +199,7 @@ impl Watchdog {
             cfg,
             clock,
             last_command_t: clock.now(),
+            stale_estimate: false,
             escalated: false,
             holding: false,
             autopilot: None,
@@ -209,7 +212,7 @@ impl Watchdog {
 
     fn check(&mut self) {
         let now = self.clock.now();
-        let stale = now - self.last_command_t > self.cfg.command_timeout_s;
+        let stale = now - self.last_command_t > self.cfg.command_timeout_s || self.stale_estimate;
         if self.escalated || stale {
             if !self.holding {
                 tracing::warn!(
@@ -234,6 +237,7 @@ impl Watchdog {
                     command: Command::hold(now),
                     failsafe: true,
                     frame_arrival: None,
+                    estimate_t: None,
                 });
             }
         } else {
@@ -261,8 +265,12 @@ impl Actor for Watchdog {
 impl Handler<HeartbeatMsg> for Watchdog {
     type Result = ();
     fn handle(&mut self, m: HeartbeatMsg, _: &mut Context<Self>) {
-        if m.command_t.is_some() {
+        if let Some(tc) = m.command_t {
             self.last_command_t = self.clock.now();
+            // An offboard command carries the time of its estimate; a hold needs none.
+            self.stale_estimate = m
+                .estimate_t
+                .is_some_and(|te| tc - te > self.cfg.estimate_timeout_s);
         }
     }
 }

@@ -74,6 +74,12 @@ pub struct EstimatorConfig {
     /// IMU plausibility limits: |specific force| (m/s²) and |rate| (rad/s).
     pub accel_range: f64,
     pub gyro_range: f64,
+    /// Largest change from the last accepted sample a sample may show: specific force (m/s²)
+    /// and rate (rad/s) per axis; a spike beyond it is rejected. After this many rejections in a
+    /// row the next sample is accepted as the new reference (a real step is not refused forever).
+    pub imu_accel_step_max: f64,
+    pub imu_gyro_step_max: f64,
+    pub imu_step_rejections_max: u32,
 }
 
 /// Everything the estimator rejected or did, counted.
@@ -83,6 +89,8 @@ pub struct EstimatorStats {
     pub imu_rejected_nonfinite: u64,
     pub imu_rejected_order: u64,
     pub imu_rejected_range: u64,
+    /// Samples rejected as spikes: a step from the last accepted sample beyond the gate.
+    pub imu_rejected_step: u64,
     pub frames_received: u64,
     pub frames_fused: u64,
     pub frames_without_match: u64,
@@ -172,6 +180,7 @@ pub struct DeckEstimator {
     history: History,
     pending: ArrayVec<Frame, PENDING>,
     omega_dot_lp: Vector3<f64>,
+    step_rejections: u32,
     last_fused_capture: f64,
     /// State right after the newest fusion, so that a later frame captured before the next IMU
     /// sample starts from it.
@@ -223,6 +232,8 @@ impl DeckEstimator {
         positive("init_tilt_prior_deg", cfg.init_tilt_prior_deg)?;
         positive("accel_range", cfg.accel_range)?;
         positive("gyro_range", cfg.gyro_range)?;
+        positive("imu_accel_step_max", cfg.imu_accel_step_max)?;
+        positive("imu_gyro_step_max", cfg.imu_gyro_step_max)?;
         for (name, q) in [("q_trans", cfg.q_trans), ("q_rot", cfg.q_rot)] {
             if !q.iter().all(|v| v.is_finite() && *v >= 0.0) {
                 return Err(EstimatorConfigError::Invalid(
@@ -258,6 +269,7 @@ impl DeckEstimator {
             history: History::new(),
             pending: ArrayVec::new(),
             omega_dot_lp: Vector3::zeros(),
+            step_rejections: 0,
             last_fused_capture: f64::NEG_INFINITY,
             anchor: None,
             last_report: None,
@@ -377,6 +389,17 @@ impl DeckEstimator {
             self.stats.imu_rejected_order += 1;
             return Err(ImuRejection::OutOfOrder);
         }
+        if let Some(p) = &prev {
+            let df = (s.specific_force - p.imu.specific_force).amax();
+            let dw = (s.gyro - p.imu.gyro).amax();
+            let spike = df > self.cfg.imu_accel_step_max || dw > self.cfg.imu_gyro_step_max;
+            if spike && self.step_rejections < self.cfg.imu_step_rejections_max {
+                self.step_rejections += 1;
+                self.stats.imu_rejected_step += 1;
+                return Err(ImuRejection::Spike);
+            }
+        }
+        self.step_rejections = 0;
         self.stats.imu_accepted += 1;
         let r_ih = quat_to_r(&s.attitude);
         let r_hi = r_ih.transpose();
@@ -696,6 +719,8 @@ pub enum ImuRejection {
     OutOfRange,
     #[error("timestamp not after the previous sample")]
     OutOfOrder,
+    #[error("a step from the previous sample beyond the spike gate")]
+    Spike,
 }
 
 /// Global nearest-neighbour assignment of detections to markers: each marker takes at most one

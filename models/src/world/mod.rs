@@ -17,3 +17,4 @@ pub use deck::{
 pub use imu::{Imu, ImuConfig};
 pub use vehicle::{AutopilotInput, Vehicle, VehicleConfig, VehicleState, Wind, WindConfig};
 pub mod faults;
+pub mod render;

@@ -404,11 +404,14 @@ impl WorldSim {
                 return None;
             }
         }
-        let imu = self.k.is_multiple_of(self.imu_every).then(|| {
+        let mut imu = self.k.is_multiple_of(self.imu_every).then(|| {
             self.world
                 .imu
                 .sample(t, &vs, &self.world.vehicle.acceleration())
         });
+        if let (Some(s), Some(f)) = (imu.as_mut(), self.faults.as_mut()) {
+            f.apply_imu(s);
+        }
         Some(StepStart {
             t,
             imu,
@@ -430,10 +433,25 @@ impl WorldSim {
         if t + 1e-12 >= self.next_cam {
             self.next_cam += self.cam_period;
             let deck = self.world.deck_state(t);
-            let px = self
-                .world
-                .camera
-                .capture(t, self.frame_seq, &vs, &deck, &self.world.markers);
+            let mask = self.faults.as_ref().map_or(0, |f| f.occluded_mask(t));
+            let mut px = if mask == 0 {
+                self.world
+                    .camera
+                    .capture(t, self.frame_seq, &vs, &deck, &self.world.markers)
+            } else {
+                // Occluded lights are left out before projection (frames are unlabelled).
+                let visible: Vec<_> = (0..self.world.markers.len())
+                    .filter(|i| mask & (1 << i) == 0)
+                    .map(|i| self.world.markers[i])
+                    .collect();
+                self.world
+                    .camera
+                    .capture(t, self.frame_seq, &vs, &deck, &visible)
+            };
+            if let Some(f) = self.faults.as_mut() {
+                let intr = &self.scenario.camera.intrinsics;
+                f.apply_frame(t, &mut px, (intr.width, intr.height));
+            }
             self.frame_seq += 1;
             self.in_flight
                 .push_back((t + self.scenario.camera.latency_s, px));

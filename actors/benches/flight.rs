@@ -96,10 +96,24 @@ fn bench_core(c: &mut Criterion) {
     ls.advance(6.0);
     let core = ls.core.clone();
     let t = ls.time();
+    // The clone is made, and dropped, outside the timed routine.
     c.bench_function("flightcore_tick", |b| {
-        b.iter_batched(
+        b.iter_batched_ref(
             || core.clone(),
-            |mut core| black_box(core.tick(t).command),
+            |core| black_box(core.tick(t).command),
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    // A whole FlightCore step as the runners make it: one IMU sample (time update) and the tick.
+    let mut next = *core.estimator.last_imu().expect("imu");
+    next.t += 0.005;
+    c.bench_function("flightcore_imu_sample_and_tick", |b| {
+        b.iter_batched_ref(
+            || core.clone(),
+            |core| {
+                core.on_imu(&next).unwrap();
+                black_box(core.tick(next.t).command)
+            },
             criterion::BatchSize::SmallInput,
         )
     });

@@ -13,7 +13,7 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector4};
 
-use super::frames::{euler_to_r, skew};
+use super::frames::{euler_rates_matrix, euler_to_r, skew};
 use super::types::{ATT, NX, POS, RATE, StateVector, VEL};
 
 /// Process noise dimension: deck linear (3, NED) and angular (3, deck axes) acceleration.
@@ -44,47 +44,6 @@ impl ProcessInput {
     }
 }
 
-/// Sines and cosines of the attitude angles of a state, taken once per derivative.
-#[derive(Clone, Copy, Debug)]
-pub struct AttitudeTrig {
-    s: [f64; 3],
-    c: [f64; 3],
-}
-
-impl AttitudeTrig {
-    pub fn new(x: &StateVector) -> Self {
-        let mut t = AttitudeTrig {
-            s: [0.0; 3],
-            c: [0.0; 3],
-        };
-        for i in 0..3 {
-            (t.s[i], t.c[i]) = x[ATT + i].sin_cos();
-        }
-        t
-    }
-
-    /// `euler_to_r(φ, θ, ψ)` and `euler_rates_matrix(φ, θ)`.
-    #[inline]
-    pub fn rotation_and_rates_matrix(&self) -> (Matrix3<f64>, Matrix3<f64>) {
-        let [sf, st, sp] = self.s;
-        let [cf, ct, cp] = self.c;
-        let r = Matrix3::new(
-            ct * cp,
-            sf * st * cp - cf * sp,
-            cf * st * cp + sf * sp,
-            ct * sp,
-            sf * st * sp + cf * cp,
-            cf * st * sp - sf * cp,
-            -st,
-            sf * ct,
-            cf * ct,
-        );
-        let tt = st / ct;
-        let e = Matrix3::new(1.0, sf * tt, cf * tt, 0.0, cf, -sf, 0.0, sf / ct, cf / ct);
-        (r, e)
-    }
-}
-
 /// Continuous-time relative deck dynamics `ẋ = f(x, u, w)`: (11) for the translation, (13) with
 /// erratum 6 for the attitude, (12) and (14) for the noise. `r_hi` rotates the inertial deck
 /// acceleration noise into helicopter axes.
@@ -95,9 +54,11 @@ pub fn derivative(
     w: &NoiseVector,
 ) -> StateVector {
     let r = x.fixed_rows::<3>(POS);
+    let att = x.fixed_rows::<3>(ATT);
     let v = x.fixed_rows::<3>(VEL);
     let omega_d = x.fixed_rows::<3>(RATE);
-    let (r_hd, e) = AttitudeTrig::new(x).rotation_and_rates_matrix();
+    let r_hd = euler_to_r(att[0], att[1], att[2]);
+    let e = euler_rates_matrix(att[0], att[1]);
     // Deck rate relative to the helicopter, deck axes.
     let omega_rel_d = omega_d - r_hd.tr_mul(&u.omega);
     let att_dot = e * omega_rel_d;
@@ -213,10 +174,8 @@ pub fn rotation_rk4(
     dt: f64,
 ) -> (Vector3<f64>, Vector3<f64>) {
     let f = |att: &Vector3<f64>, omega_d: &Vector3<f64>, omega_h: &Vector3<f64>| {
-        let mut x = StateVector::zeros();
-        x.fixed_rows_mut::<3>(ATT).copy_from(att);
-        let (r_hd, e) = AttitudeTrig::new(&x).rotation_and_rates_matrix();
-        e * (omega_d - r_hd.tr_mul(omega_h))
+        let r_hd = euler_to_r(att.x, att.y, att.z);
+        euler_rates_matrix(att.x, att.y) * (omega_d - r_hd.tr_mul(omega_h))
     };
     let wm = u0.omega.lerp(&u1.omega, 0.5);
     let h2 = 0.5 * dt;

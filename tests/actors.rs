@@ -223,3 +223,40 @@ fn a_stale_estimate_is_held_by_the_watchdog() {
         s.outcome
     );
 }
+
+/// Rest-for-one: a panic in the estimator restarts it and every actor started after it (vision,
+/// camera source, IMU source, ground-station link); each resumes from its checkpoint, so the
+/// landing is the fault-free one and nothing is lost.
+#[test]
+fn rest_for_one_restarts_the_later_siblings() {
+    use deckland::app::supervision::Strategy;
+    let sc = scenario("paper-moving");
+    let p = plan("[[faults]]\nat = 6.0\ntarget = \"estimator\"\nkind = \"panic\"\n");
+    let mut o = actor_opts(21, p);
+    o.supervision.strategy = Strategy::RestForOne;
+    let r = run_actors(&sc, &o).unwrap();
+    let clean = run_actors(&sc, &actor_opts(21, FaultPlan::default())).unwrap();
+    for name in [
+        "vision",
+        "camera-source",
+        "imu-source",
+        "ground-station-link",
+    ] {
+        assert_eq!(
+            r.counters[name].restarts, 1,
+            "{name} restarted with its elder sibling"
+        );
+    }
+    for name in ["control", "guidance", "autopilot-link", "flight-log"] {
+        assert_eq!(
+            r.counters[name].restarts, 0,
+            "{name} was started before the estimator"
+        );
+    }
+    assert_eq!(r.counters["estimator"].restarts, 1);
+    assert_eq!(r.lost_messages, 0);
+    assert_eq!(
+        r.result.commands, clean.result.commands,
+        "the restarts changed nothing"
+    );
+}

@@ -380,7 +380,11 @@ restartable!(GuidanceActor, retry, process);
 
 impl Supervised for GuidanceActor {
     fn restarting(&mut self, _: &mut Context<Self>) {
-        (self.g, self.last_fusion_seen) = self.checkpoint.clone();
+        // After its own failure: back to before the failed message. Restarted with a sibling
+        // (rest-for-one): the state after its last message is its checkpoint already.
+        if self.child.pending_restart.is_some() {
+            (self.g, self.last_fusion_seen) = self.checkpoint.clone();
+        }
     }
 }
 
@@ -621,7 +625,9 @@ impl VisionActor {
 restartable!(VisionActor, retry, process);
 impl Supervised for VisionActor {
     fn restarting(&mut self, _: &mut Context<Self>) {
-        self.tracker = self.checkpoint.clone();
+        if self.child.pending_restart.is_some() {
+            self.tracker = self.checkpoint.clone();
+        }
     }
 }
 impl Handler<PixelFrameMsg> for VisionActor {

@@ -490,75 +490,64 @@ impl Handler<GuidanceMsg> for ControlActor {
 // Sensing: IMU source, camera source, vision
 // ---------------------------------------------------------------------------------------------
 
-/// The IMU source: in simulation it forwards the world's samples (the MAVLink issue reads them
-/// from the autopilot behind the same message).
-pub struct ImuSourceActor {
-    pub child: Child,
-    retry: Option<ImuMsg>,
-    pub estimator: Option<Recipient<ImuMsg>>,
+/// A message a source forwards: its timestamp, and what the source adds on arrival.
+pub trait SourceMessage: Message<Result = ()> + Clone + Send + Unpin + 'static {
+    fn t(&self) -> f64;
+    /// The message as it leaves the source, given the clock time it arrived.
+    fn on_arrival(self, _now: f64) -> Self {
+        self
+    }
 }
 
-impl ImuSourceActor {
+impl SourceMessage for ImuMsg {
+    fn t(&self) -> f64 {
+        self.0.t
+    }
+}
+
+impl SourceMessage for PixelFrameMsg {
+    fn t(&self) -> f64 {
+        self.0.t_capture
+    }
+    fn on_arrival(self, now: f64) -> Self {
+        PixelFrameMsg(self.0, Some(now))
+    }
+}
+
+/// A sensor source: in simulation it forwards the world's IMU samples or camera frames (the
+/// MAVLink and OpenCV issues read them from the autopilot and the camera behind the same
+/// messages).
+pub struct SourceActor<M: SourceMessage> {
+    pub child: Child,
+    retry: Option<M>,
+    pub out: Option<Recipient<M>>,
+}
+
+pub type ImuSourceActor = SourceActor<ImuMsg>;
+pub type CameraSourceActor = SourceActor<PixelFrameMsg>;
+
+impl<M: SourceMessage> SourceActor<M>
+where
+    SourceActor<M>: Actor<Context = Context<SourceActor<M>>>,
+{
     pub fn new(child: Child) -> Self {
-        ImuSourceActor {
+        SourceActor {
             child,
             retry: None,
-            estimator: None,
+            out: None,
         }
     }
-    fn process(&mut self, m: ImuMsg, ctx: &mut Context<Self>, panic: bool) {
+    fn process(&mut self, m: M, ctx: &mut Context<Self>, panic: bool) {
         match guarded(|| inject(panic)) {
             Ok(()) => {
                 self.child.handled();
-                if let Some(e) = &self.estimator {
-                    e.do_send(m);
+                if let Some(o) = &self.out {
+                    o.do_send(m.on_arrival(self.child.clock.now()));
                     self.child.counters.sent += 1;
                 }
             }
             Err(reason) => {
-                self.retry = Some(m);
-                self.child.failed(m.0.t, reason);
-                ctx.stop();
-            }
-        }
-    }
-}
-restartable!(ImuSourceActor, retry, process);
-impl Supervised for ImuSourceActor {}
-impl Handler<ImuMsg> for ImuSourceActor {
-    type Result = ();
-    fn handle(&mut self, m: ImuMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, m, m.0.t, process)
-    }
-}
-
-/// The camera source: in simulation it forwards the world's frames (the OpenCV issue captures
-/// them from a device or file behind the same message).
-pub struct CameraSourceActor {
-    pub child: Child,
-    retry: Option<PixelFrameMsg>,
-    pub vision: Option<Recipient<PixelFrameMsg>>,
-}
-
-impl CameraSourceActor {
-    pub fn new(child: Child) -> Self {
-        CameraSourceActor {
-            child,
-            retry: None,
-            vision: None,
-        }
-    }
-    fn process(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>, panic: bool) {
-        match guarded(|| inject(panic)) {
-            Ok(()) => {
-                self.child.handled();
-                if let Some(v) = &self.vision {
-                    v.do_send(PixelFrameMsg(m.0, Some(self.child.clock.now())));
-                    self.child.counters.sent += 1;
-                }
-            }
-            Err(reason) => {
-                let t = m.0.t_capture;
+                let t = m.t();
                 self.retry = Some(m);
                 self.child.failed(t, reason);
                 ctx.stop();
@@ -566,12 +555,19 @@ impl CameraSourceActor {
         }
     }
 }
-restartable!(CameraSourceActor, retry, process);
-impl Supervised for CameraSourceActor {}
-impl Handler<PixelFrameMsg> for CameraSourceActor {
+restartable!(SourceActor<ImuMsg>, retry, process);
+restartable!(SourceActor<PixelFrameMsg>, retry, process);
+impl<M: SourceMessage> Supervised for SourceActor<M> where
+    SourceActor<M>: Actor<Context = Context<SourceActor<M>>>
+{
+}
+impl<M: SourceMessage> Handler<M> for SourceActor<M>
+where
+    SourceActor<M>: Actor<Context = Context<SourceActor<M>>>,
+{
     type Result = ();
-    fn handle(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>) {
-        let t = m.0.t_capture;
+    fn handle(&mut self, m: M, ctx: &mut Context<Self>) {
+        let t = m.t();
         gated!(self, ctx, m, t, process)
     }
 }

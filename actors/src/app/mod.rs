@@ -245,12 +245,12 @@ async fn fly(
     });
     let camera = Supervisor::start({
         let mut a = CameraSourceActor::new(child("camera-source"));
-        a.vision = Some(vision.clone().recipient());
+        a.out = Some(vision.clone().recipient());
         move |_| a
     });
     let imu = Supervisor::start({
         let mut a = ImuSourceActor::new(child("imu-source"));
-        a.estimator = Some(estimator.clone().recipient());
+        a.out = Some(estimator.clone().recipient());
         move |_| a
     });
     let gcs = Supervisor::start({

@@ -8,8 +8,8 @@ use deckland_models::flight::camera::{BearingTracker, Intrinsics};
 use deckland_models::flight::control::Controller;
 use deckland_models::flight::core::{EstimatorOutput, control_step, guidance_step};
 use deckland_models::flight::estimator::DeckEstimator;
-use deckland_models::flight::phases::{Guidance, Phase};
-use deckland_models::flight::types::{Command, CommandMode, Frame, ImuSample, OperatorCommand};
+use deckland_models::flight::phases::Guidance;
+use deckland_models::flight::types::{CommandMode, Frame, ImuSample, OperatorCommand};
 use deckland_models::world::runner::{
     FlightRecorder, FlightStats, RunOptions, RunResult, StepStart, TickRecord,
 };
@@ -774,8 +774,9 @@ pub enum LogInput {
 const TRUTHS_KEPT: usize = 1000;
 
 /// The flight log writer: the run's records and summary (the MCAP writer of a later issue
-/// plugs in here). Its state is small and is checkpointed before each message… except the
-/// recorder, whose appends are idempotent per tick: a failed message is simply handled again.
+/// plugs in here). It keeps no checkpoint: a failed message is handled again, which is exact
+/// when the failure came before the recorder appended (as an injected panic does); a failure in
+/// the middle of an append could record that tick twice.
 pub struct FlightLogActor {
     pub child: Child,
     recorder: Option<FlightRecorder>,
@@ -922,14 +923,4 @@ impl Handler<WorldEndMsg> for FlightLogActor {
         };
         *self.result.borrow_mut() = Some((rec.finish(&m.0, self.seed, stats), stats));
     }
-}
-
-/// Whether a command leaves the vehicle under offboard control.
-pub fn is_offboard(c: &Command) -> bool {
-    c.mode == CommandMode::Attitude
-}
-
-/// Whether the phase flies the vehicle.
-pub fn is_autonomous(p: Phase) -> bool {
-    matches!(p, Phase::Approach | Phase::Touchdown | Phase::Abort)
 }

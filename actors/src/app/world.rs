@@ -346,11 +346,6 @@ impl FlightSupervisor {
     }
 }
 
-/// Operator commands the world scripts in simulation.
-pub fn scripted(c: OperatorCommand) -> OperatorCommand {
-    c
-}
-
 /// Asks the world for its counters.
 impl Handler<GetCounters> for WorldActor {
     type Result = Counters;

@@ -277,10 +277,9 @@ impl Handler<HeartbeatMsg> for Watchdog {
 
 impl Handler<EscalateMsg> for Watchdog {
     type Result = ();
-    fn handle(&mut self, m: EscalateMsg, _: &mut Context<Self>) {
+    fn handle(&mut self, _: EscalateMsg, _: &mut Context<Self>) {
         self.escalated = true;
         self.escalated_at = Some(self.clock.now());
-        let _ = m;
         self.check();
     }
 }

@@ -350,7 +350,7 @@ const _: () = assert!(NX == 12 && POS + 3 == ATT && ATT + 3 == VEL && VEL + 3 ==
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flight::frames::{G0, down_looking_r_ch, quat_to_r, r_to_euler, skew};
+    use crate::flight::frames::{G0, down_looking_r_ch, quat_to_r, r_to_euler};
     use nalgebra::UnitQuaternion;
 
     /// A truth world for the tests: helicopter and deck moving with constant angular velocity and
@@ -569,6 +569,5 @@ mod tests {
         }
         let e = x - tr.state(1.0);
         assert!(e.norm() < 1e-4, "error {e}");
-        let _ = skew(&Vector3::zeros());
     }
 }

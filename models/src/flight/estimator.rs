@@ -18,7 +18,7 @@ use super::deck_model::{
 use super::frames::{gravity_ned, quat_to_r};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
 use super::types::{
-    ATT, DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, NX, RATE, StateMatrix,
+    DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, NX, RATE, StateMatrix,
     StateVector, VEL,
 };
 use super::ukf::{Innovation, Ukf, UkfError, UkfParams, UkfStats};
@@ -625,7 +625,6 @@ impl DeckEstimator {
             p[(VEL + i, VEL + i)] = self.cfg.init_sigma_velocity.powi(2);
             p[(RATE + i, RATE + i)] = self.cfg.init_sigma_rate.powi(2);
         }
-        let _ = ATT;
         self.stats.initialisations += 1;
         Some(Ukf::new(x, p, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST))
     }

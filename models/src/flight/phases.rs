@@ -514,7 +514,7 @@ impl Guidance {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::flight::types::{NX, StateMatrix, StateVector};
+    use crate::flight::types::{StateMatrix, StateVector};
     use nalgebra::Matrix3;
 
     fn cfg() -> PhaseConfig {
@@ -698,7 +698,6 @@ mod tests {
             step(&mut g, 9.0, Some(&e), Some(&rel(-1.0)), 9.0).0.phase,
             Phase::Abort
         );
-        let _ = NX;
     }
 
     #[test]

@@ -274,13 +274,15 @@ impl<const N: usize> Ukf<N> {
         let mut p_new = d0 * d0.transpose() * wt.wc0;
         for p in pts.iter().take(n_pts).skip(1) {
             let d = self.residual(p, &x_new);
-            p_new.ger(wt.wi, &d, &d, 1.0);
+            // Lower triangle only; mirrored below.
+            p_new.syger(wt.wi, &d, &d, 1.0);
         }
         if !(x_new.iter().all(|v| v.is_finite()) && p_new.iter().all(|v| v.is_finite())) {
             return Err(UkfError::NonFinite("predicted state"));
         }
         self.x = x_new;
-        self.p = (p_new + p_new.transpose()) * 0.5;
+        p_new.fill_upper_triangle_with_lower_triangle();
+        self.p = p_new;
         self.stats.predictions += 1;
         Ok(())
     }

@@ -83,6 +83,12 @@ macro_rules! restartable {
                 self.child.counters
             }
         }
+        impl Handler<TakeLatencies> for $actor {
+            type Result = MessageResult<TakeLatencies>;
+            fn handle(&mut self, _: TakeLatencies, _: &mut Context<Self>) -> Self::Result {
+                MessageResult(std::mem::take(&mut self.child.restart_latencies))
+            }
+        }
         impl Handler<RestartMsg> for $actor {
             type Result = ();
             fn handle(&mut self, m: RestartMsg, ctx: &mut Context<Self>) {

@@ -171,3 +171,8 @@ pub struct Counters {
 #[derive(Message, Clone, Copy, Debug)]
 #[rtype(result = "Counters")]
 pub struct GetCounters;
+
+/// Takes an actor's restart latencies (clock seconds from a failure to the next message handled).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "Vec<f64>")]
+pub struct TakeLatencies;

@@ -149,32 +149,6 @@ impl Handler<TakeWatchdog> for Watchdog {
     }
 }
 
-#[derive(Message)]
-#[rtype(result = "Vec<f64>")]
-struct TakeLatencies;
-
-macro_rules! latencies {
-    ($($a:ty),*) => {$(
-        impl Handler<TakeLatencies> for $a {
-            type Result = MessageResult<TakeLatencies>;
-            fn handle(&mut self, _: TakeLatencies, _: &mut Context<Self>) -> Self::Result {
-                MessageResult(std::mem::take(&mut self.child.restart_latencies))
-            }
-        }
-    )*};
-}
-latencies!(
-    EstimatorActor,
-    GuidanceActor,
-    ControlActor,
-    ImuSourceActor,
-    CameraSourceActor,
-    VisionActor,
-    AutopilotLinkActor,
-    GroundStationLinkActor,
-    FlightLogActor
-);
-
 /// Flies one scenario through the actor application in virtual time.
 pub fn run_actors(sc: &Scenario, o: &ActorRunOptions) -> anyhow::Result<ActorRun> {
     install_quiet_panic_hook();

@@ -213,10 +213,12 @@ pub fn human_summary(s: &Summary) -> String {
     );
     let _ = writeln!(
         o,
-        "outcome: {} ({}), {} retries",
+        "outcome: {} ({}), {} retries, {} actor restarts, {} messages lost",
         tag(&s.outcome),
         if s.safe { "safe" } else { "NOT safe" },
-        s.retries
+        s.retries,
+        s.restarts,
+        s.lost_messages
     );
     match &s.touchdown {
         Some(td) => {

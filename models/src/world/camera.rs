@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, Poisson};
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, DeckState, check, check_positive};
+use super::deck::{ConfigError, DeckState, check, check_non_negative, check_positive};
 use super::vehicle::VehicleState;
 use crate::flight::camera::{Intrinsics, Mount, MountConfig};
 use crate::flight::types::{MAX_DETECTIONS, PixelFrame};
@@ -59,19 +59,11 @@ fn default_max_range() -> f64 {
 impl CameraSimConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_positive("camera.rate_hz", self.rate_hz)?;
-        let non_negative = [
+        check_non_negative(&[
             ("camera.latency_s", self.latency_s),
             ("camera.pixel_noise", self.pixel_noise),
             ("camera.spurious_per_frame", self.spurious_per_frame),
-        ];
-        for (field, v) in non_negative {
-            check(
-                v.is_finite() && v >= 0.0,
-                field,
-                v,
-                "must be non-negative and finite",
-            )?;
-        }
+        ])?;
         check_positive("camera.max_range", self.max_range)?;
         check(
             (0.0..=1.0).contains(&self.dropout_prob),

@@ -54,6 +54,19 @@ pub(crate) fn check_finite(field: &'static str, values: &[f64]) -> Result<(), Co
     }
 }
 
+/// Each `(field, value)` must be finite and ≥ 0; the first that is not is the error.
+pub(crate) fn check_non_negative(fields: &[(&'static str, f64)]) -> Result<(), ConfigError> {
+    for &(field, v) in fields {
+        check(
+            v.is_finite() && v >= 0.0,
+            field,
+            v,
+            "must be non-negative and finite",
+        )?;
+    }
+    Ok(())
+}
+
 pub(crate) fn check_positive(field: &'static str, value: f64) -> Result<(), ConfigError> {
     check(
         value.is_finite() && value > 0.0,
@@ -357,18 +370,8 @@ impl IrregularSeaConfig {
         check_finite("irregular-sea.deck_offset", &self.deck_offset)?;
         check_positive("irregular-sea.length", self.length)?;
         check_finite("irregular-sea.heading_deg", &[self.heading_deg])?;
-        check(
-            self.speed.is_finite() && self.speed >= 0.0,
-            "irregular-sea.speed",
-            self.speed,
-            "must be non-negative and finite",
-        )?;
-        check(
-            self.hs.is_finite() && self.hs >= 0.0,
-            "irregular-sea.hs",
-            self.hs,
-            "must be non-negative and finite",
-        )?;
+        check_non_negative(&[("irregular-sea.speed", self.speed)])?;
+        check_non_negative(&[("irregular-sea.hs", self.hs)])?;
         check_positive("irregular-sea.tp", self.tp)?;
         check(
             self.gamma.is_finite() && (1.0..=10.0).contains(&self.gamma),

@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, check, check_positive};
+use super::deck::{ConfigError, check_non_negative, check_positive};
 use super::vehicle::{VehicleState, normal3};
 use crate::flight::frames::gravity_ned;
 use crate::flight::types::ImuSample;
@@ -71,7 +71,7 @@ impl ImuConfig {
 
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_positive("imu.rate_hz", self.rate_hz)?;
-        let non_negative = [
+        check_non_negative(&[
             ("imu.accel_noise_density", self.accel_noise_density),
             ("imu.gyro_noise_density", self.gyro_noise_density),
             ("imu.accel_bias_sigma", self.accel_bias_sigma),
@@ -79,15 +79,7 @@ impl ImuConfig {
             ("imu.accel_bias_walk", self.accel_bias_walk),
             ("imu.gyro_bias_walk", self.gyro_bias_walk),
             ("imu.attitude_noise_deg", self.attitude_noise_deg),
-        ];
-        for (field, v) in non_negative {
-            check(
-                v.is_finite() && v >= 0.0,
-                field,
-                v,
-                "must be non-negative and finite",
-            )?;
-        }
+        ])?;
         Ok(())
     }
 }

@@ -27,7 +27,7 @@ use rand_distr::{Distribution, Poisson, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use super::camera::GeometricCamera;
-use super::deck::{ConfigError, DeckState, check, check_positive};
+use super::deck::{ConfigError, DeckState, check, check_non_negative, check_positive};
 use super::vehicle::VehicleState;
 use crate::flight::camera::Intrinsics;
 use crate::flight::types::MAX_DETECTIONS;
@@ -99,7 +99,7 @@ impl Default for RenderConfig {
 
 impl RenderConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let non_negative = [
+        check_non_negative(&[
             ("render.light_intensity", self.light_intensity),
             ("render.exposure", self.exposure),
             ("render.light_radius_m", self.light_radius_m),
@@ -107,15 +107,7 @@ impl RenderConfig {
             ("render.noise_sigma_dn", self.noise_sigma_dn),
             ("render.glint_specks", self.glint_specks),
             ("render.glint_brightness_dn", self.glint_brightness_dn),
-        ];
-        for (field, v) in non_negative {
-            check(
-                v.is_finite() && v >= 0.0,
-                field,
-                v,
-                "must be non-negative and finite",
-            )?;
-        }
+        ])?;
         check_positive("render.min_blob_radius_px", self.min_blob_radius_px)?;
         check_positive("render.glint_sigma_px", self.glint_sigma_px)?;
         if let Some(l) = self.motion_blur_px {

@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, check, check_finite, check_positive};
+use super::deck::{ConfigError, check, check_finite, check_non_negative, check_positive};
 use crate::flight::frames::{G0, gravity_ned};
 
 /// The vehicle and its autopilot.
@@ -91,12 +91,7 @@ impl VehicleConfig {
         if let Some(&c) = self.drag.iter().find(|c| **c < 0.0) {
             return check(false, "vehicle.drag", c, "must be non-negative");
         }
-        check(
-            self.gear_height.is_finite() && self.gear_height >= 0.0,
-            "vehicle.gear_height",
-            self.gear_height,
-            "must be non-negative and finite",
-        )?;
+        check_non_negative(&[("vehicle.gear_height", self.gear_height)])?;
         check_positive("vehicle.hold_frequency", self.hold_frequency)?;
         check_positive("vehicle.hold_damping", self.hold_damping)
     }
@@ -392,12 +387,7 @@ pub struct WindConfig {
 impl WindConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_finite("wind.mean", &self.mean)?;
-        check(
-            self.gust_sigma.is_finite() && self.gust_sigma >= 0.0,
-            "wind.gust_sigma",
-            self.gust_sigma,
-            "must be non-negative and finite",
-        )?;
+        check_non_negative(&[("wind.gust_sigma", self.gust_sigma)])?;
         if self.gust_sigma > 0.0 {
             check_positive("wind.gust_tau", self.gust_tau)?;
         }

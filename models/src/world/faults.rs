@@ -111,19 +111,16 @@ impl Target {
         Target::Imu,
     ];
 
-    /// The actor targets.
-    pub const ALL_ACTORS: [Target; 10] = [
-        Target::CameraSource,
-        Target::Vision,
-        Target::ImuSource,
-        Target::Estimator,
-        Target::Guidance,
-        Target::Control,
-        Target::AutopilotLink,
-        Target::GroundStationLink,
-        Target::FlightLog,
-        Target::World,
-    ];
+    /// The actor targets: the first ten of [`Target::ALL`].
+    pub const ALL_ACTORS: [Target; 10] = {
+        let mut a = [Target::World; 10];
+        let mut i = 0;
+        while i < 10 {
+            a[i] = Target::ALL[i];
+            i += 1;
+        }
+        a
+    };
 
     /// The name used in fault plans (kebab-case), which is also the actor's name.
     pub const fn name(self) -> &'static str {

@@ -8,6 +8,8 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::config::{self, DEFAULT_SCENARIO};
 use crate::sim;
+use deckland_models::flight::vision::DetectorConfig;
+use deckland_models::world::scenario::CameraModel;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -41,6 +43,9 @@ pub enum Command {
         #[arg(long)]
         seed: u64,
     },
+    /// Run the light detector on an image or a video; print the detections, optionally write
+    /// an annotated image (to tune the thresholds on real frames).
+    Detect(DetectArgs),
     /// List the built-in scenarios.
     Scenarios,
     /// Load and validate a scenario file (or a built-in name).
@@ -67,6 +72,43 @@ pub struct SimArgs {
     /// A fault plan (TOML) to inject.
     #[arg(long)]
     pub faults: Option<PathBuf>,
+    /// Simulated camera: rendered images through the OpenCV pipeline, or geometric pixel
+    /// centroids (fast).
+    #[arg(long, default_value = "rendered", value_parser = parse_camera)]
+    pub camera: CameraModel,
+}
+
+fn parse_camera(s: &str) -> Result<CameraModel, String> {
+    s.parse()
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DetectArgs {
+    /// An image (PNG, PGM, JPEG, …) or a video file (AVI, MP4, …).
+    pub input: PathBuf,
+    /// OpenCV calibration file (YAML or XML with camera_matrix, distortion_coefficients,
+    /// image_width, image_height); without one, an ideal 60° pinhole.
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+    /// Write the image (for a video, its last frame) with the detections drawn.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Detector settings: a TOML file with a `[vision]` table, or a scenario file or name whose
+    /// `[vision]` table is used (default: the built-in defaults).
+    #[arg(long)]
+    pub config: Option<String>,
+    /// Binarisation threshold, DN (overrides the config).
+    #[arg(long)]
+    pub threshold: Option<u8>,
+    /// Smallest blob, px (overrides the config).
+    #[arg(long)]
+    pub min_area: Option<f64>,
+    /// Largest blob, px (overrides the config).
+    #[arg(long)]
+    pub max_area: Option<f64>,
+    /// Print JSON lines instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, clap::Args)]
@@ -92,6 +134,10 @@ pub struct CampaignArgs {
     /// Index of the first run (runs `first..first+runs`), to repeat or split a campaign.
     #[arg(long, default_value_t = 0)]
     pub first: u64,
+    /// Simulated camera: geometric pixel centroids (fast), or rendered images through the
+    /// OpenCV pipeline.
+    #[arg(long, default_value = "geometric", value_parser = parse_camera)]
+    pub camera: CameraModel,
 }
 
 /// Installs the tracing subscriber: `RUST_LOG`-style filter, text or JSON lines on stderr.
@@ -114,8 +160,10 @@ pub fn init_tracing(format: LogFormat) {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
+        Command::Detect(args) => run_detect(&args),
         Command::Campaign(args) => {
-            let loaded = config::load(&args.scenario)?;
+            let mut loaded = config::load(&args.scenario)?;
+            loaded.scenario.sim.camera = args.camera;
             let faults = crate::campaign::FaultChoice::parse(&args.faults)?;
             let c = crate::campaign::run(
                 &loaded.scenario,
@@ -163,7 +211,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
-    let loaded = config::load(&args.scenario)?;
+    let mut loaded = config::load(&args.scenario)?;
+    loaded.scenario.sim.camera = args.camera;
     let sc = &loaded.scenario;
     tracing::info!(scenario = %sc.name, seed = args.seed, files = %loaded.files.join(" <- "), "flying");
     let started = std::time::Instant::now();
@@ -187,5 +236,59 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
         written.timeseries.display(),
         written.rows
     );
+    Ok(())
+}
+
+fn run_detect(args: &DetectArgs) -> anyhow::Result<()> {
+    let mut cfg = match &args.config {
+        None => DetectorConfig::default(),
+        Some(c) => config::load_vision(c)?,
+    };
+    if let Some(t) = args.threshold {
+        cfg.threshold_dn = t;
+    }
+    if let Some(a) = args.min_area {
+        cfg.min_area_px = a;
+    }
+    if let Some(a) = args.max_area {
+        cfg.max_area_px = a;
+    }
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    let intrinsics = args
+        .calibration
+        .as_deref()
+        .map(crate::sensing::calibration::read)
+        .transpose()?;
+    let detections =
+        crate::sensing::detect_file(&args.input, intrinsics, cfg, args.out.as_deref())?;
+    for d in &detections {
+        if args.json {
+            println!("{}", serde_json::to_string(d)?);
+            continue;
+        }
+        let status = d.rejected.as_deref().unwrap_or("ok");
+        println!(
+            "frame {} t={:.3}s {}x{}: {} lights ({} contours, {} rejected by area, {} by shape, \
+             {} over the cap) {status}",
+            d.frame,
+            d.t_capture,
+            d.width,
+            d.height,
+            d.lights.len(),
+            d.counts.contours,
+            d.counts.rejected_area,
+            d.counts.rejected_shape,
+            d.counts.dropped_over_cap,
+        );
+        for (k, l) in d.lights.iter().enumerate() {
+            println!(
+                "  {k:>2}  px ({:8.3}, {:8.3})  az {:8.3}°  dep {:8.3}°  area {:6.1}  flux {:9.1}",
+                l.pixel[0], l.pixel[1], l.bearing_deg[0], l.bearing_deg[1], l.area_px, l.flux
+            );
+        }
+    }
+    if let Some(p) = &args.out {
+        println!("wrote {}", p.display());
+    }
     Ok(())
 }

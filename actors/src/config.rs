@@ -18,6 +18,7 @@ use deckland_models::flight::FlightCore;
 use deckland_models::flight::core::FlightConfigError;
 use deckland_models::flight::estimator::EstimatorConfigError;
 use deckland_models::flight::phases::PhaseConfigError;
+use deckland_models::flight::vision::DetectorConfig;
 use deckland_models::world::runner::{RunError, World};
 use deckland_models::world::scenario::Scenario;
 use toml::{Table, Value};
@@ -188,6 +189,46 @@ pub fn load_scenario(arg: &str) -> anyhow::Result<Scenario> {
 }
 
 /// Like [`load_scenario`], keeping the list of files read.
+/// The light detector's settings for `deckland detect`: a TOML file holding only a `[vision]`
+/// table, or a scenario (file or built-in name) whose `[vision]` table is used.
+pub fn load_vision(arg: &str) -> Result<DetectorConfig, ConfigError> {
+    let path = Path::new(arg);
+    if builtin(arg).is_none() && path.is_file() {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: arg.to_string(),
+            source,
+        })?;
+        let table: Table = text.parse().map_err(|e: toml::de::Error| {
+            let (line, column) = e.span().map_or((1, 1), |s| line_column(&text, s.start));
+            ConfigError::Syntax {
+                file: arg.to_string(),
+                line,
+                column,
+                message: message(&e),
+            }
+        })?;
+        if table.keys().all(|k| k == "vision") {
+            let v = table
+                .get("vision")
+                .cloned()
+                .unwrap_or(Value::Table(Table::new()));
+            let cfg: DetectorConfig =
+                serde_path_to_error::deserialize(v).map_err(|e| ConfigError::Key {
+                    file: arg.to_string(),
+                    key: format!("vision.{}", e.path()),
+                    reason: message(e.inner()),
+                })?;
+            cfg.validate().map_err(|reason| ConfigError::Invalid {
+                file: arg.to_string(),
+                section: "vision".into(),
+                reason,
+            })?;
+            return Ok(cfg);
+        }
+    }
+    Ok(load(arg)?.scenario.vision)
+}
+
 pub fn load(arg: &str) -> Result<Loaded, ConfigError> {
     let source = if let Some(b) = builtin(arg) {
         Source::Builtin(b)
@@ -517,6 +558,8 @@ const SECTIONS: &[&str] = &[
     "wind",
     "imu",
     "camera",
+    "render",
+    "vision",
     "estimator",
     "guidance",
     "control",
@@ -644,11 +687,16 @@ fn validate(scenario: &Scenario, chain: &[Layer]) -> Result<(), ConfigError> {
         ("wind", scenario.wind.validate()),
         ("imu", scenario.imu.validate()),
         ("camera", scenario.camera.validate()),
+        ("render", scenario.render.validate()),
     ];
     for (section, r) in world_checks {
         if let Err(e) = r {
             return Err(Semantic::new(section, Some(e.field), e.to_string()).into_error(chain));
         }
+    }
+    if let Err(reason) = scenario.vision.validate() {
+        let key = reason.split(' ').next().unwrap_or("vision");
+        return Err(Semantic::new("vision", Some(key), reason.clone()).into_error(chain));
     }
     FlightCore::new(&scenario.flight_config()).map_err(|e| flight_error(&e).into_error(chain))?;
     World::new(scenario, 0).map_err(|e| run_error(&e).into_error(chain))?;

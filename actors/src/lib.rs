@@ -5,4 +5,5 @@ pub mod app;
 pub mod campaign;
 pub mod cli;
 pub mod config;
+pub mod sensing;
 pub mod sim;

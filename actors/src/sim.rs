@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use deckland_models::flight::types::{CommandMode, NX, StateVector};
 use deckland_models::world::faults::FaultPlan;
-use deckland_models::world::runner::{self, Record, RunOptions, RunResult, Summary};
+use deckland_models::world::runner::{Record, RunOptions, RunResult, Summary};
 use deckland_models::world::scenario::Scenario;
 
 use crate::app::supervision::SupervisionConfig;
@@ -68,7 +68,7 @@ pub fn fly_with(
             if faults.faults.iter().any(|f| f.target.is_actor()) {
                 anyhow::bail!("actor faults need `--runner actors`");
             }
-            Ok(runner::Lockstep::with_faults(scenario, opts, faults)
+            Ok(crate::sensing::lockstep(scenario, opts, faults)
                 .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?
                 .run())
         }

@@ -4,12 +4,12 @@
 //! restarted actor resumes exactly where it was and handles the failed message again.
 
 use actix::prelude::*;
-use deckland_models::flight::camera::{BearingTracker, Intrinsics};
 use deckland_models::flight::control::Controller;
 use deckland_models::flight::core::{EstimatorOutput, control_step, guidance_step};
 use deckland_models::flight::estimator::DeckEstimator;
 use deckland_models::flight::phases::Guidance;
 use deckland_models::flight::types::{CommandMode, Frame, ImuSample, OperatorCommand};
+use deckland_models::flight::vision::{Vision, VisionState, VisionStats};
 use deckland_models::world::runner::{
     FlightRecorder, FlightStats, RunOptions, RunResult, StepStart, TickRecord,
 };
@@ -511,12 +511,12 @@ impl SourceMessage for ImuMsg {
     }
 }
 
-impl SourceMessage for PixelFrameMsg {
+impl SourceMessage for CameraFrameMsg {
     fn t(&self) -> f64 {
-        self.0.t_capture
+        self.0.t_capture()
     }
     fn on_arrival(self, now: f64) -> Self {
-        PixelFrameMsg(self.0, Some(now))
+        CameraFrameMsg(self.0, Some(now))
     }
 }
 
@@ -530,7 +530,7 @@ pub struct SourceActor<M: SourceMessage> {
 }
 
 pub type ImuSourceActor = SourceActor<ImuMsg>;
-pub type CameraSourceActor = SourceActor<PixelFrameMsg>;
+pub type CameraSourceActor = SourceActor<CameraFrameMsg>;
 
 impl<M: SourceMessage> SourceActor<M>
 where
@@ -562,7 +562,7 @@ where
     }
 }
 restartable!(SourceActor<ImuMsg>, retry, process);
-restartable!(SourceActor<PixelFrameMsg>, retry, process);
+restartable!(SourceActor<CameraFrameMsg>, retry, process);
 impl<M: SourceMessage> Supervised for SourceActor<M> where
     SourceActor<M>: Actor<Context = Context<SourceActor<M>>>
 {
@@ -578,45 +578,54 @@ where
     }
 }
 
-/// Vision: pixels to bearings and bearing rates (the tracker's state is checkpointed before
-/// each frame).
+/// Vision: camera frames (pixels or images) to bearings and bearing rates; its tracker and
+/// counters are checkpointed before each frame.
 pub struct VisionActor {
     pub child: Child,
-    intrinsics: Intrinsics,
-    tracker: BearingTracker,
-    checkpoint: BearingTracker,
-    retry: Option<PixelFrameMsg>,
+    vision: Vision,
+    checkpoint: VisionState,
+    retry: Option<CameraFrameMsg>,
     pub estimator: Option<Recipient<FrameMsg>>,
 }
 
 impl VisionActor {
-    pub fn new(child: Child, intrinsics: Intrinsics, tracker: BearingTracker) -> Self {
+    pub fn new(child: Child, vision: Vision) -> Self {
         VisionActor {
             child,
-            intrinsics,
-            checkpoint: tracker.clone(),
-            tracker,
+            checkpoint: vision.snapshot(),
+            vision,
             retry: None,
             estimator: None,
         }
     }
-    fn process(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>, panic: bool) {
+    pub fn stats(&self) -> &VisionStats {
+        self.vision.stats()
+    }
+    fn process(&mut self, m: CameraFrameMsg, ctx: &mut Context<Self>, panic: bool) {
         let span = self.child.span.clone();
         let _e = span.enter();
-        self.checkpoint = self.tracker.clone();
+        self.checkpoint = self.vision.snapshot();
         match guarded(|| {
             inject(panic);
-            self.tracker.process(&self.intrinsics, &m.0)
+            self.vision.process(&m.0)
         }) {
             Ok(frame) => {
                 self.child.handled();
-                if let Some(e) = &self.estimator {
-                    e.do_send(FrameMsg(frame, m.1));
-                    self.child.counters.sent += 1;
+                match frame {
+                    Some(frame) => {
+                        if let Some(e) = &self.estimator {
+                            e.do_send(FrameMsg(frame, m.1));
+                            self.child.counters.sent += 1;
+                        }
+                    }
+                    None => {
+                        let reason = self.vision.last_error().map(|e| e.to_string());
+                        tracing::debug!(seq = m.0.seq(), reason, "frame rejected");
+                    }
                 }
             }
             Err(reason) => {
-                let t = m.0.t_capture;
+                let t = m.0.t_capture();
                 self.retry = Some(m);
                 self.child.failed(t, reason);
                 ctx.stop();
@@ -628,14 +637,20 @@ restartable!(VisionActor, retry, process);
 impl Supervised for VisionActor {
     fn restarting(&mut self, _: &mut Context<Self>) {
         if self.child.pending_restart.is_some() {
-            self.tracker = self.checkpoint.clone();
+            self.vision.restore(self.checkpoint.clone());
         }
     }
 }
-impl Handler<PixelFrameMsg> for VisionActor {
+impl Handler<TakeVisionStats> for VisionActor {
+    type Result = MessageResult<TakeVisionStats>;
+    fn handle(&mut self, _: TakeVisionStats, _: &mut Context<Self>) -> Self::Result {
+        MessageResult(*self.vision.stats())
+    }
+}
+impl Handler<CameraFrameMsg> for VisionActor {
     type Result = ();
-    fn handle(&mut self, m: PixelFrameMsg, ctx: &mut Context<Self>) {
-        let t = m.0.t_capture;
+    fn handle(&mut self, m: CameraFrameMsg, ctx: &mut Context<Self>) {
+        let t = m.0.t_capture();
         gated!(self, ctx, m, t, process)
     }
 }
@@ -924,6 +939,8 @@ impl Handler<WorldEndMsg> for FlightLogActor {
                         + s.imu_rejected_step
                 })
                 .unwrap_or(0),
+            // Filled in from the vision actor when the run ends.
+            vision: Default::default(),
             restarts: 0,
             lost_messages: 0,
         };

@@ -5,8 +5,9 @@ use deckland_models::flight::control::RelativeKinematics;
 use deckland_models::flight::core::EstimatorOutput;
 use deckland_models::flight::estimator::EstimatorStats;
 use deckland_models::flight::phases::{GuidanceOutput, PhaseEvent};
-use deckland_models::flight::types::{Command, Frame, ImuSample, OperatorCommand, PixelFrame};
+use deckland_models::flight::types::{Command, Frame, ImuSample, OperatorCommand};
 use deckland_models::flight::ukf::UkfStats;
+use deckland_models::flight::vision::CameraFrame;
 use deckland_models::world::runner::{StepStart, WorldEnd};
 
 /// The actors of the application, in start order (rest-for-one restarts the later ones).
@@ -31,11 +32,11 @@ pub const INJECTED_PANIC: &str = "injected fault";
 #[rtype(result = "()")]
 pub struct ImuMsg(pub ImuSample);
 
-/// A camera frame of pixel centroids (world → camera source → vision).
+/// A camera frame, pixel centroids or an image (world or camera → camera source → vision).
 #[derive(Message, Clone, Debug)]
 #[rtype(result = "()")]
-pub struct PixelFrameMsg(
-    pub PixelFrame,
+pub struct CameraFrameMsg(
+    pub CameraFrame,
     /** clock time the camera source took it in */ pub Option<f64>,
 );
 
@@ -176,3 +177,8 @@ pub struct GetCounters;
 #[derive(Message, Clone, Copy, Debug)]
 #[rtype(result = "Vec<f64>")]
 pub struct TakeLatencies;
+
+/// Asks the vision actor for its counters (at the end of a run).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "deckland_models::flight::vision::VisionStats")]
+pub struct TakeVisionStats;

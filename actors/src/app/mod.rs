@@ -4,7 +4,7 @@
 //! ```text
 //! world ─ImuMsg→ imu-source ─ImuMsg→ estimator ─EstimateMsg→ guidance ─GuidanceMsg→ control
 //!   │                                   ▲                        │ ▲                  │
-//!   ├─PixelFrameMsg→ camera-source → vision ─FrameMsg┘   ResetEstimator  OperatorMsg   CommandMsg
+//!   ├─CameraFrameMsg→ camera-source → vision ─FrameMsg┘   ResetEstimator  OperatorMsg   CommandMsg
 //!   ├─OperatorMsg→ ground-station-link ───────────────────────────┘                    ▼
 //!   └◄──────────────────────── CommandMsg ◄── autopilot-link ◄──────────────────────────┘
 //!                                               ▲ watchdog (failsafe hold), supervisor (escalation)
@@ -27,8 +27,8 @@ use std::rc::Rc;
 use actix::prelude::*;
 use anyhow::Context as _;
 use deckland_models::flight::FlightCore;
-use deckland_models::flight::camera::BearingTracker;
 use deckland_models::flight::types::Command;
+use deckland_models::flight::vision::Vision;
 use deckland_models::world::faults::{FaultPlan, FaultSchedule};
 use deckland_models::world::runner::{RunOptions, RunResult, WorldSim};
 use deckland_models::world::scenario::Scenario;
@@ -158,6 +158,7 @@ pub fn run_actors(sc: &Scenario, o: &ActorRunOptions) -> anyhow::Result<ActorRun
     let core = FlightCore::new(&flight).context("flight configuration")?;
     let mut sim = WorldSim::new(sc, o.run.seed).context("world")?;
     sim.set_sensor_faults(&o.faults, o.run.seed);
+    let vision = crate::sensing::vision_for(sc)?;
     let sc = sc.clone();
     let o = o.clone();
     let paused = !o.realtime;
@@ -168,13 +169,14 @@ pub fn run_actors(sc: &Scenario, o: &ActorRunOptions) -> anyhow::Result<ActorRun
             .build()
             .expect("current-thread runtime")
     });
-    system.block_on(async move { fly(sc, o, core, sim).await })
+    system.block_on(async move { fly(sc, o, core, vision, sim).await })
 }
 
 async fn fly(
     sc: Scenario,
     o: ActorRunOptions,
     core: FlightCore,
+    vision: Vision,
     sim: WorldSim,
 ) -> anyhow::Result<ActorRun> {
     let clock = Clock::start(0.0);
@@ -212,8 +214,7 @@ async fn fly(
         g.estimator = Some(est_reset)
     })));
     let vision = Supervisor::start({
-        let tracker = BearingTracker::new(sc.sim.tracker_gate, 2.5 / sc.camera.rate_hz);
-        let mut a = VisionActor::new(child("vision"), sc.intrinsics(), tracker);
+        let mut a = VisionActor::new(child("vision"), vision);
         a.estimator = Some(estimator.clone().recipient());
         move |_| a
     });
@@ -336,6 +337,7 @@ async fn fly(
         .take()
         .context("the flight log did not finish")?;
     let lost = lost_messages(&counters);
+    result.summary.vision = vision.send(TakeVisionStats).await?;
     result.summary.restarts = restarts;
     result.summary.lost_messages = lost;
     System::current().stop();

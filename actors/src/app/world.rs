@@ -28,7 +28,7 @@ pub struct WorldActor {
     last_setpoint_t: f64,
     offboard_lost: bool,
     pub imu: Option<Recipient<ImuMsg>>,
-    pub camera: Option<Recipient<PixelFrameMsg>>,
+    pub camera: Option<Recipient<CameraFrameMsg>>,
     pub ground_station: Option<Recipient<OperatorMsg>>,
     pub log: Option<Recipient<TruthMsg>>,
     pub log_end: Option<Recipient<WorldEndMsg>>,
@@ -81,7 +81,7 @@ impl WorldActor {
         let d = self.sim.end_step(command.as_ref());
         for f in d.frames {
             if let Some(c) = &self.camera {
-                c.do_send(PixelFrameMsg(f, None));
+                c.do_send(CameraFrameMsg(f, None));
                 self.counters.sent += 1;
             }
         }

@@ -13,5 +13,6 @@ pub mod phases;
 pub mod pose;
 pub mod types;
 pub mod ukf;
+pub mod vision;
 
 pub use core::{FlightConfig, FlightCore, Tick};

@@ -30,7 +30,8 @@ use super::camera::GeometricCamera;
 use super::deck::{ConfigError, DeckState, check, check_non_negative, check_positive};
 use super::vehicle::VehicleState;
 use crate::flight::camera::Intrinsics;
-use crate::flight::types::MAX_DETECTIONS;
+use crate::flight::types::{MAX_DETECTIONS, PixelFrame};
+pub use crate::flight::vision::Image;
 
 /// Spot sampling extends this many standard deviations (plus one pixel) from the centre; the
 /// flux beyond it is below `e^−12.5 ≈ 4·10⁻⁶` of the peak.
@@ -57,6 +58,8 @@ pub struct RenderConfig {
     pub light_intensity: f64,
     /// Exposure (integration time × gain), scaling every light's brightness; dimensionless.
     pub exposure: f64,
+    /// Integration time of a frame, s: the lights' motion over it is the blur segment.
+    pub exposure_s: f64,
     /// Physical radius of a light (its diffuser), m.
     pub light_radius_m: f64,
     /// Smallest blob radius, px (the optics' blur spot): far lights do not shrink below it.
@@ -84,6 +87,7 @@ impl Default for RenderConfig {
             // 150 DN peak at 5 m.
             light_intensity: 3750.0,
             exposure: 1.0,
+            exposure_s: 0.005,
             light_radius_m: 0.01,
             min_blob_radius_px: 0.8,
             background_dn: 8.0,
@@ -102,6 +106,7 @@ impl RenderConfig {
         check_non_negative(&[
             ("render.light_intensity", self.light_intensity),
             ("render.exposure", self.exposure),
+            ("render.exposure_s", self.exposure_s),
             ("render.light_radius_m", self.light_radius_m),
             ("render.background_dn", self.background_dn),
             ("render.noise_sigma_dn", self.noise_sigma_dn),
@@ -140,35 +145,6 @@ pub struct LightView {
     pub range_m: f64,
     /// Motion of the pixel over the exposure, px per exposure (the blur segment).
     pub velocity_px: [f64; 2],
-}
-
-/// An 8-bit grayscale image, row-major, `data[y·width + x]`.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct Image {
-    pub width: u32,
-    pub height: u32,
-    pub data: Vec<u8>,
-}
-
-impl Image {
-    /// The pixel at column `x`, row `y`; `None` outside the image.
-    pub fn get(&self, x: u32, y: u32) -> Option<u8> {
-        if x >= self.width || y >= self.height {
-            return None;
-        }
-        self.data
-            .get(y as usize * self.width as usize + x as usize)
-            .copied()
-    }
-
-    /// The image as a binary (P5) PGM file, in memory.
-    pub fn to_pgm(&self) -> Vec<u8> {
-        let header = format!("P5\n{} {}\n255\n", self.width, self.height);
-        let mut out = Vec::with_capacity(header.len() + self.data.len());
-        out.extend_from_slice(header.as_bytes());
-        out.extend_from_slice(&self.data);
-        out
-    }
 }
 
 /// Renders frames of the deck lights; the config is assumed valid ([`RenderConfig::validate`]).
@@ -452,6 +428,98 @@ pub fn light_views(
     views
 }
 
+/// The rendered camera of the simulator: the geometric camera's visibility and projection, its
+/// dropouts and spurious lights, then a [`Renderer`] frame.
+#[derive(Clone, Debug)]
+pub struct RenderedCamera {
+    renderer: Renderer,
+    rng: ChaCha8Rng,
+    views: ArrayVec<LightView, MAX_DETECTIONS>,
+}
+
+impl RenderedCamera {
+    pub fn new(cfg: RenderConfig, intrinsics: Intrinsics, seed: u64) -> Self {
+        RenderedCamera {
+            renderer: Renderer::new(cfg, intrinsics, seed),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_7e11),
+            views: ArrayVec::new(),
+        }
+    }
+
+    pub fn renderer(&self) -> &Renderer {
+        &self.renderer
+    }
+
+    /// The lights drawn in the last frame (truth, spurious ones included).
+    pub fn views(&self) -> &[LightView] {
+        &self.views
+    }
+
+    /// One image of the markers: each visible light is missed with the camera's
+    /// `dropout_prob`; `spurious_per_frame` false lights (Poisson) appear at random pixels, as
+    /// lights at the median range of the real ones; `edit` (sensor faults) then edits the lights'
+    /// pixels as it edits a geometric frame.
+    pub fn capture(
+        &mut self,
+        camera: &GeometricCamera,
+        vehicle: &VehicleState,
+        deck: &DeckState,
+        markers_deck: &[Vector3<f64>],
+        edit: impl FnOnce(&mut PixelFrame),
+    ) -> Image {
+        let cfg = camera.config();
+        let exposure_s = self.renderer.config().exposure_s;
+        let mut views = light_views(camera, vehicle, deck, markers_deck, exposure_s);
+        if cfg.dropout_prob > 0.0 {
+            views.retain(|_| !self.rng.random_bool(cfg.dropout_prob));
+        }
+        let mut ranges: ArrayVec<f64, MAX_DETECTIONS> = views.iter().map(|v| v.range_m).collect();
+        ranges.sort_by(f64::total_cmp);
+        let spurious_range = ranges.get(ranges.len() / 2).copied().unwrap_or(1.0);
+        let intr = cfg.intrinsics;
+        let (w, h) = (intr.width as f64 - 1.0, intr.height as f64 - 1.0);
+        if cfg.spurious_per_frame > 0.0
+            && let Ok(p) = Poisson::new(cfg.spurious_per_frame)
+        {
+            for _ in 0..p.sample(&mut self.rng) as usize {
+                let pixel = [self.rng.random::<f64>() * w, self.rng.random::<f64>() * h];
+                let spurious = LightView {
+                    pixel,
+                    range_m: spurious_range,
+                    velocity_px: [0.0; 2],
+                };
+                if views.try_push(spurious).is_err() {
+                    break;
+                }
+            }
+        }
+        // Faults edit the lights through the same pixel-frame interface as geometric frames:
+        // a point that matches a light keeps it, any other point is a spurious light.
+        let mut px = PixelFrame {
+            t_capture: deck.t,
+            seq: 0,
+            points: views.iter().map(|v| v.pixel).collect(),
+        };
+        edit(&mut px);
+        self.views.clear();
+        for p in &px.points {
+            let view = views
+                .iter()
+                .find(|v| v.pixel == *p)
+                .copied()
+                .unwrap_or(LightView {
+                    pixel: *p,
+                    range_m: spurious_range,
+                    velocity_px: [0.0; 2],
+                });
+            self.views.push(view);
+        }
+        let mut image = Image::default();
+        self.renderer.render_into(&self.views, &mut image);
+        image
+    }
+}
+
 /// The vehicle and deck moved by `dt` at constant velocity (the deck with its acceleration) and
 /// constant angular rate.
 fn propagate(vehicle: &VehicleState, deck: &DeckState, dt: f64) -> (VehicleState, DeckState) {
@@ -496,6 +564,7 @@ mod tests {
         RenderConfig {
             light_intensity: peak_dn * RANGE * RANGE,
             exposure: 1.0,
+            exposure_s: 0.005,
             light_radius_m: radius_px * RANGE / 300.0,
             min_blob_radius_px: 0.8,
             background_dn: BACKGROUND,

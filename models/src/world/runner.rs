@@ -2,6 +2,7 @@
 //! same scenario and seed give the same flight, bit for bit.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -15,16 +16,18 @@ use crate::flight::frames::{quat_to_r, r_to_euler, rz, wrap_pi};
 use crate::flight::phases::{Phase, PhaseEvent};
 use crate::flight::types::{
     ATT, AutopilotStatus, Command, CommandMode, DeckEstimate, ImuSample, NX, OperatorCommand,
-    PixelFrame, Setpoint, StateVector,
+    Setpoint, StateVector,
 };
 use crate::flight::ukf::UkfStats;
+use crate::flight::vision::{CameraFrame, ImageFrame, LightDetector, Vision, VisionStats};
 use crate::flight::{FlightConfig, FlightCore};
 
 use super::camera::GeometricCamera;
 use super::deck::{DeckMotion, DeckState};
 use super::faults::{FaultPlan, SensorFaultStats, SensorFaults};
 use super::imu::Imu;
-use super::scenario::Scenario;
+use super::render::RenderedCamera;
+use super::scenario::{CameraModel, Scenario};
 use super::vehicle::{AutopilotInput, Vehicle, VehicleState, Wind};
 
 /// Seeds of the independent random streams of one run.
@@ -71,6 +74,8 @@ pub struct World {
     pub wind: Wind,
     pub imu: Imu,
     pub camera: GeometricCamera,
+    /// The rendered camera, when the scenario's camera model is `rendered`.
+    pub rendered: Option<RenderedCamera>,
     pub markers: Vec<Vector3<f64>>,
     /// Deck motion time at simulation time 0 (a per-seed phase of the deck motion).
     deck_t0: f64,
@@ -127,6 +132,9 @@ impl World {
             wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
             imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4)),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
+            rendered: (sc.sim.camera == CameraModel::Rendered).then(|| {
+                RenderedCamera::new(sc.render, sc.camera.intrinsics, stream_seed(seed, 7))
+            }),
             markers: sc.markers.iter().map(|m| Vector3::from(*m)).collect(),
             deck_t0,
             hold_origin,
@@ -207,9 +215,12 @@ pub struct Summary {
     pub sim_time: f64,
     pub retries: u32,
     pub phase_events: Vec<PhaseEvent>,
+    /// RMS estimate error over the tracked part of the flight (after the first second).
+    pub estimate_rms: Option<TouchdownError>,
     pub estimator: EstimatorStats,
     pub ukf: UkfStats,
     pub imu_rejected: u64,
+    pub vision: VisionStats,
     /// Supervised restarts of flight actors (0 in the lockstep runner).
     pub restarts: u64,
     /// Sensor messages that entered the flight side and were never handled.
@@ -265,7 +276,7 @@ pub struct StepStart {
 /// latency has run out by then, and the scripted operator command.
 #[derive(Clone, Debug, Default)]
 pub struct Deliveries {
-    pub frames: Vec<PixelFrame>,
+    pub frames: Vec<CameraFrame>,
     pub operator: Option<OperatorCommand>,
 }
 
@@ -281,7 +292,7 @@ pub struct WorldSim {
     cam_period: f64,
     next_cam: f64,
     frame_seq: u64,
-    in_flight: VecDeque<(f64, PixelFrame)>,
+    in_flight: VecDeque<(f64, CameraFrame)>,
     input: AutopilotInput,
     autonomy_t: Option<f64>,
     touchdown: Option<Touchdown>,
@@ -434,27 +445,45 @@ impl WorldSim {
             self.next_cam += self.cam_period;
             let deck = self.world.deck_state(t);
             let mask = self.faults.as_ref().map_or(0, |f| f.occluded_mask(t));
-            let mut px = if mask == 0 {
-                self.world
-                    .camera
-                    .capture(t, self.frame_seq, &vs, &deck, &self.world.markers)
+            // Occluded lights are left out before projection (frames are unlabelled).
+            let occluded;
+            let visible = if mask == 0 {
+                &self.world.markers[..]
             } else {
-                // Occluded lights are left out before projection (frames are unlabelled).
-                let visible: Vec<_> = (0..self.world.markers.len())
+                occluded = (0..self.world.markers.len())
                     .filter(|i| mask & (1 << i) == 0)
                     .map(|i| self.world.markers[i])
-                    .collect();
-                self.world
-                    .camera
-                    .capture(t, self.frame_seq, &vs, &deck, &visible)
+                    .collect::<Vec<_>>();
+                &occluded[..]
             };
-            if let Some(f) = self.faults.as_mut() {
-                let intr = &self.scenario.camera.intrinsics;
-                f.apply_frame(t, &mut px, (intr.width, intr.height));
-            }
+            let intr = &self.scenario.camera.intrinsics;
+            let size = (intr.width, intr.height);
+            let seq = self.frame_seq;
+            let faults = self.faults.as_mut();
+            let frame = match self.world.rendered.as_mut() {
+                None => {
+                    let mut px = self.world.camera.capture(t, seq, &vs, &deck, visible);
+                    if let Some(f) = faults {
+                        f.apply_frame(t, &mut px, size);
+                    }
+                    CameraFrame::Pixels(px)
+                }
+                Some(cam) => {
+                    let image = cam.capture(&self.world.camera, &vs, &deck, visible, |px| {
+                        if let Some(f) = faults {
+                            f.apply_frame(t, px, size);
+                        }
+                    });
+                    CameraFrame::Image(ImageFrame {
+                        t_capture: t,
+                        seq,
+                        image: Arc::new(image),
+                    })
+                }
+            };
             self.frame_seq += 1;
             self.in_flight
-                .push_back((t + self.scenario.camera.latency_s, px));
+                .push_back((t + self.scenario.camera.latency_s, frame));
         }
         let wind = self.world.wind.step(dt);
         self.world.vehicle.step(dt, &self.input, &wind);
@@ -516,6 +545,8 @@ pub struct FlightRecorder {
     commands: Vec<Command>,
     nees_sum: f64,
     nees_n: u64,
+    /// Sums of squared position and attitude errors over the NEES samples.
+    err_sq: [f64; 2],
     init_t: Option<f64>,
     events: Vec<PhaseEvent>,
     err_td: Option<TouchdownError>,
@@ -547,6 +578,7 @@ impl FlightRecorder {
             commands: Vec::new(),
             nees_sum: 0.0,
             nees_n: 0,
+            err_sq: [0.0; 2],
             init_t: None,
             events: Vec::new(),
             err_td: None,
@@ -572,11 +604,14 @@ impl FlightRecorder {
         let truth = true_relative_state(&r.start.vehicle, &r.start.deck);
         if let Some(e) = r.estimate {
             let t0 = *self.init_t.get_or_insert(t);
+            let err = state_error(&e.x, &truth);
             if t - t0 >= 1.0
-                && let Some(v) = nees(&state_error(&e.x, &truth), &e.p)
+                && let Some(v) = nees(&err, &e.p)
             {
                 self.nees_sum += v;
                 self.nees_n += 1;
+                self.err_sq[0] += err.fixed_rows::<3>(0).norm_squared();
+                self.err_sq[1] += err.fixed_rows::<3>(3).norm_squared();
             }
         } else {
             self.init_t = None;
@@ -641,12 +676,17 @@ impl FlightRecorder {
             error_at_touchdown: self.err_td,
             nees_mean: (self.nees_n > 0).then(|| self.nees_sum / self.nees_n as f64),
             nees_samples: self.nees_n,
+            estimate_rms: (self.nees_n > 0).then(|| TouchdownError {
+                position: (self.err_sq[0] / self.nees_n as f64).sqrt(),
+                attitude: (self.err_sq[1] / self.nees_n as f64).sqrt(),
+            }),
             sim_time: end.sim_time,
             retries: flight.retries,
             phase_events: self.events,
             estimator: flight.estimator,
             ukf: flight.ukf,
             imu_rejected: flight.imu_rejected,
+            vision: flight.vision,
             restarts: flight.restarts,
             lost_messages: flight.lost_messages,
         };
@@ -665,6 +705,7 @@ pub struct FlightStats {
     pub estimator: EstimatorStats,
     pub ukf: UkfStats,
     pub imu_rejected: u64,
+    pub vision: VisionStats,
     pub restarts: u64,
     pub lost_messages: u64,
 }
@@ -673,7 +714,7 @@ pub struct FlightStats {
 pub struct Lockstep {
     pub sim: WorldSim,
     pub core: FlightCore,
-    pub tracker: BearingTracker,
+    pub vision: Vision,
     recorder: FlightRecorder,
     opts: RunOptions,
     imu_rejected: u64,
@@ -696,13 +737,23 @@ impl Lockstep {
         let flight: FlightConfig = scenario.flight_config();
         let core = FlightCore::new(&flight)?;
         Ok(Lockstep {
-            tracker: BearingTracker::new(scenario.sim.tracker_gate, 2.5 / scenario.camera.rate_hz),
+            vision: Vision::new(
+                scenario.intrinsics(),
+                BearingTracker::new(scenario.sim.tracker_gate, 2.5 / scenario.camera.rate_hz),
+                None,
+            ),
             recorder: FlightRecorder::new(scenario, &opts),
             sim,
             core,
             opts,
             imu_rejected: 0,
         })
+    }
+
+    /// Runs images through `detector` (needed with the rendered camera).
+    pub fn with_detector(mut self, detector: Box<dyn LightDetector>) -> Self {
+        self.vision.set_detector(detector);
+        self
     }
 
     /// Simulated time of the last step.
@@ -758,10 +809,10 @@ impl Lockstep {
             command = Some(tick.command);
         }
         let d = self.sim.end_step(command.as_ref());
-        let intr = self.sim.scenario.intrinsics();
-        for px in &d.frames {
-            let frame = self.tracker.process(&intr, px);
-            self.core.on_frame(&frame);
+        for f in &d.frames {
+            if let Some(frame) = self.vision.process(f) {
+                self.core.on_frame(&frame);
+            }
         }
         if let Some(op) = d.operator {
             self.core.on_operator(op);
@@ -782,6 +833,7 @@ impl Lockstep {
             estimator: *self.core.estimator.stats(),
             ukf: self.core.estimator.ukf_stats(),
             imu_rejected: self.imu_rejected,
+            vision: *self.vision.stats(),
             restarts: 0,
             lost_messages: 0,
         };
@@ -791,6 +843,12 @@ impl Lockstep {
 }
 
 /// Flies one scenario with one seed.
+/// With the rendered camera it needs a detector: use [`Lockstep::with_detector`].
 pub fn run(scenario: &Scenario, opts: RunOptions) -> Result<RunResult, RunError> {
+    if scenario.sim.camera == CameraModel::Rendered {
+        return Err(RunError::Invalid(
+            "the rendered camera needs a light detector (Lockstep::with_detector)".into(),
+        ));
+    }
     Ok(Lockstep::new(scenario, opts)?.run())
 }

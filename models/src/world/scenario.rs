@@ -9,10 +9,12 @@ use crate::flight::control::ControlConfig;
 use crate::flight::estimator::EstimatorConfig;
 use crate::flight::guidance::GuidanceConfig;
 use crate::flight::phases::PhaseConfig;
+use crate::flight::vision::DetectorConfig;
 
 use super::camera::CameraSimConfig;
 use super::deck::DeckMotionConfig;
 use super::imu::ImuConfig;
+use super::render::RenderConfig;
 use super::vehicle::{VehicleConfig, WindConfig};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -34,6 +36,12 @@ pub struct Scenario {
     pub wind: WindConfig,
     pub imu: ImuConfig,
     pub camera: CameraSimConfig,
+    /// Photometry and clutter of rendered frames (`sim.camera = "rendered"`).
+    #[serde(default)]
+    pub render: RenderConfig,
+    /// The light detector that runs on images.
+    #[serde(default)]
+    pub vision: DetectorConfig,
     pub estimator: EstimatorConfig,
     pub guidance: GuidanceConfig,
     pub control: ControlConfig,
@@ -55,6 +63,33 @@ pub struct SimConfig {
     /// Bearing tracker gate between consecutive frames, rad.
     #[serde(default = "default_tracker_gate")]
     pub tracker_gate: f64,
+    /// What the simulated camera delivers.
+    #[serde(default)]
+    pub camera: CameraModel,
+}
+
+/// The simulated camera's output.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CameraModel {
+    /// Noisy pixel centroids of the lights, straight from the projection: fast, for campaigns.
+    #[default]
+    Geometric,
+    /// Rendered 8-bit images, which the image pipeline turns into centroids.
+    Rendered,
+}
+
+impl std::str::FromStr for CameraModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "geometric" => Ok(CameraModel::Geometric),
+            "rendered" => Ok(CameraModel::Rendered),
+            _ => Err(format!(
+                "camera model {s:?}: expected \"rendered\" or \"geometric\""
+            )),
+        }
+    }
 }
 
 fn default_record_rate() -> f64 {

@@ -2,6 +2,7 @@
 //! shape filters, background-subtracted intensity moments for the sub-pixel centroid, and
 //! `undistortPointsIter` to normalised coordinates.
 //!
+//! Blobs touching the image border are rejected (cut off, their centroid would be biased).
 //! Per blob: the contour's bounding box grown by one pixel (the blob's wings below the
 //! threshold) is the centroid window; the local background is the mean of a ring
 //! `background_ring_px` wide around it. The centroid is the first moment of `I − background`
@@ -190,6 +191,11 @@ impl OpenCvDetector {
         counts: &mut BlobCounts,
     ) -> Result<Option<Candidate>, ImageError> {
         let cfg = &self.cfg;
+        let (w, h) = (gray.cols(), gray.rows());
+        if bbox.x == 0 || bbox.y == 0 || bbox.x + bbox.width == w || bbox.y + bbox.height == h {
+            counts.rejected_border += 1;
+            return Ok(None);
+        }
         let bin = Mat::roi(&self.binary, bbox).map_err(cv)?;
         let m = imgproc::moments(&bin, true).map_err(cv)?;
         let area = m.m00;
@@ -212,7 +218,6 @@ impl OpenCvDetector {
             return Ok(None);
         }
 
-        let (w, h) = (gray.cols(), gray.rows());
         let grow = |r: Rect, k: i32| {
             let x0 = (r.x - k).max(0);
             let y0 = (r.y - k).max(0);

@@ -118,7 +118,7 @@ impl Default for DetectorConfig {
         DetectorConfig {
             threshold_dn: 40,
             min_area_px: 1.0,
-            max_area_px: 2500.0,
+            max_area_px: 20000.0,
             max_elongation: 4.0,
             min_fill: 0.3,
             background_ring_px: 2,
@@ -190,6 +190,8 @@ pub struct BlobCounts {
     pub rejected_area: u64,
     /// Rejected by the shape filters (elongation, fill).
     pub rejected_shape: u64,
+    /// Touching the image border: cut off by it, so the centroid would be biased.
+    pub rejected_border: u64,
     /// Beyond [`MAX_DETECTIONS`]: the faintest were dropped.
     pub dropped_over_cap: u64,
     /// Undistortion gave a non-finite point.
@@ -201,6 +203,7 @@ impl BlobCounts {
         self.contours += o.contours;
         self.rejected_area += o.rejected_area;
         self.rejected_shape += o.rejected_shape;
+        self.rejected_border += o.rejected_border;
         self.dropped_over_cap += o.dropped_over_cap;
         self.rejected_undistort += o.rejected_undistort;
     }

@@ -152,3 +152,80 @@ fn check_config_and_scenarios() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-scenario"));
 }
+
+/// `deckland detect` on a rendered frame with its OpenCV calibration file: the four lights,
+/// printed and drawn; JSON lines on request; clear errors on bad input.
+#[test]
+fn detect_reports_the_lights_of_an_image_and_annotates_it() {
+    use deckland_models::world::render::{LightView, Renderer};
+    let d = tmp("detect");
+    let sc = deckland::config::load_scenario("paper-stationary").unwrap();
+    let intr = sc.intrinsics();
+    let mut r = Renderer::new(sc.render, intr, 1);
+    let lights: Vec<LightView> = [
+        [100.0, 100.0],
+        [400.25, 240.5],
+        [600.0, 300.0],
+        [300.0, 400.0],
+    ]
+    .iter()
+    .map(|&pixel| LightView {
+        pixel,
+        range_m: 1.0,
+        velocity_px: [0.0; 2],
+    })
+    .collect();
+    let img = d.join("frame.pgm");
+    std::fs::write(&img, r.render(&lights).to_pgm()).unwrap();
+    let cal = d.join("camera.yml");
+    deckland::sensing::calibration::write(&cal, &intr).unwrap();
+    let ann = d.join("annotated.png");
+    let o = deckland(&[
+        "detect",
+        img.to_str().unwrap(),
+        "--calibration",
+        cal.to_str().unwrap(),
+        "--out",
+        ann.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("752x480: 4 lights"), "{stdout}");
+    assert!(
+        stdout.contains("( 400.2") && stdout.contains(",  240.5"),
+        "{stdout}"
+    );
+    let png = std::fs::read(&ann).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+
+    let o = deckland(&[
+        "detect",
+        img.to_str().unwrap(),
+        "--json",
+        "--threshold",
+        "250",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let line = String::from_utf8_lossy(&o.stdout);
+    let v: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
+    assert!(v["lights"].is_array());
+
+    let o = deckland(&["detect", d.join("missing.png").to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("no such file"), "{}", text(&o));
+    let small = deckland_models::flight::vision::Image::filled(320, 240, 0);
+    let small_p = d.join("small.pgm");
+    std::fs::write(&small_p, small.to_pgm()).unwrap();
+    let o = deckland(&[
+        "detect",
+        small_p.to_str().unwrap(),
+        "--calibration",
+        cal.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("the calibration is for 752×480"),
+        "{}",
+        text(&o)
+    );
+}

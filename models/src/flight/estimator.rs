@@ -590,12 +590,21 @@ impl DeckEstimator {
         u: &ProcessInput,
         r_ih: &Matrix3<f64>,
     ) -> Option<Ukf<NX>> {
-        if dets.len() < self.cfg.init_min_markers || dets.len() > MAX_INIT_DETECTIONS {
+        // In clutter (sun glint) a frame carries more lights than the assignment search takes:
+        // then only the lights tracked from the previous frame (those with rates) are tried, as
+        // clutter rarely persists from frame to frame.
+        let tracked = dets.iter().filter(|d| d.2.is_some()).count();
+        let use_all = dets.len() <= MAX_INIT_DETECTIONS;
+        let n = if use_all { dets.len() } else { tracked };
+        if n < self.cfg.init_min_markers || n > MAX_INIT_DETECTIONS {
             return None;
         }
         self.stats.init_attempts += 1;
-        let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> =
-            dets.iter().map(|d| (d.0, d.1)).collect();
+        let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> = dets
+            .iter()
+            .filter(|d| use_all || d.2.is_some())
+            .map(|d| (d.0, d.1))
+            .collect();
         let prob = PoseProblem {
             markers: &self.markers,
             bearings: &bearings,

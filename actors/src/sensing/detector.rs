@@ -1,6 +1,8 @@
 //! The OpenCV light detector: threshold, external contours, binary moments for the area and
 //! shape filters, background-subtracted intensity moments for the sub-pixel centroid, and
-//! `undistortPointsIter` to normalised coordinates.
+//! `undistortPointsIter` to normalised coordinates. Threshold and contours run on the regions
+//! of the frame that hold a pixel above the threshold (found by a max over each row, then over
+//! each column of a band of bright rows), not on the whole, mostly dark, frame.
 //!
 //! Blobs touching the image border are rejected (cut off, their centroid would be biased).
 //! Per blob: the contour's bounding box grown by one pixel (the blob's wings below the
@@ -45,6 +47,8 @@ pub struct OpenCvDetector {
     window: Mat,
     contours: Vector<Vector<Point>>,
     boxes: Vec<Rect>,
+    regions: Vec<Rect>,
+    column_max: Vec<u8>,
     candidates: Vec<Candidate>,
     distorted: Vector<Point2d>,
     undistorted: Vector<Point2d>,
@@ -75,6 +79,8 @@ impl OpenCvDetector {
             window: Mat::default(),
             contours: Vector::new(),
             boxes: Vec::with_capacity(4 * MAX_DETECTIONS),
+            regions: Vec::with_capacity(4 * MAX_DETECTIONS),
+            column_max: Vec::new(),
             candidates: Vec::with_capacity(4 * MAX_DETECTIONS),
             distorted: Vector::new(),
             undistorted: Vector::new(),
@@ -102,36 +108,82 @@ impl OpenCvDetector {
         if w == 0 || h == 0 {
             return Ok(counts);
         }
-        imgproc::threshold(
-            gray,
-            &mut self.binary,
-            self.cfg.threshold_dn as f64,
-            255.0,
-            imgproc::THRESH_BINARY,
-        )
-        .map_err(cv)?;
-        let bright = core::count_non_zero(&self.binary).map_err(cv)? as f64;
-        let fraction = bright / (w as f64 * h as f64);
+        // Regions of interest: bands of rows holding a pixel above the threshold, cut into runs
+        // of such columns. Threshold and contours then run on these regions only: the dark rest
+        // of the frame (almost all of it) costs one vectorised max per row.
+        let thr = self.cfg.threshold_dn;
+        self.regions.clear();
+        if self.binary.rows() != h || self.binary.cols() != w || self.binary.typ() != core::CV_8UC1
+        {
+            self.binary =
+                Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, core::Scalar::all(0.0))
+                    .map_err(cv)?;
+        }
+        self.column_max.clear();
+        self.column_max.resize(w as usize, 0);
+        let mut band_start: Option<i32> = None;
+        if !gray.is_continuous() {
+            // A view into a larger image: copy it once into a contiguous buffer.
+            let copy = gray.try_clone().map_err(cv)?;
+            return self.detect_mat(&copy, out);
+        }
+        let all = gray.data_bytes().map_err(cv)?;
+        let row = |y: i32| -> Result<&[u8], ImageError> {
+            let (w, y) = (w as usize, y as usize);
+            Ok(&all[y * w..(y + 1) * w])
+        };
+        for y in 0..=h {
+            let bright = y < h && row_max(row(y)?) > thr;
+            match (bright, band_start) {
+                (true, None) => {
+                    band_start = Some(y);
+                    self.column_max.fill(0);
+                }
+                (false, Some(y0)) => {
+                    band_start = None;
+                    push_runs(&self.column_max, thr, y0, y, &mut self.regions);
+                }
+                _ => {}
+            }
+            if bright {
+                for (m, &v) in self.column_max.iter_mut().zip(row(y)?) {
+                    *m = (*m).max(v);
+                }
+            }
+        }
+        // Saturation: the bright regions cover too much of the frame.
+        let covered: i64 = self.regions.iter().map(|r| r.area() as i64).sum();
+        let fraction = covered as f64 / (w as f64 * h as f64);
         if fraction > self.cfg.max_bright_fraction {
             return Err(ImageError::Saturated { fraction });
         }
-        imgproc::find_contours_def(
-            &self.binary,
-            &mut self.contours,
-            imgproc::RETR_EXTERNAL,
-            imgproc::CHAIN_APPROX_SIMPLE,
-        )
-        .map_err(cv)?;
-        self.candidates.clear();
-        counts.contours = self.contours.len() as u64;
-        self.boxes.clear();
-        for contour in self.contours.iter() {
-            self.boxes
-                .push(imgproc::bounding_rect(&contour).map_err(cv)?);
+        for r in &self.regions {
+            let src = Mat::roi(gray, *r).map_err(cv)?;
+            let mut dst = Mat::roi_mut(&mut self.binary, *r).map_err(cv)?;
+            imgproc::threshold(&src, &mut dst, thr as f64, 255.0, imgproc::THRESH_BINARY)
+                .map_err(cv)?;
         }
+        self.candidates.clear();
+        self.boxes.clear();
+        for k in 0..self.regions.len() {
+            let r = self.regions[k];
+            let bin = Mat::roi(&self.binary, r).map_err(cv)?;
+            imgproc::find_contours(
+                &bin,
+                &mut self.contours,
+                imgproc::RETR_EXTERNAL,
+                imgproc::CHAIN_APPROX_SIMPLE,
+                Point::new(r.x, r.y),
+            )
+            .map_err(cv)?;
+            for contour in self.contours.iter() {
+                self.boxes.push(bounding_box(contour.as_slice()));
+            }
+        }
+        counts.contours = self.boxes.len() as u64;
         for k in 0..self.boxes.len() {
             let bbox = self.boxes[k];
-            let Some(c) = self.measure(gray, bbox, &mut counts)? else {
+            let Some(c) = self.measure(gray, all, bbox, &mut counts)? else {
                 continue;
             };
             self.candidates.push(c);
@@ -187,6 +239,7 @@ impl OpenCvDetector {
     fn measure<M: MatTraitConst>(
         &mut self,
         gray: &M,
+        pixels: &[u8],
         bbox: Rect,
         counts: &mut BlobCounts,
     ) -> Result<Option<Candidate>, ImageError> {
@@ -227,7 +280,7 @@ impl OpenCvDetector {
         };
         let win = grow(bbox, 1);
         let outer = grow(win, cfg.background_ring_px as i32);
-        let background = ring_mean(gray, outer, win).map_err(cv)?;
+        let background = ring_mean(pixels, w as usize, outer, win);
         let roi = Mat::roi(gray, win).map_err(cv)?;
         roi.convert_to(&mut self.window, core::CV_32F, 1.0, -background)
             .map_err(cv)?;
@@ -247,28 +300,101 @@ impl OpenCvDetector {
     }
 }
 
-/// Mean of the pixels of `outer` that are not in `inner`; with no such pixels (the blob fills
-/// the image) the minimum of `inner`.
-fn ring_mean(gray: &impl MatTraitConst, outer: Rect, inner: Rect) -> opencv::Result<f64> {
-    let (mut sum, mut n) = (0u64, 0u64);
-    let mut min = u8::MAX;
-    for y in outer.y..outer.y + outer.height {
-        let row = gray.at_row::<u8>(y)?;
-        for x in outer.x..outer.x + outer.width {
-            let v = row[x as usize];
-            if inner.contains(Point::new(x, y)) {
-                min = min.min(v);
-            } else {
-                sum += v as u64;
-                n += 1;
-            }
+/// The largest value of a row (vectorised: with AVX2 when the CPU has it).
+fn row_max(r: &[u8]) -> u8 {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { row_max_avx2(r) };
+    }
+    row_max_portable(r)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn row_max_avx2(r: &[u8]) -> u8 {
+    use std::arch::x86_64::{
+        __m256i, _mm256_loadu_si256, _mm256_max_epu8, _mm256_setzero_si256, _mm256_storeu_si256,
+    };
+    let mut acc = _mm256_setzero_si256();
+    let mut chunks = r.chunks_exact(32);
+    for c in &mut chunks {
+        // SAFETY: `c` is 32 readable bytes; the load is unaligned.
+        let v = unsafe { _mm256_loadu_si256(c.as_ptr().cast::<__m256i>()) };
+        acc = _mm256_max_epu8(acc, v);
+    }
+    let mut lanes = [0u8; 32];
+    // SAFETY: `lanes` is 32 writable bytes; the store is unaligned.
+    unsafe { _mm256_storeu_si256(lanes.as_mut_ptr().cast::<__m256i>(), acc) };
+    let tail = chunks.remainder().iter().copied().max().unwrap_or(0);
+    lanes.iter().copied().max().unwrap_or(0).max(tail)
+}
+
+#[inline(always)]
+fn row_max_portable(r: &[u8]) -> u8 {
+    let mut lanes = [0u8; 32];
+    let mut chunks = r.chunks_exact(32);
+    for c in &mut chunks {
+        for (l, &v) in lanes.iter_mut().zip(c) {
+            *l = (*l).max(v);
         }
     }
-    Ok(if n > 0 {
-        sum as f64 / n as f64
-    } else {
-        min as f64
-    })
+    let tail = chunks.remainder().iter().copied().max().unwrap_or(0);
+    lanes.iter().copied().max().unwrap_or(0).max(tail)
+}
+
+/// The runs of columns whose maximum over rows `y0..y1` is above `thr`, as regions.
+fn push_runs(column_max: &[u8], thr: u8, y0: i32, y1: i32, out: &mut Vec<Rect>) {
+    let mut start: Option<usize> = None;
+    for x in 0..=column_max.len() {
+        let bright = x < column_max.len() && column_max[x] > thr;
+        match (bright, start) {
+            (true, None) => start = Some(x),
+            (false, Some(x0)) => {
+                start = None;
+                out.push(Rect::new(x0 as i32, y0, (x - x0) as i32, y1 - y0));
+            }
+            _ => {}
+        }
+    }
+}
+
+/// The smallest rectangle holding the points (as `boundingRect`).
+fn bounding_box(points: &[Point]) -> Rect {
+    let Some(first) = points.first() else {
+        return Rect::new(0, 0, 0, 0);
+    };
+    let (mut x0, mut y0, mut x1, mut y1) = (first.x, first.y, first.x, first.y);
+    for p in points {
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    Rect::new(x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+}
+
+/// Sum of the pixels of a rectangle of a row-major image `width` wide.
+fn rect_sum(pixels: &[u8], width: usize, r: Rect) -> u64 {
+    let (x0, x1) = (r.x as usize, (r.x + r.width) as usize);
+    let mut sum = 0u64;
+    for y in r.y as usize..(r.y + r.height) as usize {
+        let row = &pixels[y * width + x0..y * width + x1];
+        sum += row.iter().map(|&v| v as u32).sum::<u32>() as u64;
+    }
+    sum
+}
+
+/// Mean of the pixels of `outer` that are not in `inner` (which it contains); with no such
+/// pixels (the blob fills the image) the mean of `inner`.
+fn ring_mean(pixels: &[u8], width: usize, outer: Rect, inner: Rect) -> f64 {
+    let s_in = rect_sum(pixels, width, inner);
+    let n = outer.area() as i64 - inner.area() as i64;
+    if n <= 0 {
+        return s_in as f64 / inner.area().max(1) as f64;
+    }
+    let s_out = rect_sum(pixels, width, outer);
+    (s_out - s_in) as f64 / n as f64
 }
 
 impl LightDetector for OpenCvDetector {

@@ -108,8 +108,9 @@ pub struct DetectorConfig {
     pub min_fill: f64,
     /// Width of the ring around the blob's box from which the local background is estimated, px.
     pub background_ring_px: u32,
-    /// An image with more than this fraction of its pixels above the threshold is rejected as
-    /// saturated (sun, glare, a lens cap removed into daylight).
+    /// An image whose bright regions (the boxes around the pixels above the threshold) cover
+    /// more than this fraction of it is rejected as saturated (sun, glare, a lens cap removed
+    /// into daylight).
     pub max_bright_fraction: f64,
 }
 

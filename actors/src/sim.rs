@@ -252,6 +252,32 @@ pub fn human_summary(s: &Summary) -> String {
             e.attitude.to_degrees()
         );
     }
+    if let Some(e) = &s.estimate_rms {
+        let _ = writeln!(
+            o,
+            "RMS estimate error while tracking: position {:.2} cm, attitude {:.3} deg",
+            e.position * 100.0,
+            e.attitude.to_degrees()
+        );
+    }
+    let v = &s.vision;
+    if v.image_frames > 0 {
+        let b = &v.blobs;
+        let _ = writeln!(
+            o,
+            "vision: {} images, {} rejected whole; {} blobs: {} kept, {} rejected (area {}, shape {}, \
+             border {}), {} over the cap",
+            v.image_frames,
+            v.rejected_frames,
+            b.contours,
+            v.detections,
+            b.rejected_area + b.rejected_shape + b.rejected_border,
+            b.rejected_area,
+            b.rejected_shape,
+            b.rejected_border,
+            b.dropped_over_cap
+        );
+    }
     match s.nees_mean {
         Some(n) => {
             let _ = writeln!(

@@ -670,3 +670,87 @@ fn paper_stationary_lands_safe_on_rendered_frames() {
 fn paper_moving_lands_safe_on_rendered_frames() {
     rendered_lands_like_geometric("paper-moving");
 }
+
+/// A video file through a capture thread into the actor application's camera source and vision
+/// actors: every frame reaches the estimator's mailbox as bearings of four lights, in order.
+#[test]
+fn video_capture_feeds_the_camera_source_and_vision_actors() {
+    use actix::prelude::*;
+    use deckland::app::child::{Child, Clock};
+    use deckland::app::flight::{CameraSourceActor, VisionActor};
+    use deckland::app::messages::{CameraFrameMsg, FrameMsg};
+    use deckland::app::supervision::SupervisionConfig;
+    use deckland::sensing::video::spawn_capture;
+    use std::sync::atomic::AtomicBool;
+
+    struct Sink(std::rc::Rc<std::cell::RefCell<Vec<FrameMsg>>>);
+    impl Actor for Sink {
+        type Context = Context<Self>;
+    }
+    impl Handler<FrameMsg> for Sink {
+        type Result = ();
+        fn handle(&mut self, m: FrameMsg, _: &mut Context<Self>) {
+            self.0.borrow_mut().push(m);
+        }
+    }
+
+    let sc = paper();
+    let intr = sc.intrinsics();
+    let mut renderer = Renderer::new(sc.render, intr, 1);
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let frames: Vec<Image> = (0..20)
+        .map(|_| {
+            let mut l = scene(&mut rng, &intr, 4, 40.0);
+            l.iter_mut().for_each(|v| v.range_m = 1.0);
+            renderer.render(&l).clone()
+        })
+        .collect();
+    let path = tmp("capture.avi");
+    write_video(&path, &frames);
+
+    let got = std::rc::Rc::new(std::cell::RefCell::new(Vec::new()));
+    let sys = actix::System::new();
+    let got2 = got.clone();
+    let stats = sys.block_on(async move {
+        let sup = SupervisionConfig::default();
+        let clock = Clock::start(0.0);
+        let child = |n: &'static str| Child::new(n, &sup, None, clock);
+        let sink = Sink(got2).start();
+        let mut vision = VisionActor::new(
+            child("vision"),
+            deckland::sensing::vision_for(&{
+                let mut s = sc.clone();
+                s.sim.camera = CameraModel::Rendered;
+                s
+            })
+            .unwrap(),
+        );
+        vision.estimator = Some(sink.recipient());
+        let vision = vision.start();
+        let mut cam = CameraSourceActor::new(child("camera-source"));
+        cam.out = Some(vision.recipient());
+        let cam = cam.start();
+        let src = VideoSource::open(&path.to_string_lossy(), 0.0, std::time::Instant::now(), 0.0)
+            .unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let h = spawn_capture(src, stop, 5, move |f| {
+            cam.try_send(CameraFrameMsg(CameraFrame::Image(f), None))
+                .is_ok()
+        });
+        while !h.is_finished() {
+            actix::clock::sleep(std::time::Duration::from_millis(5)).await;
+        }
+        actix::clock::sleep(std::time::Duration::from_millis(200)).await;
+        h.join().unwrap()
+    });
+    assert_eq!(stats.frames, 20);
+    assert!(stats.ended);
+    let got = got.borrow();
+    assert_eq!(got.len(), 20);
+    for (k, m) in got.iter().enumerate() {
+        assert_eq!(m.0.seq, k as u64);
+        assert_eq!(m.0.detections.len(), 4, "frame {k}");
+    }
+    // Lights are tracked from the second frame on only where they stay put; these scenes jump.
+    assert!(got[0].0.detections.iter().all(|d| d.rate.is_none()));
+}

@@ -194,3 +194,57 @@ impl VideoSource {
         }
     }
 }
+
+/// What a capture thread did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CaptureStats {
+    pub frames: u64,
+    pub bad_frames: u64,
+    /// The source ended (end of file, device gone).
+    pub ended: bool,
+}
+
+/// Reads `source` on its own thread (capture blocks) and hands each frame to `deliver` until
+/// `stop` is set, the source ends, or `deliver` returns false (its receiver is gone). Bad
+/// frames are logged and counted, and capture goes on; more than `max_consecutive_errors` in a
+/// row end it.
+pub fn spawn_capture(
+    mut source: VideoSource,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    max_consecutive_errors: u32,
+    mut deliver: impl FnMut(ImageFrame) -> bool + Send + 'static,
+) -> std::thread::JoinHandle<CaptureStats> {
+    use std::sync::atomic::Ordering;
+    std::thread::Builder::new()
+        .name("camera-capture".into())
+        .spawn(move || {
+            let mut stats = CaptureStats::default();
+            let mut errors = 0;
+            while !stop.load(Ordering::Relaxed) {
+                match source.next_frame() {
+                    Ok(Some(f)) => {
+                        errors = 0;
+                        stats.frames += 1;
+                        if !deliver(f) {
+                            break;
+                        }
+                    }
+                    Ok(None) => {
+                        stats.ended = true;
+                        break;
+                    }
+                    Err(e) => {
+                        stats.bad_frames += 1;
+                        errors += 1;
+                        tracing::warn!("{e}");
+                        if errors > max_consecutive_errors {
+                            stats.ended = true;
+                            break;
+                        }
+                    }
+                }
+            }
+            stats
+        })
+        .expect("spawn the capture thread")
+}

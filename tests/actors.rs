@@ -56,6 +56,27 @@ fn actors_and_lockstep_agree_float_for_float() {
     }
 }
 
+/// With rendered frames through the OpenCV pipeline too: the actors and the lockstep loop fly
+/// the same commands, and their vision counters agree.
+#[test]
+fn actors_and_lockstep_agree_on_rendered_frames() {
+    let mut sc = scenario("paper-moving");
+    sc.sim.camera = deckland_models::world::scenario::CameraModel::Rendered;
+    let o = RunOptions {
+        seed: 2,
+        record: false,
+        keep_commands: true,
+    };
+    let lock = deckland::sensing::lockstep(&sc, o, &FaultPlan::default())
+        .unwrap()
+        .run();
+    let act = run_actors(&sc, &actor_opts(2, FaultPlan::default())).unwrap();
+    assert!(lock.summary.vision.image_frames > 0);
+    assert_eq!(act.result.summary.vision, lock.summary.vision);
+    assert_eq!(act.result.commands, lock.commands);
+    assert!(lock.summary.safe, "{}", describe(&lock.summary));
+}
+
 fn plan(toml_text: &str) -> FaultPlan {
     let p: FaultPlan = toml::from_str(toml_text).expect("fault plan");
     p.validate().expect("valid plan");

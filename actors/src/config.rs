@@ -198,15 +198,7 @@ pub fn load_vision(arg: &str) -> Result<DetectorConfig, ConfigError> {
             file: arg.to_string(),
             source,
         })?;
-        let table: Table = text.parse().map_err(|e: toml::de::Error| {
-            let (line, column) = e.span().map_or((1, 1), |s| line_column(&text, s.start));
-            ConfigError::Syntax {
-                file: arg.to_string(),
-                line,
-                column,
-                message: message(&e),
-            }
-        })?;
+        let table = parse_table(arg, &text)?;
         if table.keys().all(|k| k == "vision") {
             let v = table
                 .get("vision")
@@ -315,19 +307,24 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
     (line, column)
 }
 
-/// Loads `source` and its bases, base first.
-fn load_chain(source: Source, stack: &mut Vec<Source>) -> Result<Vec<Layer>, ConfigError> {
-    let file = source.to_string();
-    let text = read(&source)?;
-    let mut table: Table = text.parse().map_err(|e: toml::de::Error| {
-        let (line, column) = e.span().map_or((1, 1), |s| line_column(&text, s.start));
+/// Parses TOML text; a syntax error names `file:line:column`.
+fn parse_table(file: &str, text: &str) -> Result<Table, ConfigError> {
+    text.parse().map_err(|e: toml::de::Error| {
+        let (line, column) = e.span().map_or((1, 1), |s| line_column(text, s.start));
         ConfigError::Syntax {
-            file: file.clone(),
+            file: file.to_string(),
             line,
             column,
             message: message(&e),
         }
-    })?;
+    })
+}
+
+/// Loads `source` and its bases, base first.
+fn load_chain(source: Source, stack: &mut Vec<Source>) -> Result<Vec<Layer>, ConfigError> {
+    let file = source.to_string();
+    let text = read(&source)?;
+    let mut table = parse_table(&file, &text)?;
     let base = table.remove("base");
     stack.push(source.clone());
     let mut chain = match base {

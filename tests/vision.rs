@@ -754,3 +754,51 @@ fn video_capture_feeds_the_camera_source_and_vision_actors() {
     // Lights are tracked from the second frame on only where they stay put; these scenes jump.
     assert!(got[0].0.detections.iter().all(|d| d.rate.is_none()));
 }
+
+/// Motion blur and a bright horizon band: a blurred light still centroids on its mid-exposure
+/// pixel; the band (touching the border, too large) is rejected and the lights below it kept.
+#[test]
+fn motion_blur_and_horizon_band() {
+    use deckland_models::world::render::HorizonBand;
+    let sc = paper();
+    let intr = sc.intrinsics();
+    let mut det = detector(&sc);
+    let cfg = RenderConfig {
+        motion_blur_px: Some(8.0),
+        horizon_band: Some(HorizonBand {
+            rows: 60,
+            brightness_dn: 120.0,
+        }),
+        ..sc.render
+    };
+    let mut renderer = Renderer::new(cfg, intr, 4);
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let (mut sq, mut n) = (0.0, 0);
+    for _ in 0..30 {
+        let mut lights = scene(&mut rng, &intr, 4, 60.0);
+        for l in &mut lights {
+            l.pixel[1] = l.pixel[1].max(120.0);
+            l.range_m = 1.5;
+            l.velocity_px = [rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0)];
+        }
+        let img = renderer.render(&lights).clone();
+        let (r, blobs) = detect(&mut det, &img);
+        let counts = r.unwrap();
+        assert!(
+            counts.rejected_border + counts.rejected_area >= 1,
+            "{counts:?}"
+        );
+        assert!(
+            blobs.iter().all(|b| b.pixel[1] > 60.0),
+            "the band is not a light"
+        );
+        for l in &lights {
+            let (_, e) = nearest(&blobs, l.pixel).expect("blurred light found");
+            sq += e * e;
+            n += 1;
+        }
+    }
+    let rms = (sq / n as f64).sqrt();
+    println!("blurred centroid RMS {rms:.4} px over {n}");
+    assert!(rms < 0.2, "{rms}");
+}

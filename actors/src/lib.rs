@@ -5,5 +5,6 @@ pub mod app;
 pub mod campaign;
 pub mod cli;
 pub mod config;
+pub mod links;
 pub mod sensing;
 pub mod sim;

@@ -1,0 +1,476 @@
+//! MAVLink 2 framing for the links: each datagram (or serial chunk) decoded on its own with a
+//! fresh reader, so a fragment never holds back the next frame; signing and its checks.
+//!
+//! Signing (<https://mavlink.io/en/guide/message_signing.html>) is checked here rather than by
+//! the `mavlink` crate, because the crate takes its timestamps from the wall clock. A companion
+//! computer without a real-time clock boots with a wrong one (often 1970, sometimes far ahead).
+//! Here two high-water marks, persisted to disk, replace it:
+//! - sending: the largest of the wall clock when it is plausible (not before 2026), the last
+//!   timestamp sent and the value persisted, plus one per frame, so a reboot with a clock in
+//!   1970 never reuses a timestamp;
+//! - receiving: the largest timestamp of a valid signed frame received (persisted too). A new
+//!   stream is rejected as stale when more than a minute older than it; our own wall clock is
+//!   never used to judge incoming frames, so a clock far ahead cannot lock a correct ground
+//!   station out.
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use mavlink::dialects::common::MavMessage;
+use mavlink::{MAVLinkMessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
+use serde::Serialize;
+
+/// One decoded message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Received {
+    pub header: MavHeader,
+    pub message: MavMessage,
+    /// The frame carried a valid signature.
+    pub signed: bool,
+}
+
+/// Counters of a decoder; nothing it drops goes uncounted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct CodecStats {
+    pub datagrams: u64,
+    pub bytes: u64,
+    pub frames: u64,
+    /// Datagrams that held no valid frame (garbage, fragments, bad CRC, unknown ids).
+    pub empty_datagrams: u64,
+    /// MAVLink 1 frames (the links speak MAVLink 2 only).
+    pub v1_frames: u64,
+    /// Frames whose payload did not parse.
+    pub bad_payloads: u64,
+    pub unsigned_rejected: u64,
+    pub bad_signature: u64,
+    /// Signed frames whose timestamp was not newer than the last of their stream.
+    pub replayed: u64,
+    /// Signed frames of a new stream more than a minute older than the signing clock.
+    pub stale: u64,
+}
+
+/// 10 µs ticks since 2015-01-01 00:00:00 UTC, the signing timestamp unit.
+const SIGNING_EPOCH_UNIX_S: u64 = 1_420_070_400;
+const ONE_MINUTE_TICKS: u64 = 60 * 100_000;
+/// Earliest plausible wall clock: 2026-01-01 (a clock before it is wrong).
+const PLAUSIBLE_UNIX_S: u64 = 1_767_225_600;
+
+fn wall_ticks() -> Option<u64> {
+    let s = SystemTime::now().duration_since(UNIX_EPOCH).ok()?;
+    (s.as_secs() >= PLAUSIBLE_UNIX_S)
+        .then(|| (s.as_micros() as u64 / 10).saturating_sub(SIGNING_EPOCH_UNIX_S * 100_000))
+}
+
+/// The signing key and clock of one link.
+pub struct Signing {
+    key: [u8; 32],
+    link_id: u8,
+    /// Accept unsigned frames (only for a link where signing is optional).
+    pub allow_unsigned: bool,
+    tx_mark: u64,
+    rx_mark: u64,
+    streams: HashMap<(u8, u32, u8), u64>,
+    persist: Option<PathBuf>,
+    persisted: (u64, u64),
+}
+
+impl Signing {
+    pub fn new(key: [u8; 32], link_id: u8) -> Self {
+        Signing {
+            key,
+            link_id,
+            allow_unsigned: false,
+            tx_mark: 0,
+            rx_mark: 0,
+            streams: HashMap::new(),
+            persist: None,
+            persisted: (0, 0),
+        }
+    }
+
+    /// Reads a key file: 32 bytes raw, or 64 hex digits, or a passphrase line whose SHA-256 is
+    /// the key (as MAVProxy's `signing setup PASSPHRASE` and pymavlink do).
+    pub fn key_from_file(path: &Path) -> Result<[u8; 32], String> {
+        let bytes =
+            std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        if bytes.len() == 32 {
+            let mut k = [0u8; 32];
+            k.copy_from_slice(&bytes);
+            return Ok(k);
+        }
+        let text = String::from_utf8(bytes)
+            .map_err(|_| format!("{}: not 32 raw bytes, hex or a passphrase", path.display()))?;
+        let t = text.trim();
+        if t.is_empty() {
+            return Err(format!("{}: empty key file", path.display()));
+        }
+        if t.len() == 64 && t.chars().all(|c| c.is_ascii_hexdigit()) {
+            let mut k = [0u8; 32];
+            for (i, b) in k.iter_mut().enumerate() {
+                *b = u8::from_str_radix(&t[2 * i..2 * i + 2], 16).expect("hex digit");
+            }
+            return Ok(k);
+        }
+        Ok(sha256(t.as_bytes()))
+    }
+
+    /// Keeps the two high-water marks in `path` ("TX RX", read now, written as they
+    /// advance), so that a reboot with a wrong wall clock never reuses or replays a timestamp.
+    pub fn with_persistence(mut self, path: PathBuf) -> Self {
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            let mut v = text.split_whitespace().map(|x| x.parse::<u64>().unwrap_or(0));
+            let (tx, rx) = (v.next().unwrap_or(0), v.next().unwrap_or(0));
+            self.tx_mark = self.tx_mark.max(tx);
+            self.rx_mark = self.rx_mark.max(rx);
+            self.persisted = (tx, rx);
+        }
+        self.persist = Some(path);
+        self
+    }
+
+    /// The sending clock now, 10 µs ticks since 2015.
+    pub fn clock(&self) -> u64 {
+        self.tx_mark.max(wall_ticks().unwrap_or(0))
+    }
+
+    /// Persists the marks about every 10 s of signing time (best effort: a failure is logged).
+    fn persist(&mut self) {
+        let Some(p) = &self.persist else { return };
+        let (tx, rx) = self.persisted;
+        if self.tx_mark <= tx + 1_000_000 && self.rx_mark <= rx + 1_000_000 {
+            return;
+        }
+        let tmp = p.with_extension("tmp");
+        let ok = std::fs::File::create(&tmp)
+            .and_then(|mut f| writeln!(f, "{} {}", self.tx_mark, self.rx_mark))
+            .and_then(|()| std::fs::rename(&tmp, p));
+        match ok {
+            Ok(()) => self.persisted = (self.tx_mark, self.rx_mark),
+            Err(e) => tracing::warn!(file = %p.display(), "cannot persist the signing clock: {e}"),
+        }
+    }
+
+    fn sign(&mut self, raw: &mut MAVLinkV2MessageRaw) {
+        let t = self.clock() + 1;
+        self.tx_mark = t;
+        self.persist();
+        raw.signature_timestamp_bytes_mut()
+            .copy_from_slice(&t.to_le_bytes()[..6]);
+        *raw.signature_link_id_mut() = self.link_id;
+        let mut sig = [0u8; 6];
+        raw.calculate_signature(&self.key, &mut sig);
+        raw.signature_value_mut().copy_from_slice(&sig);
+    }
+
+    /// Checks a frame; counts why it is rejected.
+    fn verify(&mut self, raw: &MAVLinkV2MessageRaw, stats: &mut CodecStats) -> Option<bool> {
+        if raw.incompatibility_flags() & mavlink::consts::v2::IFLAG_SIGNED == 0 {
+            if self.allow_unsigned {
+                return Some(false);
+            }
+            stats.unsigned_rejected += 1;
+            return None;
+        }
+        let mut sig = [0u8; 6];
+        raw.calculate_signature(&self.key, &mut sig);
+        if sig != raw.signature_value() {
+            stats.bad_signature += 1;
+            return None;
+        }
+        let t = raw.signature_timestamp();
+        let stream = (raw.signature_link_id(), raw.system_id(), raw.component_id());
+        match self.streams.get(&stream) {
+            Some(&last) if t <= last => {
+                stats.replayed += 1;
+                return None;
+            }
+            None if t + ONE_MINUTE_TICKS < self.rx_mark => {
+                stats.stale += 1;
+                return None;
+            }
+            _ => {}
+        }
+        self.streams.insert(stream, t);
+        self.rx_mark = self.rx_mark.max(t);
+        self.persist();
+        Some(true)
+    }
+}
+
+/// Decodes datagrams: each on its own, so a fragment or garbage costs only its own datagram.
+#[derive(Default)]
+pub struct Decoder {
+    pub signing: Option<Signing>,
+    pub stats: CodecStats,
+}
+
+impl Decoder {
+    pub fn new(signing: Option<Signing>) -> Self {
+        Decoder {
+            signing,
+            stats: CodecStats::default(),
+        }
+    }
+
+    /// Appends the valid messages of one datagram to `out`; counts the rest.
+    pub fn decode(&mut self, datagram: &[u8], out: &mut Vec<Received>) {
+        self.stats.datagrams += 1;
+        self.stats.bytes += datagram.len() as u64;
+        let before = out.len();
+        let mut reader = mavlink::MavlinkReader::new(datagram);
+        // The reader makes progress on every frame it returns and stops at the end of the
+        // datagram; the bound is a guard only.
+        for _ in 0..datagram.len() / 12 + 1 {
+            let raw = match reader.read_any_raw_message::<MavMessage>() {
+                Ok(r) => r,
+                Err(_) => break,
+            };
+            let raw = match raw {
+                MAVLinkMessageRaw::V2(r) => r,
+                MAVLinkMessageRaw::V1(_) => {
+                    self.stats.v1_frames += 1;
+                    continue;
+                }
+            };
+            let signed = match self.signing.as_mut() {
+                None => raw.incompatibility_flags() & mavlink::consts::v2::IFLAG_SIGNED != 0,
+                Some(s) => match s.verify(&raw, &mut self.stats) {
+                    Some(signed) => signed,
+                    None => continue,
+                },
+            };
+            match MavMessage::parse(MavlinkVersion::V2, raw.message_id(), raw.payload()) {
+                Ok(message) => {
+                    self.stats.frames += 1;
+                    out.push(Received {
+                        header: MavHeader {
+                            system_id: raw.system_id(),
+                            component_id: raw.component_id(),
+                            sequence: raw.sequence(),
+                        },
+                        message,
+                        signed,
+                    });
+                }
+                Err(_) => self.stats.bad_payloads += 1,
+            }
+        }
+        if out.len() == before {
+            self.stats.empty_datagrams += 1;
+        }
+    }
+}
+
+/// Encodes messages as MAVLink 2 frames from one system and component, signed when the link has
+/// a key.
+pub struct Encoder {
+    pub system_id: u32,
+    pub component_id: u8,
+    sequence: u8,
+    pub signing: Option<Signing>,
+}
+
+impl Encoder {
+    pub fn new(system_id: u32, component_id: u8, signing: Option<Signing>) -> Self {
+        Encoder {
+            system_id,
+            component_id,
+            sequence: 0,
+            signing,
+        }
+    }
+
+    /// One frame, into `buf` (cleared first).
+    pub fn encode(&mut self, message: &MavMessage, buf: &mut Vec<u8>) {
+        let header = MavHeader {
+            system_id: self.system_id,
+            component_id: self.component_id,
+            sequence: self.sequence,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let mut raw = MAVLinkV2MessageRaw::new();
+        match self.signing.as_mut() {
+            Some(s) => {
+                raw.serialize_message_for_signing(header, message);
+                s.sign(&mut raw);
+            }
+            None => raw.serialize_message(header, message),
+        }
+        buf.clear();
+        buf.extend_from_slice(raw.raw_bytes());
+    }
+}
+
+/// SHA-256 (FIPS 180-4), for passphrase keys.
+pub fn sha256(data: &[u8]) -> [u8; 32] {
+    const K: [u32; 64] = [
+        0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4,
+        0xab1c5ed5, 0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe,
+        0x9bdc06a7, 0xc19bf174, 0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f,
+        0x4a7484aa, 0x5cb0a9dc, 0x76f988da, 0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7,
+        0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967, 0x27b70a85, 0x2e1b2138, 0x4d2c6dfc,
+        0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85, 0xa2bfe8a1, 0xa81a664b,
+        0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070, 0x19a4c116,
+        0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+        0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7,
+        0xc67178f2,
+    ];
+    let mut h: [u32; 8] = [
+        0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab,
+        0x5be0cd19,
+    ];
+    let mut msg = data.to_vec();
+    let bits = (data.len() as u64).wrapping_mul(8);
+    msg.push(0x80);
+    while msg.len() % 64 != 56 {
+        msg.push(0);
+    }
+    msg.extend_from_slice(&bits.to_be_bytes());
+    for block in msg.chunks_exact(64) {
+        let mut w = [0u32; 64];
+        for (i, c) in block.chunks_exact(4).enumerate() {
+            w[i] = u32::from_be_bytes([c[0], c[1], c[2], c[3]]);
+        }
+        for i in 16..64 {
+            let s0 = w[i - 15].rotate_right(7) ^ w[i - 15].rotate_right(18) ^ (w[i - 15] >> 3);
+            let s1 = w[i - 2].rotate_right(17) ^ w[i - 2].rotate_right(19) ^ (w[i - 2] >> 10);
+            w[i] = w[i - 16]
+                .wrapping_add(s0)
+                .wrapping_add(w[i - 7])
+                .wrapping_add(s1);
+        }
+        let mut v = h;
+        for i in 0..64 {
+            let s1 = v[4].rotate_right(6) ^ v[4].rotate_right(11) ^ v[4].rotate_right(25);
+            let ch = (v[4] & v[5]) ^ (!v[4] & v[6]);
+            let t1 = v[7]
+                .wrapping_add(s1)
+                .wrapping_add(ch)
+                .wrapping_add(K[i])
+                .wrapping_add(w[i]);
+            let s0 = v[0].rotate_right(2) ^ v[0].rotate_right(13) ^ v[0].rotate_right(22);
+            let maj = (v[0] & v[1]) ^ (v[0] & v[2]) ^ (v[1] & v[2]);
+            let t2 = s0.wrapping_add(maj);
+            v = [
+                t1.wrapping_add(t2),
+                v[0],
+                v[1],
+                v[2],
+                v[3].wrapping_add(t1),
+                v[4],
+                v[5],
+                v[6],
+            ];
+        }
+        for (a, b) in h.iter_mut().zip(v) {
+            *a = a.wrapping_add(b);
+        }
+    }
+    let mut out = [0u8; 32];
+    for (i, x) in h.iter().enumerate() {
+        out[4 * i..4 * i + 4].copy_from_slice(&x.to_be_bytes());
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::common::{HEARTBEAT_DATA, MavModeFlag};
+
+    fn heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            base_mode: MavModeFlag::empty(),
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn sha256_matches_known_vectors() {
+        let hex = |b: [u8; 32]| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
+        assert_eq!(
+            hex(sha256(b"")),
+            "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+        );
+        assert_eq!(
+            hex(sha256(b"abc")),
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        let long = vec![b'a'; 1000];
+        assert_eq!(
+            hex(sha256(&long)),
+            "41edece42d63e8d9bf515a9ba6932e1c20cbc9f5a5d134645adb5db1b9737ea3"
+        );
+    }
+
+    #[test]
+    fn signed_frames_round_trip_and_replays_are_rejected() {
+        let key = sha256(b"deck");
+        let mut enc = Encoder::new(255, 190, Some(Signing::new(key, 1)));
+        let mut dec = Decoder::new(Some(Signing::new(key, 0)));
+        let mut buf = Vec::new();
+        enc.encode(&heartbeat(), &mut buf);
+        let mut out = Vec::new();
+        dec.decode(&buf, &mut out);
+        assert_eq!(out.len(), 1);
+        assert!(out[0].signed);
+        // The same frame again: a replay.
+        dec.decode(&buf, &mut out);
+        assert_eq!((out.len(), dec.stats.replayed), (1, 1));
+        // Tampered payload.
+        enc.encode(&heartbeat(), &mut buf);
+        buf[12] ^= 1;
+        dec.decode(&buf, &mut out);
+        assert_eq!(out.len(), 1);
+        // Wrong key.
+        let mut other = Encoder::new(255, 190, Some(Signing::new(sha256(b"other"), 1)));
+        other.encode(&heartbeat(), &mut buf);
+        dec.decode(&buf, &mut out);
+        assert_eq!(dec.stats.bad_signature, 1);
+        // Unsigned.
+        let mut plain = Encoder::new(255, 190, None);
+        plain.encode(&heartbeat(), &mut buf);
+        dec.decode(&buf, &mut out);
+        assert_eq!(dec.stats.unsigned_rejected, 1);
+        assert_eq!(out.len(), 1);
+    }
+
+    #[test]
+    fn a_wrong_wall_clock_never_reuses_a_timestamp() {
+        let dir = std::env::temp_dir().join(format!("deckland-signing-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("clock");
+        // A previous boot signed up to far in the future of this wall clock.
+        let far = wall_ticks().unwrap() + 10_000_000_000;
+        std::fs::write(&p, format!("{far} 0\n")).unwrap();
+        let key = sha256(b"k");
+        let mut enc = Encoder::new(1, 191, Some(Signing::new(key, 2).with_persistence(p.clone())));
+        let mut buf = Vec::new();
+        enc.encode(&heartbeat(), &mut buf);
+        let raw_ts = u64::from_le_bytes([buf[23], buf[24], buf[25], buf[26], buf[27], buf[28], 0, 0]);
+        assert!(raw_ts > far, "{raw_ts} ≤ {far}");
+    }
+
+    #[test]
+    fn garbage_and_fragments_cost_only_their_datagram() {
+        let mut enc = Encoder::new(1, 1, None);
+        let mut dec = Decoder::new(None);
+        let mut buf = Vec::new();
+        enc.encode(&heartbeat(), &mut buf);
+        let mut out = Vec::new();
+        dec.decode(&buf[..3], &mut out);
+        dec.decode(&[0xfd, 0xff, 0, 0, 0, 1], &mut out);
+        dec.decode(&[], &mut out);
+        dec.decode(&buf, &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(dec.stats.empty_datagrams, 3);
+        // Two frames in one datagram, garbage between.
+        let mut two = buf.clone();
+        two.extend_from_slice(&[1, 2, 3, 0xfd]);
+        two.extend_from_slice(&buf);
+        dec.decode(&two, &mut out);
+        assert_eq!(out.len(), 3);
+    }
+}

@@ -1,0 +1,6 @@
+//! MAVLink links: framing and signing ([`codec`]), UDP transport ([`udp`]), and the protocol
+//! components that the link actors run: the autopilot ([`autopilot`]).
+
+pub mod autopilot;
+pub mod codec;
+pub mod udp;

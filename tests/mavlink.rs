@@ -1,0 +1,344 @@
+//! The MAVLink links against pymavlink (an independent implementation), and fuzzed.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::common::{
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA, MavCmd, MavMessage, MavModeFlag,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use deckland::links::autopilot::{AutopilotEvent, AutopilotLink, AutopilotLinkConfig};
+use deckland::links::codec::{Decoder, Encoder, Received, Signing, sha256};
+use deckland::links::udp::{UdpAddress, UdpLink};
+use deckland_models::flight::types::{Command as FlightCommand, CommandMode};
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The ci/ virtual environment's Python (ci/deps makes it; the README's test command runs
+/// ci/deps first).
+fn python() -> PathBuf {
+    let p = repo().join(".venv/bin/python");
+    assert!(
+        p.exists(),
+        "{} missing: run ci/deps (the README's test command does)",
+        p.display()
+    );
+    p
+}
+
+fn spawn_py(script: &str, args: &[String]) -> Child {
+    Command::new(python())
+        .arg(repo().join("tests/py").join(script))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start the pymavlink peer")
+}
+
+fn heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        base_mode: MavModeFlag::empty(),
+        ..Default::default()
+    })
+}
+
+fn listen() -> UdpLink {
+    UdpLink::open(&"udpin:127.0.0.1:0".parse::<UdpAddress>().unwrap()).unwrap()
+}
+
+/// A pymavlink autopilot streams heartbeat, attitude and 200 HIGHRES_IMU samples: each arrives
+/// as an IMU sample with exactly its values; every SET_ATTITUDE_TARGET we send is decoded by
+/// pymavlink exactly; heartbeats and message-interval requests arrive; TIMESYNC maps its clock.
+#[test]
+fn pymavlink_autopilot_interop() {
+    let mut link = listen();
+    let port = link.local_addr().unwrap().port();
+    let n_imu = 200;
+    let mut py = spawn_py(
+        "mav_autopilot.py",
+        &[format!("udpout:127.0.0.1:{port}"), n_imu.to_string(), "1.5".into()],
+    );
+    let t0 = Instant::now();
+    let now = || t0.elapsed().as_secs_f64();
+    let mut ap = AutopilotLink::new(AutopilotLinkConfig::default(), now());
+    let mut dec = Decoder::new(None);
+    let mut enc = Encoder::new(1, 191, None);
+    let mut rx = Vec::new();
+    let mut imu = Vec::new();
+    let mut buf = Vec::new();
+    let mut sent = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut k = 0;
+    while Instant::now() < deadline && (imu.len() < n_imu || sent.len() < 50) {
+        for m in ap.periodic(now()) {
+            enc.encode(&m, &mut buf);
+            link.send(&buf).unwrap();
+        }
+        if imu.len() >= n_imu && sent.len() < 50 {
+            // Attitude commands at 50 Hz once the IMU stream is in.
+            let c = FlightCommand {
+                t: now(),
+                mode: CommandMode::Attitude,
+                thrust: 10.0 + k as f64 * 0.1,
+                roll: 0.01 * k as f64,
+                pitch: -0.005 * k as f64,
+                yaw: 0.3,
+            };
+            k += 1;
+            for m in ap.command_messages(&c) {
+                enc.encode(&m, &mut buf);
+                link.send(&buf).unwrap();
+                sent.push(m);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if let Some(d) = link.recv(Duration::from_millis(2)).unwrap() {
+            rx.clear();
+            dec.decode(d, &mut rx);
+            for r in &rx {
+                if let Some(AutopilotEvent::Imu(s)) = ap.on_message(now(), r) {
+                    imu.push(s);
+                }
+            }
+        }
+    }
+    // Keep answering for the rest of the script's listening time.
+    let out = py.stdout.take().unwrap();
+    let lines: Vec<serde_json::Value> = BufReader::new(out)
+        .lines()
+        .map_while(Result::ok)
+        .map(|l| serde_json::from_str(&l).unwrap())
+        .collect();
+    assert!(py.wait().unwrap().success());
+
+    assert_eq!(imu.len(), n_imu, "IMU samples: {:?}", dec.stats);
+    for (k, s) in imu.iter().enumerate() {
+        let k = k as f64;
+        let f = |x: f64| x as f32 as f64;
+        assert_eq!(s.specific_force.x, f(0.01 * k));
+        assert_eq!(s.specific_force.y, f(-0.02 * k));
+        assert_eq!(s.specific_force.z, f(-9.81 + 0.001 * k));
+        assert_eq!(s.gyro.x, f(0.001 * k));
+        assert_eq!(s.gyro.y, f(-0.002 * k));
+        assert_eq!(s.gyro.z, f(0.003 * k));
+        // The autopilot's 5 ms steps survive the time mapping.
+        if k > 0.0 {
+            let dt = s.t - imu[k as usize - 1].t;
+            assert!((dt - 0.005).abs() < 1e-9, "dt {dt}");
+        }
+    }
+    let yaw = imu[0].attitude.euler_angles().2;
+    assert!((yaw - 0.2).abs() < 1e-6, "attitude from ATTITUDE_QUATERNION: yaw {yaw}");
+
+    let targets: Vec<_> = lines
+        .iter()
+        .filter(|l| l["type"] == "SET_ATTITUDE_TARGET")
+        .collect();
+    assert_eq!(targets.len(), sent.len(), "every setpoint decoded");
+    for (l, m) in targets.iter().zip(&sent) {
+        let MavMessage::SET_ATTITUDE_TARGET(s) = m else {
+            panic!()
+        };
+        let q: Vec<f32> = l["q"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap() as f32)
+            .collect();
+        assert_eq!(q, s.q.to_vec());
+        assert_eq!(l["thrust"].as_f64().unwrap() as f32, s.thrust);
+        assert_eq!(l["type_mask"].as_u64().unwrap(), s.type_mask.bits() as u64);
+        assert_eq!(l["type_mask"].as_u64().unwrap(), 7);
+        assert_eq!(l["target_system"], 1);
+        assert_eq!(l["target_component"], 1);
+        assert_eq!(l["time_boot_ms"].as_u64().unwrap(), s.time_boot_ms as u64);
+    }
+    let hb = lines.iter().find(|l| l["type"] == "HEARTBEAT").expect("heartbeat");
+    assert_eq!(hb["mavtype"], 18, "MAV_TYPE_ONBOARD_CONTROLLER");
+    assert_eq!(hb["comp"], 191);
+    let intervals: Vec<_> = lines
+        .iter()
+        .filter(|l| l["type"] == "COMMAND_LONG" && l["command"] == 511)
+        .map(|l| (l["param1"].as_f64().unwrap(), l["param2"].as_f64().unwrap()))
+        .collect();
+    assert!(intervals.contains(&(105.0, 5000.0)), "{intervals:?}");
+    assert!(intervals.contains(&(31.0, 10000.0)), "{intervals:?}");
+    assert!(ap.stats.timesync_answers >= 1, "{:?}", ap.stats);
+    assert!(ap.state.armed);
+    assert_eq!(ap.state.custom_mode, 6 << 16);
+}
+
+/// pymavlink's signing against ours: its signed commands accepted, its unsigned and wrong-key
+/// ones rejected and counted, a replay of an accepted datagram rejected; our signed frames
+/// accepted by pymavlink's check.
+#[test]
+fn pymavlink_signing_interop() {
+    let mut link = listen();
+    let port = link.local_addr().unwrap().port();
+    let mut py = spawn_py(
+        "mav_signing.py",
+        &[format!("udpout:127.0.0.1:{port}"), "deck landing".into()],
+    );
+    let key = sha256(b"deck landing");
+    let mut dec = Decoder::new(Some(Signing::new(key, 0)));
+    let mut enc = Encoder::new(1, 191, Some(Signing::new(key, 3)));
+    let mut accepted = Vec::new();
+    let mut first_signed: Option<Vec<u8>> = None;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut rx = Vec::new();
+    let mut buf = Vec::new();
+    while Instant::now() < deadline && accepted.len() < 3 {
+        if let Some(d) = link.recv(Duration::from_millis(5)).unwrap() {
+            let d = d.to_vec();
+            rx.clear();
+            dec.decode(&d, &mut rx);
+            for r in &rx {
+                if let MavMessage::COMMAND_LONG(c) = &r.message {
+                    assert!(r.signed);
+                    accepted.push(c.param1);
+                    first_signed.get_or_insert(d.clone());
+                }
+            }
+        }
+    }
+    assert_eq!(accepted, vec![1.0, 2.0, 5.0]);
+    assert_eq!(dec.stats.unsigned_rejected, 1, "{:?}", dec.stats);
+    assert_eq!(dec.stats.bad_signature, 1, "{:?}", dec.stats);
+    rx.clear();
+    dec.decode(&first_signed.unwrap(), &mut rx);
+    assert!(rx.is_empty());
+    assert_eq!(dec.stats.replayed, 1);
+    for _ in 0..3 {
+        enc.encode(&heartbeat(), &mut buf);
+        link.send(&buf).unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let out = py.stdout.take().unwrap();
+    let lines: Vec<serde_json::Value> = BufReader::new(out)
+        .lines()
+        .map_while(Result::ok)
+        .map(|l| serde_json::from_str(&l).unwrap())
+        .collect();
+    assert!(py.wait().unwrap().success());
+    let hb: Vec<_> = lines.iter().filter(|l| l["type"] == "HEARTBEAT").collect();
+    assert_eq!(hb.len(), 3, "{lines:?}");
+    assert!(hb.iter().all(|l| l["signed"] == true));
+}
+
+/// 10⁵ random, truncated and corrupted datagrams through both decoders (plain and signing): no
+/// panic, and a valid frame right after garbage is decoded from its own datagram.
+#[test]
+fn fuzzed_datagrams_never_panic_and_never_hold_back_a_valid_frame() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let key = sha256(b"k");
+    let mut plain_enc = Encoder::new(1, 1, None);
+    let mut signed_enc = Encoder::new(255, 190, Some(Signing::new(key, 1)));
+    let mut decoders = [
+        Decoder::new(None),
+        Decoder::new(Some(Signing::new(key, 0))),
+    ];
+    let mut valid = Vec::new();
+    let mut signed_valid = Vec::new();
+    let imu = MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+        time_usec: 7,
+        ..Default::default()
+    });
+    let mut rx: Vec<Received> = Vec::new();
+    let mut frame = Vec::new();
+    for i in 0..100_000u32 {
+        plain_enc.encode(&imu, &mut valid);
+        signed_enc.encode(&imu, &mut signed_valid);
+        let base = if (i / 4) % 2 == 0 { &valid } else { &signed_valid };
+        frame.clear();
+        match i % 4 {
+            0 => {
+                let n = rng.random_range(0..300);
+                frame.extend((0..n).map(|_| rng.random::<u8>()));
+            }
+            1 => frame.extend_from_slice(&base[..rng.random_range(0..base.len())]),
+            2 => {
+                frame.extend_from_slice(base);
+                for _ in 0..rng.random_range(1..4) {
+                    let j = rng.random_range(0..frame.len());
+                    frame[j] ^= 1 << rng.random_range(0..8);
+                }
+            }
+            _ => {
+                // Magic bytes and plausible headers with junk.
+                frame.push(0xfd);
+                frame.extend((0..rng.random_range(0..40)).map(|_| rng.random::<u8>()));
+            }
+        }
+        for d in &mut decoders {
+            rx.clear();
+            d.decode(&frame, &mut rx);
+            // Whatever garbage came before, the next valid datagram decodes at once.
+            if i % 1000 == 0 {
+                rx.clear();
+                d.decode(if d.signing.is_some() { &signed_valid } else { &valid }, &mut rx);
+                assert_eq!(rx.len(), 1, "valid frame after garbage (datagram {i})");
+            }
+        }
+    }
+    for d in &decoders {
+        println!("{:?}", d.stats);
+        assert!(d.stats.datagrams >= 100_000);
+    }
+    // Flipped signature bits (outside the CRC) are caught by the signing decoder.
+    assert!(decoders[1].stats.bad_signature > 0);
+}
+
+/// Over loopback UDP: a burst of garbage datagrams, then a valid command: it is handled within
+/// 10 ms of being sent.
+#[test]
+fn a_valid_frame_after_a_garbage_burst_is_handled_within_10_ms() {
+    let mut link = listen();
+    let port = link.local_addr().unwrap().port();
+    let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut enc = Encoder::new(255, 190, None);
+    let mut valid = Vec::new();
+    enc.encode(
+        &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_USER_1,
+            param1: 42.0,
+            ..Default::default()
+        }),
+        &mut valid,
+    );
+    let to = ("127.0.0.1", port);
+    let mut worst = Duration::ZERO;
+    let mut dec = Decoder::new(None);
+    let mut rx = Vec::new();
+    for round in 0..20 {
+        for _ in 0..200 {
+            let n = rng.random_range(1..280);
+            let g: Vec<u8> = (0..n).map(|_| rng.random()).collect();
+            sender.send_to(&g, to).unwrap();
+        }
+        sender.send_to(&valid[..3], to).unwrap(); // a fragment just before
+        let sent_at = Instant::now();
+        sender.send_to(&valid, to).unwrap();
+        let mut found = false;
+        while !found {
+            let d = link
+                .recv(Duration::from_secs(1))
+                .unwrap()
+                .unwrap_or_else(|| panic!("round {round}: valid frame never arrived"));
+            rx.clear();
+            dec.decode(d, &mut rx);
+            found = rx.iter().any(|r| matches!(&r.message,
+                MavMessage::COMMAND_LONG(c) if c.param1 == 42.0));
+        }
+        worst = worst.max(sent_at.elapsed());
+    }
+    println!("worst send-to-handled after 200 garbage datagrams: {worst:?}");
+    assert!(worst < Duration::from_millis(10), "{worst:?}");
+}

@@ -1,6 +1,8 @@
 //! MAVLink links: framing and signing ([`codec`]), UDP transport ([`udp`]), and the protocol
-//! components that the link actors run: the autopilot ([`autopilot`]).
+//! components that the link actors run: the autopilot ([`autopilot`]) and the ground station
+//! ([`gcs`]).
 
 pub mod autopilot;
 pub mod codec;
+pub mod gcs;
 pub mod udp;

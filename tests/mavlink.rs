@@ -63,7 +63,11 @@ fn pymavlink_autopilot_interop() {
     let n_imu = 200;
     let mut py = spawn_py(
         "mav_autopilot.py",
-        &[format!("udpout:127.0.0.1:{port}"), n_imu.to_string(), "1.5".into()],
+        &[
+            format!("udpout:127.0.0.1:{port}"),
+            n_imu.to_string(),
+            "1.5".into(),
+        ],
     );
     let t0 = Instant::now();
     let now = || t0.elapsed().as_secs_f64();
@@ -135,7 +139,10 @@ fn pymavlink_autopilot_interop() {
         }
     }
     let yaw = imu[0].attitude.euler_angles().2;
-    assert!((yaw - 0.2).abs() < 1e-6, "attitude from ATTITUDE_QUATERNION: yaw {yaw}");
+    assert!(
+        (yaw - 0.2).abs() < 1e-6,
+        "attitude from ATTITUDE_QUATERNION: yaw {yaw}"
+    );
 
     let targets: Vec<_> = lines
         .iter()
@@ -160,7 +167,10 @@ fn pymavlink_autopilot_interop() {
         assert_eq!(l["target_component"], 1);
         assert_eq!(l["time_boot_ms"].as_u64().unwrap(), s.time_boot_ms as u64);
     }
-    let hb = lines.iter().find(|l| l["type"] == "HEARTBEAT").expect("heartbeat");
+    let hb = lines
+        .iter()
+        .find(|l| l["type"] == "HEARTBEAT")
+        .expect("heartbeat");
     assert_eq!(hb["mavtype"], 18, "MAV_TYPE_ONBOARD_CONTROLLER");
     assert_eq!(hb["comp"], 191);
     let intervals: Vec<_> = lines
@@ -240,10 +250,7 @@ fn fuzzed_datagrams_never_panic_and_never_hold_back_a_valid_frame() {
     let key = sha256(b"k");
     let mut plain_enc = Encoder::new(1, 1, None);
     let mut signed_enc = Encoder::new(255, 190, Some(Signing::new(key, 1)));
-    let mut decoders = [
-        Decoder::new(None),
-        Decoder::new(Some(Signing::new(key, 0))),
-    ];
+    let mut decoders = [Decoder::new(None), Decoder::new(Some(Signing::new(key, 0)))];
     let mut valid = Vec::new();
     let mut signed_valid = Vec::new();
     let imu = MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
@@ -255,7 +262,11 @@ fn fuzzed_datagrams_never_panic_and_never_hold_back_a_valid_frame() {
     for i in 0..100_000u32 {
         plain_enc.encode(&imu, &mut valid);
         signed_enc.encode(&imu, &mut signed_valid);
-        let base = if (i / 4) % 2 == 0 { &valid } else { &signed_valid };
+        let base = if (i / 4) % 2 == 0 {
+            &valid
+        } else {
+            &signed_valid
+        };
         frame.clear();
         match i % 4 {
             0 => {
@@ -282,7 +293,14 @@ fn fuzzed_datagrams_never_panic_and_never_hold_back_a_valid_frame() {
             // Whatever garbage came before, the next valid datagram decodes at once.
             if i % 1000 == 0 {
                 rx.clear();
-                d.decode(if d.signing.is_some() { &signed_valid } else { &valid }, &mut rx);
+                d.decode(
+                    if d.signing.is_some() {
+                        &signed_valid
+                    } else {
+                        &valid
+                    },
+                    &mut rx,
+                );
                 assert_eq!(rx.len(), 1, "valid frame after garbage (datagram {i})");
             }
         }
@@ -334,11 +352,121 @@ fn a_valid_frame_after_a_garbage_burst_is_handled_within_10_ms() {
                 .unwrap_or_else(|| panic!("round {round}: valid frame never arrived"));
             rx.clear();
             dec.decode(d, &mut rx);
-            found = rx.iter().any(|r| matches!(&r.message,
-                MavMessage::COMMAND_LONG(c) if c.param1 == 42.0));
+            found = rx.iter().any(|r| {
+                matches!(&r.message,
+                MavMessage::COMMAND_LONG(c) if c.param1 == 42.0)
+            });
         }
         worst = worst.max(sent_at.elapsed());
     }
     println!("worst send-to-handled after 200 garbage datagrams: {worst:?}");
     assert!(worst < Duration::from_millis(10), "{worst:?}");
+}
+
+/// A pymavlink ground station, signed: enables autonomy, resets, aborts, gets every
+/// COMMAND_ACK (unsupported commands answered so), and reads LANDING_TARGET, the estimate array,
+/// phase STATUSTEXTs and heartbeats.
+#[test]
+fn pymavlink_ground_station_interop() {
+    use deckland::links::gcs::GcsLink;
+    use deckland_models::flight::phases::Phase;
+    use deckland_models::flight::types::{DeckEstimate, OperatorCommand};
+    use nalgebra::{SMatrix, SVector};
+
+    let mut link = listen();
+    let port = link.local_addr().unwrap().port();
+    let mut py = spawn_py(
+        "mav_gcs.py",
+        &[format!("udpout:127.0.0.1:{port}"), "ground".into()],
+    );
+    let key = sha256(b"ground");
+    let mut dec = Decoder::new(Some(Signing::new(key, 0)));
+    let mut enc = Encoder::new(1, 191, Some(Signing::new(key, 5)));
+    let t0 = Instant::now();
+    let mut gcs = GcsLink::new(1, 191, 0.0);
+    let mut ops = Vec::new();
+    let mut rx = Vec::new();
+    let mut buf = Vec::new();
+    let mut x = SVector::<f64, 12>::zeros();
+    x[2] = 1.25;
+    let mut next_tel = 0.0;
+    let mut phase = Phase::Tracking;
+    while t0.elapsed() < Duration::from_secs(15) {
+        if let Some(d) = link.recv(Duration::from_millis(5)).unwrap() {
+            rx.clear();
+            dec.decode(d, &mut rx);
+            for r in &rx {
+                let (op, ack) = gcs.on_message(r);
+                if let Some(op) = op {
+                    ops.push(op);
+                    if op == OperatorCommand::EnableAutonomy {
+                        phase = Phase::Approach;
+                    }
+                }
+                if let Some(a) = ack {
+                    enc.encode(&a, &mut buf);
+                    link.send(&buf).unwrap();
+                }
+            }
+        }
+        let now = t0.elapsed().as_secs_f64();
+        if now >= next_tel && link.peer().is_some() {
+            next_tel = now + 0.02;
+            let e = DeckEstimate {
+                t: now,
+                x,
+                p: SMatrix::<f64, 12, 12>::identity() * 1e-4,
+            };
+            for m in gcs.telemetry(now, Some(&e), phase) {
+                enc.encode(&m, &mut buf);
+                link.send(&buf).unwrap();
+            }
+        }
+        if ops.len() == 4 && py.try_wait().unwrap().is_some() {
+            break;
+        }
+    }
+    let out = py.stdout.take().unwrap();
+    let lines: Vec<serde_json::Value> = BufReader::new(out)
+        .lines()
+        .map_while(Result::ok)
+        .map(|l| serde_json::from_str(&l).unwrap())
+        .collect();
+    assert!(py.wait().unwrap().success());
+    assert_eq!(
+        ops,
+        vec![
+            OperatorCommand::EnableAutonomy,
+            OperatorCommand::ResetEstimator,
+            OperatorCommand::Abort,
+            OperatorCommand::DisableAutonomy
+        ]
+    );
+    let acks: Vec<_> = lines.iter().filter_map(|l| l.get("ack")).collect();
+    assert_eq!(acks.len(), 5, "{lines:?}");
+    let results: Vec<u64> = acks.iter().map(|a| a[1].as_u64().unwrap_or(99)).collect();
+    assert_eq!(results, vec![0, 0, 0, 3, 0], "accepted, …, unsupported");
+    let summary = lines.last().unwrap();
+    for t in [
+        "LANDING_TARGET",
+        "DEBUG_FLOAT_ARRAY",
+        "STATUSTEXT",
+        "HEARTBEAT",
+    ] {
+        assert!(
+            summary["seen"][t].as_u64().unwrap_or(0) > 0,
+            "{t}: {summary}"
+        );
+    }
+    let lt = &summary["last"]["lt"];
+    assert_eq!(lt[2].as_f64().unwrap(), 1.25);
+    assert_eq!(lt[3], 12, "MAV_FRAME_BODY_FRD");
+    assert_eq!(summary["last"]["est"][0], "deck_est");
+    let texts: Vec<_> = summary["texts"].as_array().unwrap().iter().collect();
+    assert!(
+        texts
+            .iter()
+            .any(|t| t.as_str().unwrap().contains("tracking -> approach"))
+    );
+    assert_eq!(dec.stats.unsigned_rejected, 0);
 }

@@ -194,7 +194,9 @@ impl AutopilotLink {
             }
             MavMessage::HEARTBEAT(m) => {
                 self.stats.heartbeats_in += 1;
-                self.state.armed = m.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                self.state.armed = m
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 self.state.custom_mode = m.custom_mode;
                 None
             }
@@ -441,7 +443,9 @@ mod tests {
         let (r, p, y) = q.euler_angles();
         assert!((r - 0.1).abs() < 1e-6 && (p + 0.05).abs() < 1e-6 && (y - 1.0).abs() < 1e-6);
         let hold = l.command_messages(&Command::hold(2.0));
-        assert!(matches!(&hold[0], MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE));
+        assert!(
+            matches!(&hold[0], MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE)
+        );
         assert!(l.command_messages(&Command::hold(2.1)).is_empty());
     }
 

@@ -120,7 +120,9 @@ impl Signing {
     /// advance), so that a reboot with a wrong wall clock never reuses or replays a timestamp.
     pub fn with_persistence(mut self, path: PathBuf) -> Self {
         if let Ok(text) = std::fs::read_to_string(&path) {
-            let mut v = text.split_whitespace().map(|x| x.parse::<u64>().unwrap_or(0));
+            let mut v = text
+                .split_whitespace()
+                .map(|x| x.parse::<u64>().unwrap_or(0));
             let (tx, rx) = (v.next().unwrap_or(0), v.next().unwrap_or(0));
             self.tx_mark = self.tx_mark.max(tx);
             self.rx_mark = self.rx_mark.max(rx);
@@ -446,10 +448,15 @@ mod tests {
         let far = wall_ticks().unwrap() + 10_000_000_000;
         std::fs::write(&p, format!("{far} 0\n")).unwrap();
         let key = sha256(b"k");
-        let mut enc = Encoder::new(1, 191, Some(Signing::new(key, 2).with_persistence(p.clone())));
+        let mut enc = Encoder::new(
+            1,
+            191,
+            Some(Signing::new(key, 2).with_persistence(p.clone())),
+        );
         let mut buf = Vec::new();
         enc.encode(&heartbeat(), &mut buf);
-        let raw_ts = u64::from_le_bytes([buf[23], buf[24], buf[25], buf[26], buf[27], buf[28], 0, 0]);
+        let raw_ts =
+            u64::from_le_bytes([buf[23], buf[24], buf[25], buf[26], buf[27], buf[28], 0, 0]);
         assert!(raw_ts > far, "{raw_ts} ≤ {far}");
     }
 

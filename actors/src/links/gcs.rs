@@ -9,8 +9,9 @@
 //! | `MAV_CMD_USER_2` | 31011 | – | reset the deck estimator |
 //! | `MAV_CMD_USER_3` | 31012 | – | abort the approach |
 //!
-//! Other commands to us are answered `MAV_RESULT_UNSUPPORTED`; commands to other systems are
-//! ignored. Telemetry: HEARTBEAT at 1 Hz; LANDING_TARGET with the deck position relative to the
+//! Other commands of the common dialect to us are answered `MAV_RESULT_UNSUPPORTED`; command
+//! ids outside it do not parse and are counted by the decoder (`bad_payloads`); commands to
+//! other systems are ignored. Telemetry: HEARTBEAT at 1 Hz; LANDING_TARGET with the deck position relative to the
 //! vehicle in body axes (`MAV_FRAME_BODY_FRD`, `position_valid`), so an autopilot's own precision
 //! landing can use it; DEBUG_FLOAT_ARRAY `deck_est` (array id 1) with the 12 states and their 12
 //! standard deviations; STATUSTEXT on each phase change.
@@ -18,8 +19,8 @@
 use arrayvec::ArrayVec;
 use mavlink::dialects::common::{
     COMMAND_ACK_DATA, DEBUG_FLOAT_ARRAY_DATA, HEARTBEAT_DATA, LANDING_TARGET_DATA,
-    LandingTargetType, MavAutopilot, MavBool, MavCmd, MavFrame, MavMessage, MavModeFlag,
-    MavResult, MavSeverity, MavState, MavType, STATUSTEXT_DATA,
+    LandingTargetType, MavAutopilot, MavBool, MavFrame, MavMessage, MavModeFlag, MavResult,
+    MavSeverity, MavState, MavType, STATUSTEXT_DATA,
 };
 use serde::Serialize;
 
@@ -218,7 +219,10 @@ mod tests {
             g.on_message(&cmd(CMD_RESET_ESTIMATOR, 0.0, 1)).0,
             Some(OperatorCommand::ResetEstimator)
         );
-        assert_eq!(g.on_message(&cmd(CMD_ABORT, 0.0, 1)).0, Some(OperatorCommand::Abort));
+        assert_eq!(
+            g.on_message(&cmd(CMD_ABORT, 0.0, 1)).0,
+            Some(OperatorCommand::Abort)
+        );
         let (op, ack) = g.on_message(&cmd(0, 0.0, 1));
         assert!(op.is_none());
         assert!(

@@ -171,7 +171,7 @@ impl GcsLink {
 mod tests {
     use super::*;
     use mavlink::MavHeader;
-    use mavlink::dialects::common::COMMAND_LONG_DATA;
+    use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd};
     use nalgebra::{SMatrix, SVector};
 
     fn cmd(command: u16, p1: f32, target: u8) -> Received {

@@ -172,21 +172,37 @@ pub fn run_actors(sc: &Scenario, o: &ActorRunOptions) -> anyhow::Result<ActorRun
     system.block_on(async move { fly(sc, o, core, vision, sim).await })
 }
 
-async fn fly(
-    sc: Scenario,
-    o: ActorRunOptions,
+/// The flight actors, started and wired to each other; the world (or the real links) still to
+/// be wired to `imu`, `camera`, `gcs`, and `autopilot` (its autopilot and watchdog).
+pub struct FlightActors {
+    pub log: Addr<FlightLogActor>,
+    pub autopilot: Addr<AutopilotLinkActor>,
+    pub control: Addr<ControlActor>,
+    pub guidance: Addr<GuidanceActor>,
+    pub estimator: Addr<EstimatorActor>,
+    pub vision: Addr<VisionActor>,
+    pub camera: Addr<CameraSourceActor>,
+    pub imu: Addr<ImuSourceActor>,
+    pub gcs: Addr<GroundStationLinkActor>,
+    pub watchdog: Addr<Watchdog>,
+    pub supervisor: Addr<FlightSupervisor>,
+    pub result_cell: Rc<RefCell<Option<(RunResult, deckland_models::world::runner::FlightStats)>>>,
+}
+
+/// Starts the supervised flight actors (estimator, guidance, control, vision, sources, links,
+/// log), the watchdog and the supervisor, in one order for every way of flying.
+pub fn start_flight(
+    sc: &Scenario,
+    run: &RunOptions,
+    sup_cfg: &SupervisionConfig,
     core: FlightCore,
     vision: Vision,
-    sim: WorldSim,
-) -> anyhow::Result<ActorRun> {
-    let clock = Clock::start(0.0);
-    let sup_cfg = &o.supervision;
-    let faults: Option<SharedFaults> =
-        (!o.faults.faults.is_empty()).then(|| Rc::new(RefCell::new(FaultSchedule::new(&o.faults))));
+    faults: Option<SharedFaults>,
+    clock: Clock,
+) -> FlightActors {
     let child = |name: &'static str| Child::new(name, sup_cfg, faults.clone(), clock);
-
     // Start order: consumers before producers, the world last (it starts the flight).
-    let log_actor = FlightLogActor::new(child("flight-log"), &sc, &o.run);
+    let log_actor = FlightLogActor::new(child("flight-log"), sc, run);
     let result_cell = log_actor.result.clone();
     let log = Supervisor::start(move |_| log_actor);
     let autopilot = Supervisor::start({
@@ -277,6 +293,46 @@ async fn fly(
         imu: ImuSourceActor,
         gcs: GroundStationLinkActor
     );
+    FlightActors {
+        log,
+        autopilot,
+        control,
+        guidance,
+        estimator,
+        vision,
+        camera,
+        imu,
+        gcs,
+        watchdog,
+        supervisor,
+        result_cell,
+    }
+}
+
+async fn fly(
+    sc: Scenario,
+    o: ActorRunOptions,
+    core: FlightCore,
+    vision: Vision,
+    sim: WorldSim,
+) -> anyhow::Result<ActorRun> {
+    let clock = Clock::start(0.0);
+    let faults: Option<SharedFaults> =
+        (!o.faults.faults.is_empty()).then(|| Rc::new(RefCell::new(FaultSchedule::new(&o.faults))));
+    let FlightActors {
+        log,
+        autopilot,
+        control,
+        guidance,
+        estimator,
+        vision,
+        camera,
+        imu,
+        gcs,
+        watchdog,
+        supervisor,
+        result_cell,
+    } = start_flight(&sc, &o.run, &o.supervision, core, vision, faults, clock);
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
     let world = {
         let mut w = WorldActor::new(sim);

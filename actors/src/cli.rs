@@ -43,6 +43,11 @@ pub enum Command {
         #[arg(long)]
         seed: u64,
     },
+    /// Run the simulated world behind a PX4-like MAVLink autopilot (loopback UDP) with a camera
+    /// frame stream (TCP), in real time, for `deckland fly`; writes summary.json at the end.
+    Sitl(SitlArgs),
+    /// Fly the onboard application in real time against a MAVLink autopilot and ground station.
+    Fly(FlyArgs),
     /// Run the light detector on an image or a video; print the detections, optionally write
     /// an annotated image (to tune the thresholds on real frames).
     Detect(DetectArgs),
@@ -80,6 +85,52 @@ pub struct SimArgs {
 
 fn parse_camera(s: &str) -> Result<CameraModel, String> {
     s.parse()
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SitlArgs {
+    /// Built-in scenario name or path to a TOML scenario file.
+    #[arg(long, default_value = DEFAULT_SCENARIO)]
+    pub scenario: String,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// MAVLink endpoint of the simulated autopilot (`udpin:` answers the first peer heard).
+    #[arg(long, default_value = "udpin:127.0.0.1:14540")]
+    pub mavlink: String,
+    /// Where the camera frame stream listens (TCP).
+    #[arg(long, default_value = "127.0.0.1:5600")]
+    pub camera: String,
+    /// Normalised thrust that hovers the vehicle.
+    #[arg(long, default_value_t = 0.5)]
+    pub hover_thrust: f64,
+    #[arg(long, default_value = "out/sitl")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct FlyArgs {
+    /// The autopilot's MAVLink endpoint.
+    #[arg(long, default_value = "udpout:127.0.0.1:14540")]
+    pub autopilot: String,
+    /// The ground station's MAVLink endpoint (`udpin:` waits for the ground station).
+    #[arg(long, default_value = "udpin:127.0.0.1:14550")]
+    pub gcs: String,
+    /// `tcp:HOST:PORT` (the sitl frame stream), a V4L2 device (`/dev/video0`), a video file,
+    /// or `none`.
+    #[arg(long, default_value = "tcp:127.0.0.1:5600")]
+    pub camera: String,
+    /// The flight configuration: a scenario file or built-in name (its vehicle, markers,
+    /// camera, estimator, guidance, control, phases, vision and supervision tables).
+    #[arg(long, default_value = DEFAULT_SCENARIO)]
+    pub config: String,
+    /// Signing key file of the ground-station link (32 bytes, 64 hex digits or a passphrase).
+    #[arg(long)]
+    pub gcs_key: Option<PathBuf>,
+    #[arg(long, default_value_t = 0.5)]
+    pub hover_thrust: f64,
+    /// Stop after this many seconds (default: once landed).
+    #[arg(long)]
+    pub duration: Option<f64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -161,6 +212,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
         Command::Detect(args) => run_detect(&args),
+        Command::Sitl(args) => run_sitl(&args),
+        Command::Fly(args) => run_fly(&args),
         Command::Campaign(args) => {
             let mut loaded = config::load(&args.scenario)?;
             loaded.scenario.sim.camera = args.camera;
@@ -290,5 +343,52 @@ fn run_detect(args: &DetectArgs) -> anyhow::Result<()> {
     if let Some(p) = &args.out {
         println!("wrote {}", p.display());
     }
+    Ok(())
+}
+
+fn run_sitl(args: &SitlArgs) -> anyhow::Result<()> {
+    let loaded = config::load(&args.scenario)?;
+    let o = crate::sitl::SitlOptions {
+        mavlink: args.mavlink.parse().map_err(anyhow::Error::msg)?,
+        camera: args
+            .camera
+            .parse()
+            .map_err(|e| anyhow::anyhow!("--camera {}: {e}", args.camera))?,
+        seed: args.seed,
+        hover_thrust: args.hover_thrust,
+    };
+    let (result, stats) = crate::sitl::run_sitl(&loaded.scenario, &o)?;
+    let written = sim::write_outputs(&args.out, &result)?;
+    print!("{}", sim::human_summary(&result.summary));
+    println!(
+        "sitl: {} setpoints, {} failsafe holds, {} hold commands, {} frames sent ({} dropped)",
+        stats.setpoints,
+        stats.failsafe_holds,
+        stats.hold_commands,
+        stats.frames_sent,
+        stats.frames_dropped
+    );
+    println!("wrote {}", written.summary.display());
+    Ok(())
+}
+
+fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
+    let loaded = config::load(&args.config)?;
+    let link = crate::links::autopilot::AutopilotLinkConfig {
+        hover_thrust: args.hover_thrust,
+        mass_kg: loaded.scenario.vehicle.mass,
+        imu_rate_hz: loaded.scenario.imu.rate_hz,
+        ..Default::default()
+    };
+    let o = crate::app::onboard::OnboardOptions {
+        autopilot: args.autopilot.parse().map_err(anyhow::Error::msg)?,
+        gcs: args.gcs.parse().map_err(anyhow::Error::msg)?,
+        camera: args.camera.parse().map_err(anyhow::Error::msg)?,
+        gcs_key: args.gcs_key.clone(),
+        link,
+        duration: args.duration,
+    };
+    let r = crate::app::onboard::run_onboard(&loaded.scenario, &loaded.supervision, &o)?;
+    println!("{}", serde_json::to_string_pretty(&r)?);
     Ok(())
 }

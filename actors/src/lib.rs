@@ -8,3 +8,4 @@ pub mod config;
 pub mod links;
 pub mod sensing;
 pub mod sim;
+pub mod sitl;

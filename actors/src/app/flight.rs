@@ -808,6 +808,8 @@ pub struct FlightLogActor {
     settle_s: f64,
     retry: Option<LogInput>,
     pub world: Option<Recipient<EndFlightMsg>>,
+    /// Each tick is also handed here (the ground-station telemetry of the onboard application).
+    pub telemetry: Option<Recipient<TickLogMsg>>,
     pub result: std::rc::Rc<std::cell::RefCell<Option<(RunResult, FlightStats)>>>,
     seed: u64,
 }
@@ -823,6 +825,7 @@ impl FlightLogActor {
             settle_s: sc.phases.retry_settle_s,
             retry: None,
             world: None,
+            telemetry: None,
             result: Default::default(),
             seed: opts.seed,
         }
@@ -901,6 +904,9 @@ impl Handler<TruthMsg> for FlightLogActor {
 impl Handler<TickLogMsg> for FlightLogActor {
     type Result = ();
     fn handle(&mut self, m: TickLogMsg, ctx: &mut Context<Self>) {
+        if let Some(t) = &self.telemetry {
+            t.do_send(m.clone());
+        }
         let t = m.guidance.t;
         let msg = LogInput::Tick(m);
         gated!(self, ctx, msg, t, process)

@@ -17,6 +17,7 @@
 pub mod child;
 pub mod flight;
 pub mod messages;
+pub mod onboard;
 pub mod supervision;
 pub mod world;
 

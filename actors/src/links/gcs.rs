@@ -63,6 +63,12 @@ impl GcsLink {
         }
     }
 
+    /// The next telemetry repeats the current phase (a ground station just connected).
+    pub fn announce_again(&mut self) {
+        self.last_phase = None;
+        self.next_heartbeat = f64::NEG_INFINITY;
+    }
+
     /// A command for the flight side, and the acknowledgement to send back.
     pub fn on_message(&mut self, r: &Received) -> (Option<OperatorCommand>, Option<MavMessage>) {
         let MavMessage::COMMAND_LONG(c) = &r.message else {

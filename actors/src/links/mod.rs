@@ -4,5 +4,6 @@
 
 pub mod autopilot;
 pub mod codec;
+pub mod frames;
 pub mod gcs;
 pub mod udp;

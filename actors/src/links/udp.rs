@@ -108,6 +108,23 @@ impl UdpLink {
         }
     }
 
+    /// One datagram if one is waiting, without blocking.
+    pub fn poll(&mut self) -> std::io::Result<Option<&[u8]>> {
+        self.socket.set_nonblocking(true)?;
+        let r = self.socket.recv_from(&mut self.buf);
+        self.socket.set_nonblocking(false)?;
+        match r {
+            Ok((n, from)) => {
+                if self.mode == UdpMode::Listen {
+                    self.peer = Some(from);
+                }
+                Ok(Some(&self.buf[..n]))
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
     /// Sends one datagram to the peer; `false` (counted) when there is none yet.
     pub fn send(&mut self, bytes: &[u8]) -> std::io::Result<bool> {
         match self.peer {

@@ -1,0 +1,520 @@
+//! The onboard application in real time (`deckland fly`): the flight actors of
+//! [`super::start_flight`] wired to a MAVLink autopilot, a MAVLink ground station and a camera
+//! instead of the simulated world.
+//!
+//! ```text
+//! autopilot ⇄ UDP ⇄ [rx thread] → autopilot-bridge ─ImuMsg→ imu-source → …
+//!                                      ▲ CommandMsg ◄── autopilot-link ◄── control / watchdog
+//! ground station ⇄ UDP ⇄ [rx thread] → gcs-bridge ─OperatorMsg→ ground-station-link
+//!                                      ▲ TickLogMsg (telemetry) ◄── flight-log
+//! camera → [capture thread] ─CameraFrameMsg→ camera-source → vision → estimator
+//! ```
+//!
+//! Each receive thread reads one datagram at a time and hands the decoded messages to its
+//! bridge actor; the bridges own the protocol components ([`crate::links::autopilot`],
+//! [`crate::links::gcs`]) and send through a second handle on the same socket.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use actix::prelude::*;
+use anyhow::Context as _;
+use serde::Serialize;
+
+use deckland_models::flight::FlightCore;
+use deckland_models::flight::phases::Phase;
+use deckland_models::flight::vision::{CameraFrame, ImageFrame};
+use deckland_models::world::runner::RunOptions;
+use deckland_models::world::scenario::{CameraModel, Scenario};
+
+use super::child::Clock;
+use super::messages::*;
+use super::supervision::{SupervisionConfig, install_quiet_panic_hook};
+use super::{Configure, FlightActors, start_flight};
+use crate::links::autopilot::{
+    AutopilotEvent, AutopilotLink, AutopilotLinkConfig, AutopilotLinkStats,
+};
+use crate::links::codec::{CodecStats, Decoder, Encoder, Received, Signing};
+use crate::links::frames::read_frame;
+use crate::links::gcs::{GcsLink, GcsLinkStats};
+use crate::links::udp::{UdpAddress, UdpLink};
+
+/// Where frames come from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum CameraSource {
+    /// A V4L2 device or a video file, through OpenCV.
+    Video(String),
+    /// The TCP frame stream of `deckland sitl`.
+    Stream(SocketAddr),
+    None,
+}
+
+impl std::str::FromStr for CameraSource {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if let Some(a) = s.strip_prefix("tcp:") {
+            return a
+                .parse()
+                .map(CameraSource::Stream)
+                .map_err(|e| format!("{s:?}: {e}"));
+        }
+        if s == "none" {
+            return Ok(CameraSource::None);
+        }
+        Ok(CameraSource::Video(s.to_string()))
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct OnboardOptions {
+    pub autopilot: UdpAddress,
+    pub gcs: UdpAddress,
+    pub camera: CameraSource,
+    /// Key file of the ground-station link's signing; `None`: unsigned.
+    pub gcs_key: Option<PathBuf>,
+    pub link: AutopilotLinkConfig,
+    /// Stop after this long, s (`None`: until landed).
+    pub duration: Option<f64>,
+}
+
+/// What a flight did, for the report.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct OnboardReport {
+    pub final_phase: Option<String>,
+    pub phases: Vec<(f64, String)>,
+    pub autopilot: AutopilotLinkStats,
+    pub autopilot_codec: CodecStats,
+    pub gcs: GcsLinkStats,
+    pub gcs_codec: CodecStats,
+    pub frames: u64,
+    pub bad_frames: u64,
+    pub commands_sent: u64,
+    pub estimator: deckland_models::flight::estimator::EstimatorStats,
+}
+
+type Shared<T> = Arc<Mutex<T>>;
+
+#[derive(Message)]
+#[rtype(result = "()")]
+struct RxMsg(Vec<Received>);
+
+/// Owns the autopilot protocol; turns its IMU into [`ImuMsg`] and commands into MAVLink.
+struct AutopilotBridge {
+    link: AutopilotLink,
+    enc: Encoder,
+    tx: UdpLink,
+    peer: Shared<Option<SocketAddr>>,
+    buf: Vec<u8>,
+    clock: Clock,
+    imu: Recipient<ImuMsg>,
+    offset: Shared<Option<f64>>,
+    report: Shared<OnboardReport>,
+}
+
+impl AutopilotBridge {
+    fn send(&mut self, m: &mavlink::dialects::common::MavMessage) {
+        if let Some(p) = *self.peer.lock().expect("peer") {
+            self.tx.set_peer(p);
+        }
+        self.enc.encode(m, &mut self.buf);
+        if let Err(e) = self.tx.send(&self.buf) {
+            tracing::warn!("autopilot link: send failed: {e}");
+        }
+    }
+}
+
+impl Actor for AutopilotBridge {
+    type Context = Context<Self>;
+    fn started(&mut self, ctx: &mut Context<Self>) {
+        ctx.run_interval(Duration::from_millis(10), |a, _| {
+            for m in a.link.periodic(a.clock.now()) {
+                a.send(&m);
+            }
+            let mut r = a.report.lock().expect("report");
+            r.autopilot = a.link.stats;
+        });
+    }
+}
+
+impl Handler<RxMsg> for AutopilotBridge {
+    type Result = ();
+    fn handle(&mut self, m: RxMsg, _: &mut Context<Self>) {
+        let now = self.clock.now();
+        for r in &m.0 {
+            if let Some(AutopilotEvent::Imu(s)) = self.link.on_message(now, r) {
+                self.imu.do_send(ImuMsg(s));
+            }
+        }
+        *self.offset.lock().expect("offset") = self.link.offset();
+    }
+}
+
+impl Handler<CommandMsg> for AutopilotBridge {
+    type Result = ();
+    fn handle(&mut self, m: CommandMsg, _: &mut Context<Self>) {
+        for msg in self.link.command_messages(&m.command) {
+            self.send(&msg);
+        }
+        self.report.lock().expect("report").commands_sent += 1;
+    }
+}
+
+/// Owns the ground-station protocol: commands in, acknowledgements and telemetry out.
+struct GcsBridge {
+    link: GcsLink,
+    enc: Encoder,
+    tx: UdpLink,
+    peer: Shared<Option<SocketAddr>>,
+    buf: Vec<u8>,
+    clock: Clock,
+    operator: Recipient<OperatorMsg>,
+    next_telemetry: f64,
+    report: Shared<OnboardReport>,
+    last_phase: Option<Phase>,
+    done: Option<tokio::sync::oneshot::Sender<()>>,
+    landed_at: Option<f64>,
+    /// The ground station last heard from: a new one gets the current phase at once.
+    known_peer: Option<SocketAddr>,
+}
+
+impl GcsBridge {
+    fn send(&mut self, m: &mavlink::dialects::common::MavMessage) {
+        let Some(p) = *self.peer.lock().expect("peer") else {
+            return; // no ground station heard yet
+        };
+        self.tx.set_peer(p);
+        self.enc.encode(m, &mut self.buf);
+        if let Err(e) = self.tx.send(&self.buf) {
+            tracing::warn!("ground-station link: send failed: {e}");
+        }
+    }
+}
+
+impl Actor for GcsBridge {
+    type Context = Context<Self>;
+}
+
+impl Handler<RxMsg> for GcsBridge {
+    type Result = ();
+    fn handle(&mut self, m: RxMsg, _: &mut Context<Self>) {
+        let peer = *self.peer.lock().expect("peer");
+        if peer != self.known_peer {
+            self.known_peer = peer;
+            self.link.announce_again();
+            self.next_telemetry = 0.0;
+        }
+        for r in &m.0 {
+            let (op, ack) = self.link.on_message(r);
+            if let Some(command) = op {
+                tracing::info!(?command, "ground station");
+                self.operator.do_send(OperatorMsg {
+                    t: self.clock.now(),
+                    command,
+                });
+            }
+            if let Some(a) = ack {
+                self.send(&a);
+            }
+        }
+        self.report.lock().expect("report").gcs = self.link.stats;
+    }
+}
+
+impl Handler<TickLogMsg> for GcsBridge {
+    type Result = ();
+    fn handle(&mut self, m: TickLogMsg, _: &mut Context<Self>) {
+        let now = self.clock.now();
+        let phase = m.guidance.g.phase;
+        self.report.lock().expect("report").estimator = m.guidance.est.stats;
+        if self.last_phase != Some(phase) {
+            self.last_phase = Some(phase);
+            let mut r = self.report.lock().expect("report");
+            r.phases.push((now, phase.name().to_string()));
+            r.final_phase = Some(phase.name().to_string());
+            tracing::info!(phase = phase.name(), "phase");
+        }
+        if phase == Phase::Landed {
+            let since = *self.landed_at.get_or_insert(now);
+            if now - since > 1.0
+                && let Some(d) = self.done.take()
+            {
+                let _ = d.send(());
+            }
+        }
+        if now < self.next_telemetry {
+            return;
+        }
+        self.next_telemetry = now + 0.05;
+        let est = m.guidance.est.out.estimate;
+        for msg in self.link.telemetry(now, est.as_ref(), phase) {
+            self.send(&msg);
+        }
+    }
+}
+
+/// Reads datagrams on its own thread and hands each batch of messages to `to`.
+fn spawn_rx<A>(
+    name: &str,
+    mut link: UdpLink,
+    mut dec: Decoder,
+    peer: Shared<Option<SocketAddr>>,
+    to: Addr<A>,
+    stop: Arc<AtomicBool>,
+    on_stats: impl Fn(&CodecStats) + Send + 'static,
+) -> std::io::Result<std::thread::JoinHandle<()>>
+where
+    A: Actor<Context = Context<A>> + Handler<RxMsg>,
+{
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(move || {
+            let mut out = Vec::new();
+            while !stop.load(Ordering::Relaxed) {
+                match link.recv(Duration::from_millis(50)) {
+                    Ok(Some(d)) => {
+                        out.clear();
+                        dec.decode(d, &mut out);
+                        if let Some(p) = link.peer() {
+                            *peer.lock().expect("peer") = Some(p);
+                        }
+                        if !out.is_empty() {
+                            to.do_send(RxMsg(std::mem::take(&mut out)));
+                        }
+                        let mut r = stats.lock().expect("report");
+                        if gcs {
+                            r.gcs_codec = dec.stats;
+                        } else {
+                            r.autopilot_codec = dec.stats;
+                        }
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        tracing::warn!("receive failed: {e}");
+                        std::thread::sleep(Duration::from_millis(10));
+                    }
+                }
+            }
+        })
+}
+
+/// Flies the onboard application until landed (or `duration`).
+pub fn run_onboard(
+    sc: &Scenario,
+    supervision: &SupervisionConfig,
+    o: &OnboardOptions,
+) -> anyhow::Result<OnboardReport> {
+    install_quiet_panic_hook();
+    supervision.validate().map_err(anyhow::Error::msg)?;
+    let mut sc = sc.clone();
+    sc.sim.camera = match o.camera {
+        CameraSource::None => CameraModel::Geometric,
+        _ => CameraModel::Rendered,
+    };
+    let core = FlightCore::new(&sc.flight_config()).context("flight configuration")?;
+    let vision = crate::sensing::vision_for(&sc)?;
+    let gcs_signing = match &o.gcs_key {
+        None => None,
+        Some(p) => {
+            let key = Signing::key_from_file(p).map_err(anyhow::Error::msg)?;
+            let clock_file = p.with_extension("clock");
+            Some((key, clock_file))
+        }
+    };
+    let ap_link = UdpLink::open(&o.autopilot)
+        .with_context(|| format!("autopilot endpoint {:?}", o.autopilot))?;
+    let gcs_link =
+        UdpLink::open(&o.gcs).with_context(|| format!("ground-station endpoint {:?}", o.gcs))?;
+    tracing::info!(autopilot = %ap_link.local_addr()?, gcs = %gcs_link.local_addr()?, "links open");
+    let o = o.clone();
+    let supervision = supervision.clone();
+    let system = actix::System::new();
+    system.block_on(async move {
+        let clock = Clock::start(0.0);
+        let run = RunOptions {
+            seed: 0,
+            record: false,
+            keep_commands: false,
+        };
+        let FlightActors {
+            log,
+            autopilot,
+            camera,
+            imu,
+            gcs,
+            watchdog,
+            ..
+        } = start_flight(&sc, &run, &supervision, core, vision, None, clock);
+        let report: Shared<OnboardReport> = Arc::default();
+        let stop = Arc::new(AtomicBool::new(false));
+        let offset: Shared<Option<f64>> = Arc::default();
+
+        let ap_peer: Shared<Option<SocketAddr>> = Arc::new(Mutex::new(ap_link.peer()));
+        let mut link_cfg = o.link;
+        link_cfg.mass_kg = sc.vehicle.mass;
+        let bridge = AutopilotBridge {
+            link: AutopilotLink::new(link_cfg, clock.now()),
+            enc: Encoder::new(link_cfg.system_id as u32, link_cfg.component_id, None),
+            tx: ap_link.try_clone()?,
+            peer: ap_peer.clone(),
+            buf: Vec::new(),
+            clock,
+            imu: imu.clone().recipient(),
+            offset: offset.clone(),
+            report: report.clone(),
+        }
+        .start();
+        spawn_rx(
+            "autopilot-rx",
+            ap_link,
+            Decoder::new(None),
+            ap_peer,
+            bridge.clone(),
+            stop.clone(),
+            {
+                let r = report.clone();
+                move |s: &CodecStats| r.lock().expect("report").autopilot_codec = *s
+            },
+        )?;
+        {
+            let (b, wd) = (bridge.clone().recipient(), watchdog.clone().recipient());
+            autopilot.do_send(Configure(Box::new(
+                move |a: &mut super::flight::AutopilotLinkActor| {
+                    a.autopilot = Some(b);
+                    a.watchdog = Some(wd);
+                },
+            )));
+        }
+
+        let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+        let gcs_peer: Shared<Option<SocketAddr>> = Arc::new(Mutex::new(gcs_link.peer()));
+        let signing = |link_id: u8| {
+            gcs_signing.as_ref().map(|(key, clock_file)| {
+                Signing::new(*key, link_id).with_persistence(clock_file.clone())
+            })
+        };
+        let gcs_bridge = GcsBridge {
+            link: GcsLink::new(link_cfg.system_id, link_cfg.component_id, clock.now()),
+            enc: Encoder::new(link_cfg.system_id as u32, link_cfg.component_id, signing(1)),
+            tx: gcs_link.try_clone()?,
+            peer: gcs_peer.clone(),
+            buf: Vec::new(),
+            clock,
+            operator: gcs.clone().recipient(),
+            next_telemetry: 0.0,
+            report: report.clone(),
+            last_phase: None,
+            done: Some(done_tx),
+            landed_at: None,
+            known_peer: None,
+        }
+        .start();
+        spawn_rx(
+            "gcs-rx",
+            gcs_link,
+            Decoder::new(signing(0)),
+            gcs_peer,
+            gcs_bridge.clone(),
+            stop.clone(),
+            {
+                let r = report.clone();
+                move |s: &CodecStats| r.lock().expect("report").gcs_codec = *s
+            },
+        )?;
+        {
+            let t = gcs_bridge.clone().recipient();
+            log.do_send(Configure(Box::new(
+                move |l: &mut super::flight::FlightLogActor| l.telemetry = Some(t),
+            )));
+        }
+
+        // The camera.
+        let cam: Recipient<CameraFrameMsg> = camera.clone().recipient();
+        match o.camera.clone() {
+            CameraSource::None => {}
+            CameraSource::Video(spec) => {
+                let src = crate::sensing::VideoSource::open(
+                    &spec,
+                    clock.now(),
+                    std::time::Instant::now(),
+                    sc.camera.latency_s,
+                )?;
+                let report = report.clone();
+                crate::sensing::video::spawn_capture(src, stop.clone(), 100, move |f| {
+                    report.lock().expect("report").frames += 1;
+                    cam.try_send(CameraFrameMsg(CameraFrame::Image(f), None))
+                        .is_ok()
+                });
+            }
+            CameraSource::Stream(addr) => {
+                let (stop, offset, report) = (stop.clone(), offset.clone(), report.clone());
+                std::thread::Builder::new()
+                    .name("camera-stream".into())
+                    .spawn(move || camera_stream(addr, cam, offset, stop, report))?;
+            }
+        }
+
+        let limit = o.duration.unwrap_or(f64::INFINITY);
+        let timeout = actix::clock::sleep(Duration::from_secs_f64(limit.min(1e6)));
+        tokio::select! {
+            _ = done_rx => tracing::info!("landed"),
+            _ = timeout => tracing::info!("duration reached"),
+        }
+        stop.store(true, Ordering::Relaxed);
+        actix::clock::sleep(Duration::from_millis(100)).await;
+        System::current().stop();
+        let r = report.lock().expect("report").clone();
+        Ok(r)
+    })
+}
+
+/// Reads the sitl frame stream (reconnecting), stamps each frame on the local clock through
+/// the autopilot's time offset, and hands it to the camera source.
+fn camera_stream(
+    addr: SocketAddr,
+    to: Recipient<CameraFrameMsg>,
+    offset: Shared<Option<f64>>,
+    stop: Arc<AtomicBool>,
+    report: Shared<OnboardReport>,
+) {
+    while !stop.load(Ordering::Relaxed) {
+        let Ok(mut s) = std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(500))
+        else {
+            std::thread::sleep(Duration::from_millis(200));
+            continue;
+        };
+        let _ = s.set_read_timeout(Some(Duration::from_secs(1)));
+        tracing::info!(%addr, "camera stream connected");
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return;
+            }
+            match read_frame(&mut s) {
+                Ok(Some(f)) => {
+                    let Some(o) = *offset.lock().expect("offset") else {
+                        report.lock().expect("report").bad_frames += 1;
+                        continue; // no time mapping yet
+                    };
+                    report.lock().expect("report").frames += 1;
+                    let frame = ImageFrame {
+                        t_capture: f.t_capture_us as f64 * 1e-6 + o,
+                        seq: f.seq,
+                        image: Arc::new(f.image),
+                    };
+                    let _ = to.try_send(CameraFrameMsg(CameraFrame::Image(frame), None));
+                }
+                Ok(None) => break,
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::WouldBlock
+                        || e.kind() == std::io::ErrorKind::TimedOut => {}
+                Err(e) => {
+                    tracing::warn!("camera stream: {e}");
+                    report.lock().expect("report").bad_frames += 1;
+                    break;
+                }
+            }
+        }
+    }
+}

@@ -283,12 +283,7 @@ where
                         if !out.is_empty() {
                             to.do_send(RxMsg(std::mem::take(&mut out)));
                         }
-                        let mut r = stats.lock().expect("report");
-                        if gcs {
-                            r.gcs_codec = dec.stats;
-                        } else {
-                            r.autopilot_codec = dec.stats;
-                        }
+                        on_stats(&dec.stats);
                     }
                     Ok(None) => {}
                     Err(e) => {

@@ -131,6 +131,13 @@ pub struct FlyArgs {
     /// Stop after this many seconds (default: once landed).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Watchdog: hold when no command has left for this long, s. Over a real link the IMU
+    /// stream has gaps (loss, latency spikes), so the default is looser than in simulation.
+    #[arg(long, default_value_t = 0.15)]
+    pub command_timeout: f64,
+    /// Watchdog: hold when a command flew on an estimate older than this, s.
+    #[arg(long, default_value_t = 0.25)]
+    pub estimate_timeout: f64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -388,7 +395,10 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
         link,
         duration: args.duration,
     };
-    let r = crate::app::onboard::run_onboard(&loaded.scenario, &loaded.supervision, &o)?;
+    let mut supervision = loaded.supervision.clone();
+    supervision.command_timeout_s = args.command_timeout;
+    supervision.estimate_timeout_s = args.estimate_timeout;
+    let r = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
     println!("{}", serde_json::to_string_pretty(&r)?);
     Ok(())
 }

@@ -2,7 +2,7 @@
 
 Usage: mav_gcs_fly.py URL TIMEOUT_S [PASSPHRASE]. Says hello, waits for the onboard application to
 report the tracking phase (STATUSTEXT), waits 1 s, enables autonomy (until acknowledged), then
-listens until the landed phase or the timeout. Prints one JSON summary line.
+listens until the landed phase (or 3 s after touchdown) or the timeout. Prints one JSON summary line.
 """
 import hashlib
 import json
@@ -43,6 +43,8 @@ def main():
                 tracking_at = now
             if "-> landed" in m.text:
                 break
+            if "-> touchdown" in m.text:
+                end = min(end, now + 3.0)
         elif t == "COMMAND_ACK":
             acks.append([m.command, m.result])
             if m.command == 31010 and m.result == 0:

@@ -112,6 +112,9 @@ struct AutopilotBridge {
     imu: Recipient<ImuMsg>,
     offset: Shared<Option<f64>>,
     report: Shared<OnboardReport>,
+    /// Signalled when the flight is over: landed, or the autopilot gone silent after touchdown
+    /// (a simulator ends at contact).
+    done: Shared<Option<tokio::sync::oneshot::Sender<()>>>,
 }
 
 impl AutopilotBridge {
@@ -135,6 +138,14 @@ impl Actor for AutopilotBridge {
             }
             let mut r = a.report.lock().expect("report");
             r.autopilot = a.link.stats;
+            let after_touchdown = matches!(r.final_phase.as_deref(), Some("touchdown" | "landed"));
+            if a.link.state.link_lost
+                && after_touchdown
+                && let Some(d) = a.done.lock().expect("done").take()
+            {
+                tracing::info!("autopilot silent after touchdown: flight over");
+                let _ = d.send(());
+            }
         });
     }
 }
@@ -174,7 +185,7 @@ struct GcsBridge {
     next_telemetry: f64,
     report: Shared<OnboardReport>,
     last_phase: Option<Phase>,
-    done: Option<tokio::sync::oneshot::Sender<()>>,
+    done: Shared<Option<tokio::sync::oneshot::Sender<()>>>,
     landed_at: Option<f64>,
     /// The ground station last heard from: a new one gets the current phase at once.
     known_peer: Option<SocketAddr>,
@@ -239,7 +250,7 @@ impl Handler<TickLogMsg> for GcsBridge {
         if phase == Phase::Landed {
             let since = *self.landed_at.get_or_insert(now);
             if now - since > 1.0
-                && let Some(d) = self.done.take()
+                && let Some(d) = self.done.lock().expect("done").take()
             {
                 let _ = d.send(());
             }
@@ -346,6 +357,8 @@ pub fn run_onboard(
         let stop = Arc::new(AtomicBool::new(false));
         let offset: Shared<Option<f64>> = Arc::default();
 
+        let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+        let done = Arc::new(Mutex::new(Some(done_tx)));
         let ap_peer: Shared<Option<SocketAddr>> = Arc::new(Mutex::new(ap_link.peer()));
         let mut link_cfg = o.link;
         link_cfg.mass_kg = sc.vehicle.mass;
@@ -359,6 +372,7 @@ pub fn run_onboard(
             imu: imu.clone().recipient(),
             offset: offset.clone(),
             report: report.clone(),
+            done: done.clone(),
         }
         .start();
         spawn_rx(
@@ -383,7 +397,6 @@ pub fn run_onboard(
             )));
         }
 
-        let (done_tx, done_rx) = tokio::sync::oneshot::channel();
         let gcs_peer: Shared<Option<SocketAddr>> = Arc::new(Mutex::new(gcs_link.peer()));
         let signing = |link_id: u8| {
             gcs_signing.as_ref().map(|(key, clock_file)| {
@@ -401,7 +414,7 @@ pub fn run_onboard(
             next_telemetry: 0.0,
             report: report.clone(),
             last_phase: None,
-            done: Some(done_tx),
+            done: done.clone(),
             landed_at: None,
             known_peer: None,
         }

@@ -1,0 +1,237 @@
+//! End to end: `deckland fly` against `deckland sitl` over loopback UDP, through a proxy that
+//! loses 5 % of the datagrams and adds 50 ms latency spikes, with a pymavlink ground station
+//! (signed) enabling autonomy. Real time: each landing takes about ten seconds.
+
+use std::collections::VecDeque;
+use std::io::Read;
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn deckland(args: &[String]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_deckland"))
+        .args(args)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start deckland")
+}
+
+/// Counters of the lossy proxy.
+#[derive(Debug, Default, Clone, Copy)]
+struct ProxyStats {
+    forwarded: u64,
+    dropped: u64,
+    delayed: u64,
+}
+
+/// A UDP proxy between a client (the first peer that sends to `listen`) and `server`: each
+/// datagram is lost with probability `loss`; for 50 ms of every second every datagram is held
+/// back 50 ms.
+fn spawn_proxy(
+    listen: u16,
+    server: SocketAddr,
+    loss: f64,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<ProxyStats> {
+    let front = UdpSocket::bind(("127.0.0.1", listen)).unwrap();
+    let back = UdpSocket::bind("127.0.0.1:0").unwrap();
+    front.set_nonblocking(true).unwrap();
+    back.set_nonblocking(true).unwrap();
+    std::thread::spawn(move || {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut client: Option<SocketAddr> = None;
+        let mut queue: VecDeque<(Instant, bool, Vec<u8>)> = VecDeque::new();
+        let mut stats = ProxyStats::default();
+        let t0 = Instant::now();
+        let mut buf = vec![0u8; 65_536];
+        while !stop.load(Ordering::Relaxed) {
+            let now = Instant::now();
+            let in_spike = t0.elapsed().as_millis() % 1000 < 50;
+            let mut got = false;
+            for (sock, to_server) in [(&front, true), (&back, false)] {
+                while let Ok((n, from)) = sock.recv_from(&mut buf) {
+                    got = true;
+                    if to_server {
+                        client = Some(from);
+                    }
+                    if rng.random_bool(loss) {
+                        stats.dropped += 1;
+                        continue;
+                    }
+                    let due = if in_spike {
+                        stats.delayed += 1;
+                        now + Duration::from_millis(50)
+                    } else {
+                        now
+                    };
+                    queue.push_back((due, to_server, buf[..n].to_vec()));
+                }
+            }
+            // In order: a held datagram holds back those behind it, as a congested link does.
+            while queue.front().is_some_and(|(due, _, _)| *due <= now) {
+                let (_, to_server, d) = queue.pop_front().unwrap();
+                let r = if to_server {
+                    back.send_to(&d, server)
+                } else if let Some(c) = client {
+                    front.send_to(&d, c)
+                } else {
+                    continue;
+                };
+                if r.is_ok() {
+                    stats.forwarded += 1;
+                }
+            }
+            if !got {
+                std::thread::sleep(Duration::from_micros(200));
+            }
+        }
+        stats
+    })
+}
+
+fn output(mut c: Child, timeout: Duration) -> (bool, String, String) {
+    let end = Instant::now() + timeout;
+    loop {
+        if let Some(status) = c.try_wait().unwrap() {
+            let mut out = String::new();
+            let mut err = String::new();
+            c.stdout.take().unwrap().read_to_string(&mut out).unwrap();
+            c.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+            return (status.success(), out, err);
+        }
+        if Instant::now() > end {
+            let _ = c.kill();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+struct Flight {
+    summary: serde_json::Value,
+    sitl_out: String,
+    fly_report: serde_json::Value,
+    gcs: serde_json::Value,
+    proxy: ProxyStats,
+}
+
+fn fly_against_sitl(name: &str, fly_extra: &[&str], duration_s: f64) -> Flight {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("sitl-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let (ap, proxy_port, cam, gcs) = (
+        free_udp_port(),
+        free_udp_port(),
+        free_tcp_port(),
+        free_udp_port(),
+    );
+    let key = dir.join("gcs.key");
+    std::fs::write(&key, "deck landing\n").unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let proxy = spawn_proxy(proxy_port, ([127, 0, 0, 1], ap).into(), 0.05, stop.clone());
+    let sitl = deckland(&[
+        "sitl".into(),
+        "--mavlink".into(),
+        format!("udpin:127.0.0.1:{ap}"),
+        "--camera".into(),
+        format!("127.0.0.1:{cam}"),
+        "--out".into(),
+        dir.join("sitl").to_string_lossy().into_owned(),
+    ]);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut fly_args: Vec<String> = vec![
+        "fly".into(),
+        "--autopilot".into(),
+        format!("udpout:127.0.0.1:{proxy_port}"),
+        "--gcs".into(),
+        format!("udpin:127.0.0.1:{gcs}"),
+        "--camera".into(),
+        format!("tcp:127.0.0.1:{cam}"),
+        "--gcs-key".into(),
+        key.to_string_lossy().into_owned(),
+        "--duration".into(),
+        format!("{duration_s}"),
+    ];
+    fly_args.extend(fly_extra.iter().map(|s| s.to_string()));
+    let fly = deckland(&fly_args);
+    std::thread::sleep(Duration::from_millis(300));
+    let gcs_py = Command::new(repo().join(".venv/bin/python"))
+        .arg(repo().join("tests/py/mav_gcs_fly.py"))
+        .arg(format!("udpout:127.0.0.1:{gcs}"))
+        .arg(format!("{}", duration_s - 1.0))
+        .arg("deck landing")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the pymavlink ground station (run ci/deps)");
+    let (sitl_ok, sitl_out, sitl_err) = output(sitl, Duration::from_secs(90));
+    assert!(sitl_ok, "sitl failed:\n{sitl_out}\n{sitl_err}");
+    let (_, gcs_out, gcs_err) = output(gcs_py, Duration::from_secs(60));
+    let (fly_ok, fly_out, fly_err) = output(fly, Duration::from_secs(60));
+    stop.store(true, Ordering::Relaxed);
+    let proxy = proxy.join().unwrap();
+    assert!(fly_ok, "fly failed:\n{fly_out}\n{fly_err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sitl/summary.json")).unwrap())
+            .unwrap();
+    let gcs: serde_json::Value = serde_json::from_str(gcs_out.lines().last().unwrap_or("{}"))
+        .unwrap_or_else(|e| panic!("ground station: {e}\n{gcs_out}\n{gcs_err}"));
+    let fly_report: serde_json::Value = serde_json::from_str(&fly_out)
+        .unwrap_or_else(|e| panic!("fly report: {e}\n{fly_out}\n{fly_err}"));
+    Flight {
+        summary,
+        sitl_out,
+        fly_report,
+        gcs,
+        proxy,
+    }
+}
+
+/// 5 % loss and 50 ms latency spikes on the autopilot link: the landing is safe.
+#[test]
+fn fly_lands_safe_against_sitl_through_a_lossy_link() {
+    let f = fly_against_sitl("lossy", &[], 30.0);
+    println!("{}", f.sitl_out);
+    println!("proxy: {:?}", f.proxy);
+    println!("ground station: {}", f.gcs);
+    assert!(f.proxy.dropped > 0 && f.proxy.delayed > 0, "{:?}", f.proxy);
+    assert_eq!(f.gcs["enabled"], true, "{}", f.gcs);
+    assert_eq!(f.summary["outcome"], "landed", "{}", f.summary);
+    assert_eq!(f.summary["safe"], true, "{}", f.summary);
+    let est = &f.fly_report["estimator"];
+    assert!(
+        est["frames_fused"].as_u64().unwrap() > 100,
+        "{}",
+        f.fly_report
+    );
+    assert_eq!(f.fly_report["gcs_codec"]["unsigned_rejected"], 0);
+    assert!(f.gcs["landing_targets"].as_u64().unwrap() > 10);
+}

@@ -140,9 +140,10 @@ struct Flight {
     fly_report: serde_json::Value,
     gcs: serde_json::Value,
     proxy: ProxyStats,
+    series: String,
 }
 
-fn fly_against_sitl(name: &str, fly_extra: &[&str], duration_s: f64) -> Flight {
+fn fly_against_sitl(name: &str, faults: Option<&str>, duration_s: f64) -> Flight {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("sitl-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -180,7 +181,11 @@ fn fly_against_sitl(name: &str, fly_extra: &[&str], duration_s: f64) -> Flight {
         "--duration".into(),
         format!("{duration_s}"),
     ];
-    fly_args.extend(fly_extra.iter().map(|s| s.to_string()));
+    if let Some(plan) = faults {
+        let p = dir.join("faults.toml");
+        std::fs::write(&p, plan).unwrap();
+        fly_args.extend(["--faults".to_string(), p.to_string_lossy().into_owned()]);
+    }
     let fly = deckland(&fly_args);
     std::thread::sleep(Duration::from_millis(300));
     let gcs_py = Command::new(repo().join(".venv/bin/python"))
@@ -206,19 +211,59 @@ fn fly_against_sitl(name: &str, fly_extra: &[&str], duration_s: f64) -> Flight {
         .unwrap_or_else(|e| panic!("ground station: {e}\n{gcs_out}\n{gcs_err}"));
     let fly_report: serde_json::Value = serde_json::from_str(&fly_out)
         .unwrap_or_else(|e| panic!("fly report: {e}\n{fly_out}\n{fly_err}"));
+    let series = std::fs::read_to_string(dir.join("sitl/timeseries.csv")).unwrap();
     Flight {
         summary,
         sitl_out,
         fly_report,
         gcs,
         proxy,
+        series,
     }
+}
+
+/// Over every stretch where the simulated autopilot held: the largest descent from the
+/// stretch's start (the vehicle's NED down coordinate), m; the net change over the stretches
+/// longer than a second after the start's (negative: climbed back), m; and the number of
+/// stretches.
+fn descent_while_holding(series: &str) -> (f64, f64, usize) {
+    let mut lines = series.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+    let (t_col, mode, down) = (col("t"), col("cmd_mode"), col("vehicle_d"));
+    let (mut worst, mut worst_net, mut stretches) = (0.0f64, f64::NEG_INFINITY, 0);
+    let mut start: Option<(f64, f64)> = None;
+    let mut last = (0.0, 0.0);
+    let close = |start: Option<(f64, f64)>, last: (f64, f64), worst_net: &mut f64| {
+        if let Some((t0, d0)) = start
+            && t0 > 0.5
+            && last.0 - t0 > 1.0
+        {
+            *worst_net = worst_net.max(last.1 - d0);
+        }
+    };
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        let (t, d): (f64, f64) = (f[t_col].parse().unwrap(), f[down].parse().unwrap());
+        if f[mode] == "hold" {
+            let (_, d0) = *start.get_or_insert_with(|| {
+                stretches += 1;
+                (t, d)
+            });
+            worst = worst.max(d - d0);
+            last = (t, d);
+        } else {
+            close(start.take(), last, &mut worst_net);
+        }
+    }
+    close(start, last, &mut worst_net);
+    (worst, worst_net, stretches)
 }
 
 /// 5 % loss and 50 ms latency spikes on the autopilot link: the landing is safe.
 #[test]
 fn fly_lands_safe_against_sitl_through_a_lossy_link() {
-    let f = fly_against_sitl("lossy", &[], 30.0);
+    let f = fly_against_sitl("lossy", None, 30.0);
     println!("{}", f.sitl_out);
     println!("proxy: {:?}", f.proxy);
     println!("ground station: {}", f.gcs);
@@ -234,4 +279,56 @@ fn fly_lands_safe_against_sitl_through_a_lossy_link() {
     );
     assert_eq!(f.fly_report["gcs_codec"]["unsigned_rejected"], 0);
     assert!(f.gcs["landing_targets"].as_u64().unwrap() > 10);
+}
+
+/// The control actor hangs mid-approach (the setpoint stream stops): the application's
+/// watchdog commands the autopilot's hold at once, and the vehicle does not descend while it
+/// holds (beyond braking from its descent rate).
+#[test]
+fn a_hung_control_actor_makes_the_watchdog_hold_and_nothing_descends() {
+    let plan = "[[faults]]\nat = 3.5\ntarget = \"control\"\nkind = \"hang\"\nduration = 2.0\n";
+    let f = fly_against_sitl("hung-control", Some(plan), 14.0);
+    println!("{}", f.sitl_out);
+    let holds = f.sitl_out.contains("hold commands") && !f.sitl_out.contains(", 0 hold commands");
+    assert!(
+        holds,
+        "the watchdog's hold reached the autopilot:\n{}",
+        f.sitl_out
+    );
+    let (descent, net, stretches) = descent_while_holding(&f.series);
+    println!(
+        "hold stretches {stretches}: largest descent while braking {descent:.3} m, \
+         net change over the long ones {net:+.3} m"
+    );
+    assert!(stretches >= 2, "the start and the failsafe");
+    // The vehicle was descending when the hold began: it brakes within a few centimetres,
+    // then climbs back to the hold point.
+    assert!(descent < 0.10, "descended {descent} m while holding");
+    assert!(net < 0.0, "net descent {net} m over a hold");
+}
+
+/// The autopilot-link actor hangs (nothing leaves, not even the watchdog's hold): the
+/// simulated autopilot's offboard-loss failsafe holds after 0.5 s, and the vehicle does not
+/// descend while it holds (beyond braking from its descent rate).
+#[test]
+fn a_hung_autopilot_link_trips_the_autopilot_failsafe_and_nothing_descends() {
+    let plan =
+        "[[faults]]\nat = 3.5\ntarget = \"autopilot-link\"\nkind = \"hang\"\nduration = 2.0\n";
+    let f = fly_against_sitl("hung-link", Some(plan), 14.0);
+    println!("{}", f.sitl_out);
+    assert!(
+        !f.sitl_out.contains(" 0 failsafe holds"),
+        "the autopilot's failsafe held:\n{}",
+        f.sitl_out
+    );
+    let (descent, net, stretches) = descent_while_holding(&f.series);
+    println!(
+        "hold stretches {stretches}: largest descent while braking {descent:.3} m, \
+         net change over the long ones {net:+.3} m"
+    );
+    assert!(stretches >= 2, "the start and the failsafe");
+    // The vehicle was descending when the hold began: it brakes within a few centimetres,
+    // then climbs back to the hold point.
+    assert!(descent < 0.10, "descended {descent} m while holding");
+    assert!(net < 0.0, "net descent {net} m over a hold");
 }

@@ -138,6 +138,10 @@ pub struct FlyArgs {
     /// Watchdog: hold when a command flew on an estimate older than this, s.
     #[arg(long, default_value_t = 0.25)]
     pub estimate_timeout: f64,
+    /// A fault plan (TOML) of actor faults, times in seconds since start: tests the failsafes
+    /// against a real (or simulated) autopilot.
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -394,6 +398,10 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
         gcs_key: args.gcs_key.clone(),
         link,
         duration: args.duration,
+        faults: match &args.faults {
+            Some(p) => sim::load_faults(p)?,
+            None => Default::default(),
+        },
     };
     let mut supervision = loaded.supervision.clone();
     supervision.command_timeout_s = args.command_timeout;

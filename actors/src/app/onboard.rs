@@ -78,6 +78,9 @@ pub struct OnboardOptions {
     pub link: AutopilotLinkConfig,
     /// Stop after this long, s (`None`: until landed).
     pub duration: Option<f64>,
+    /// Faults injected into the flight actors (times on the application's clock), to test
+    /// the failsafes against a real autopilot link.
+    pub faults: deckland_models::world::faults::FaultPlan,
 }
 
 /// What a flight did, for the report.
@@ -314,6 +317,10 @@ pub fn run_onboard(
 ) -> anyhow::Result<OnboardReport> {
     install_quiet_panic_hook();
     supervision.validate().map_err(anyhow::Error::msg)?;
+    o.faults.validate().context("fault plan")?;
+    if o.faults.faults.iter().any(|f| !f.target.is_actor()) {
+        anyhow::bail!("fly takes actor faults only (sensor faults need the simulator)");
+    }
     let mut sc = sc.clone();
     sc.sim.camera = match o.camera {
         CameraSource::None => CameraModel::Geometric,
@@ -344,6 +351,11 @@ pub fn run_onboard(
             record: false,
             keep_commands: false,
         };
+        let faults = (!o.faults.faults.is_empty()).then(|| {
+            std::rc::Rc::new(std::cell::RefCell::new(
+                deckland_models::world::faults::FaultSchedule::new(&o.faults),
+            ))
+        });
         let FlightActors {
             log,
             autopilot,
@@ -352,7 +364,7 @@ pub fn run_onboard(
             gcs,
             watchdog,
             ..
-        } = start_flight(&sc, &run, &supervision, core, vision, None, clock);
+        } = start_flight(&sc, &run, &supervision, core, vision, faults, clock);
         let report: Shared<OnboardReport> = Arc::default();
         let stop = Arc::new(AtomicBool::new(false));
         let offset: Shared<Option<f64>> = Arc::default();

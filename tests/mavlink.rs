@@ -470,3 +470,79 @@ fn pymavlink_ground_station_interop() {
     );
     assert_eq!(dec.stats.unsigned_rejected, 0);
 }
+
+/// Both receive paths up to the protocol components: 10⁵ random messages of the kinds they
+/// handle, with random field bits (NaN, infinities, huge values, wrong targets), through the
+/// autopilot and ground-station components: no panic, and every IMU sample they pass on is
+/// finite.
+#[test]
+fn fuzzed_messages_through_the_protocol_components() {
+    use deckland::links::gcs::GcsLink;
+    use deckland_models::flight::phases::Phase;
+    use mavlink::dialects::common::{ATTITUDE_QUATERNION_DATA, TIMESYNC_DATA};
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut ap = AutopilotLink::new(AutopilotLinkConfig::default(), 0.0);
+    let mut gcs = GcsLink::new(1, 191, 0.0);
+    let mut enc = Encoder::new(1, 1, None);
+    let mut dec = Decoder::new(None);
+    let (mut buf, mut rx) = (Vec::new(), Vec::new());
+    let mut passed = 0;
+    for i in 0..100_000u32 {
+        let f = |rng: &mut ChaCha8Rng| f32::from_bits(rng.random());
+        let msg = match i % 5 {
+            0 => MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                time_usec: rng.random(),
+                xacc: f(&mut rng),
+                yacc: f(&mut rng),
+                zacc: f(&mut rng),
+                xgyro: f(&mut rng),
+                ygyro: f(&mut rng),
+                zgyro: f(&mut rng),
+                ..Default::default()
+            }),
+            1 => MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                q1: f(&mut rng),
+                q2: f(&mut rng),
+                q3: f(&mut rng),
+                q4: f(&mut rng),
+                ..Default::default()
+            }),
+            2 => MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: rng.random(),
+                ts1: rng.random(),
+                ..Default::default()
+            }),
+            3 => MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                command: MavCmd::MAV_CMD_USER_1,
+                param1: f(&mut rng),
+                target_system: rng.random(),
+                target_component: rng.random(),
+                ..Default::default()
+            }),
+            _ => heartbeat(),
+        };
+        // Through the wire, so the decoder sees what a peer could send.
+        enc.system_id = if rng.random_bool(0.9) {
+            1
+        } else {
+            rng.random::<u8>() as u32
+        };
+        enc.encode(&msg, &mut buf);
+        rx.clear();
+        dec.decode(&buf, &mut rx);
+        let now = i as f64 * 0.001;
+        for r in &rx {
+            if let Some(AutopilotEvent::Imu(s)) = ap.on_message(now, r) {
+                assert!(s.is_finite(), "{s:?}");
+                passed += 1;
+            }
+            let _ = gcs.on_message(r);
+        }
+        if i % 100 == 0 {
+            let _ = ap.periodic(now);
+            let _ = gcs.telemetry(now, None, Phase::Idle);
+        }
+    }
+    println!("{passed} IMU samples passed on; {:?}", ap.stats);
+    assert!(ap.stats.non_finite > 0);
+}

@@ -96,13 +96,16 @@ pub struct OnboardReport {
     pub bad_frames: u64,
     pub commands_sent: u64,
     pub estimator: deckland_models::flight::estimator::EstimatorStats,
+    /// HIGHRES_IMU receive (datagram read) to handled (sample sent on), s.
+    pub imu_latency_p50_s: Option<f64>,
+    pub imu_latency_p99_s: Option<f64>,
 }
 
 type Shared<T> = Arc<Mutex<T>>;
 
 #[derive(Message)]
 #[rtype(result = "()")]
-struct RxMsg(Vec<Received>);
+struct RxMsg(Vec<Received>, std::time::Instant);
 
 /// Owns the autopilot protocol; turns its IMU into [`ImuMsg`] and commands into MAVLink.
 struct AutopilotBridge {
@@ -118,6 +121,18 @@ struct AutopilotBridge {
     /// Signalled when the flight is over: landed, or the autopilot gone silent after touchdown
     /// (a simulator ends at contact).
     done: Shared<Option<tokio::sync::oneshot::Sender<()>>>,
+    /// Seconds from a HIGHRES_IMU datagram's arrival to its sample leaving for the IMU source.
+    imu_latency: Vec<f64>,
+}
+
+const MAX_LATENCIES: usize = 1 << 20;
+
+fn percentile(v: &mut [f64], p: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)])
 }
 
 impl AutopilotBridge {
@@ -141,6 +156,11 @@ impl Actor for AutopilotBridge {
             }
             let mut r = a.report.lock().expect("report");
             r.autopilot = a.link.stats;
+            if a.link.stats.imu.is_multiple_of(200) || a.link.state.link_lost {
+                let mut l = a.imu_latency.clone();
+                r.imu_latency_p50_s = percentile(&mut l, 0.5);
+                r.imu_latency_p99_s = percentile(&mut l, 0.99);
+            }
             let after_touchdown = matches!(r.final_phase.as_deref(), Some("touchdown" | "landed"));
             if a.link.state.link_lost
                 && after_touchdown
@@ -160,6 +180,9 @@ impl Handler<RxMsg> for AutopilotBridge {
         for r in &m.0 {
             if let Some(AutopilotEvent::Imu(s)) = self.link.on_message(now, r) {
                 self.imu.do_send(ImuMsg(s));
+                if self.imu_latency.len() < MAX_LATENCIES {
+                    self.imu_latency.push(m.1.elapsed().as_secs_f64());
+                }
             }
         }
         *self.offset.lock().expect("offset") = self.link.offset();
@@ -289,13 +312,14 @@ where
             while !stop.load(Ordering::Relaxed) {
                 match link.recv(Duration::from_millis(50)) {
                     Ok(Some(d)) => {
+                        let arrived = std::time::Instant::now();
                         out.clear();
                         dec.decode(d, &mut out);
                         if let Some(p) = link.peer() {
                             *peer.lock().expect("peer") = Some(p);
                         }
                         if !out.is_empty() {
-                            to.do_send(RxMsg(std::mem::take(&mut out)));
+                            to.do_send(RxMsg(std::mem::take(&mut out), arrived));
                         }
                         on_stats(&dec.stats);
                     }
@@ -385,6 +409,7 @@ pub fn run_onboard(
             offset: offset.clone(),
             report: report.clone(),
             done: done.clone(),
+            imu_latency: Vec::new(),
         }
         .start();
         spawn_rx(

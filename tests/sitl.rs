@@ -143,7 +143,29 @@ struct Flight {
     series: String,
 }
 
+/// How fly reaches sitl's autopilot port.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Route {
+    /// Through the lossy proxy (5 % loss, 50 ms spikes).
+    Lossy,
+    /// Through MAVProxy (from the ci/ venv).
+    MavProxy,
+}
+
+fn mavproxy() -> PathBuf {
+    repo().join(".venv/bin/mavproxy.py")
+}
+
 fn fly_against_sitl(name: &str, faults: Option<&str>, duration_s: f64) -> Flight {
+    fly_routed(name, faults, duration_s, Route::Lossy)
+}
+
+/// One real-time flight at a time: they need the CPU (2 cores here), and their ports are
+/// picked free just before use.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -> Flight {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("sitl-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -157,7 +179,9 @@ fn fly_against_sitl(name: &str, faults: Option<&str>, duration_s: f64) -> Flight
     let key = dir.join("gcs.key");
     std::fs::write(&key, "deck landing\n").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
-    let proxy = spawn_proxy(proxy_port, ([127, 0, 0, 1], ap).into(), 0.05, stop.clone());
+    let loss = if route == Route::Lossy { 0.05 } else { 0.0 };
+    let proxy = (route == Route::Lossy)
+        .then(|| spawn_proxy(proxy_port, ([127, 0, 0, 1], ap).into(), loss, stop.clone()));
     let sitl = deckland(&[
         "sitl".into(),
         "--mavlink".into(),
@@ -168,6 +192,23 @@ fn fly_against_sitl(name: &str, faults: Option<&str>, duration_s: f64) -> Flight
         dir.join("sitl").to_string_lossy().into_owned(),
     ]);
     std::thread::sleep(Duration::from_millis(300));
+    let router = (route == Route::MavProxy).then(|| {
+        Command::new(mavproxy())
+            .args([
+                format!("--master=udpout:127.0.0.1:{ap}"),
+                format!("--out=udpin:127.0.0.1:{proxy_port}"),
+                "--daemon".into(),
+                "--non-interactive".into(),
+                format!("--state-basedir={}", dir.display()),
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start MAVProxy")
+    });
+    if router.is_some() {
+        std::thread::sleep(Duration::from_secs(2));
+    }
     let mut fly_args: Vec<String> = vec![
         "fly".into(),
         "--autopilot".into(),
@@ -202,7 +243,11 @@ fn fly_against_sitl(name: &str, faults: Option<&str>, duration_s: f64) -> Flight
     let (_, gcs_out, gcs_err) = output(gcs_py, Duration::from_secs(60));
     let (fly_ok, fly_out, fly_err) = output(fly, Duration::from_secs(60));
     stop.store(true, Ordering::Relaxed);
-    let proxy = proxy.join().unwrap();
+    let proxy = proxy.map(|p| p.join().unwrap()).unwrap_or_default();
+    if let Some(mut r) = router {
+        let _ = r.kill();
+        let _ = r.wait();
+    }
     assert!(fly_ok, "fly failed:\n{fly_out}\n{fly_err}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("sitl/summary.json")).unwrap())
@@ -331,4 +376,18 @@ fn a_hung_autopilot_link_trips_the_autopilot_failsafe_and_nothing_descends() {
     // then climbs back to the hold point.
     assert!(descent < 0.10, "descended {descent} m while holding");
     assert!(net < 0.0, "net descent {net} m over a hold");
+}
+
+/// The same landing routed through MAVProxy, an independent MAVLink router, when it installed
+/// into the ci/ venv (ci/requirements.txt lists it).
+#[test]
+fn fly_lands_safe_against_sitl_through_mavproxy() {
+    if !mavproxy().exists() {
+        println!("MAVProxy is not installed in .venv: skipped");
+        return;
+    }
+    let f = fly_routed("mavproxy", None, 30.0, Route::MavProxy);
+    println!("{}", f.sitl_out);
+    assert_eq!(f.gcs["enabled"], true, "{}", f.gcs);
+    assert_eq!(f.summary["safe"], true, "{}", f.summary);
 }

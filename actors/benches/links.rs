@@ -90,7 +90,7 @@ fn main() {
     });
     while t0.elapsed().as_secs_f64() < SECONDS {
         let t = k as f64 * 0.005;
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             enc.encode(
                 &AutopilotLink::attitude_message((t * 1e3) as u32, &q),
                 &mut out,
@@ -106,7 +106,7 @@ fn main() {
             &mut out,
         );
         let _ = ap.send_to(&out, fly_addr);
-        if k % 200 == 0 {
+        if k.is_multiple_of(200) {
             enc.encode(&hb, &mut out);
             let _ = ap.send_to(&out, fly_addr);
             genc.encode(&hb, &mut out);

@@ -546,3 +546,97 @@ fn fuzzed_messages_through_the_protocol_components() {
     println!("{passed} IMU samples passed on; {:?}", ap.stats);
     assert!(ap.stats.non_finite > 0);
 }
+
+/// Over a serial port (a pseudo-terminal pair): an IMU stream written in chunks of random size
+/// arrives whole through the stream decoder, and our setpoints reach the other end.
+#[test]
+fn serial_link_carries_the_imu_stream_and_setpoints() {
+    use deckland::links::codec::StreamDecoder;
+    use deckland::links::serial::SerialLink;
+    use std::io::Write;
+    let (mut master, slave) = serialport::TTYPort::pair().expect("pseudo-terminal pair");
+    let mut link = SerialLink::from_port(slave);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut enc = Encoder::new(1, 1, None);
+    let (mut stream, mut buf) = (Vec::new(), Vec::new());
+    let q = nalgebra::UnitQuaternion::identity();
+    enc.encode(&AutopilotLink::attitude_message(0, &q), &mut buf);
+    stream.extend_from_slice(&buf);
+    for k in 0..200u64 {
+        enc.encode(
+            &MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                time_usec: 1_000 + 5_000 * k,
+                xacc: k as f32,
+                ..Default::default()
+            }),
+            &mut buf,
+        );
+        stream.extend_from_slice(&buf);
+    }
+    let writer = std::thread::spawn(move || {
+        let mut at = 0;
+        while at < stream.len() {
+            let n = rng.random_range(1..100).min(stream.len() - at);
+            master.write_all(&stream[at..at + n]).unwrap();
+            at += n;
+            if rng.random_bool(0.2) {
+                std::thread::sleep(Duration::from_micros(300));
+            }
+        }
+        master
+    });
+    let mut dec = StreamDecoder::new(None);
+    let mut ap = AutopilotLink::new(AutopilotLinkConfig::default(), 0.0);
+    let (mut rx, mut imu) = (Vec::new(), Vec::new());
+    let end = Instant::now() + Duration::from_secs(10);
+    while imu.len() < 200 && Instant::now() < end {
+        if let Some(chunk) = link.recv(Duration::from_millis(20)).unwrap() {
+            rx.clear();
+            dec.push(chunk, &mut rx);
+            for r in &rx {
+                if let Some(AutopilotEvent::Imu(s)) = ap.on_message(0.0, r) {
+                    imu.push(s);
+                }
+            }
+        }
+    }
+    let mut master = writer.join().unwrap();
+    assert_eq!(imu.len(), 200, "{:?}", dec.decoder.stats);
+    assert!(
+        imu.iter()
+            .enumerate()
+            .all(|(k, s)| s.specific_force.x == k as f64)
+    );
+
+    // Setpoints back to the autopilot side.
+    let c = FlightCommand {
+        t: 1.0,
+        mode: CommandMode::Attitude,
+        thrust: 12.0,
+        roll: 0.05,
+        pitch: 0.0,
+        yaw: 0.0,
+    };
+    for _ in 0..10 {
+        for m in ap.command_messages(&c) {
+            enc.encode(&m, &mut buf);
+            link.send(&buf).unwrap();
+        }
+    }
+    let mut back = StreamDecoder::new(None);
+    let mut got = Vec::new();
+    let mut b = [0u8; 512];
+    let end = Instant::now() + Duration::from_secs(5);
+    serialport::SerialPort::set_timeout(&mut master, Duration::from_millis(50)).unwrap();
+    while got.len() < 10 && Instant::now() < end {
+        use std::io::Read;
+        if let Ok(n) = master.read(&mut b) {
+            back.push(&b[..n], &mut got);
+        }
+    }
+    assert_eq!(got.len(), 10);
+    assert!(
+        got.iter()
+            .all(|r| matches!(r.message, MavMessage::SET_ATTITUDE_TARGET(_)))
+    );
+}

@@ -37,10 +37,10 @@ use super::{Configure, FlightActors, start_flight};
 use crate::links::autopilot::{
     AutopilotEvent, AutopilotLink, AutopilotLinkConfig, AutopilotLinkStats,
 };
-use crate::links::codec::{CodecStats, Decoder, Encoder, Received, Signing};
+use crate::links::codec::{CodecStats, Encoder, Received, Signing};
 use crate::links::frames::read_frame;
 use crate::links::gcs::{GcsLink, GcsLinkStats};
-use crate::links::udp::{UdpAddress, UdpLink};
+use crate::links::{AnyDecoder, Link, LinkAddress};
 
 /// Where frames come from.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -70,8 +70,8 @@ impl std::str::FromStr for CameraSource {
 
 #[derive(Clone, Debug)]
 pub struct OnboardOptions {
-    pub autopilot: UdpAddress,
-    pub gcs: UdpAddress,
+    pub autopilot: LinkAddress,
+    pub gcs: LinkAddress,
     pub camera: CameraSource,
     /// Key file of the ground-station link's signing; `None`: unsigned.
     pub gcs_key: Option<PathBuf>,
@@ -111,7 +111,7 @@ struct RxMsg(Vec<Received>, std::time::Instant);
 struct AutopilotBridge {
     link: AutopilotLink,
     enc: Encoder,
-    tx: UdpLink,
+    tx: Link,
     peer: Shared<Option<SocketAddr>>,
     buf: Vec<u8>,
     clock: Clock,
@@ -203,7 +203,7 @@ impl Handler<CommandMsg> for AutopilotBridge {
 struct GcsBridge {
     link: GcsLink,
     enc: Encoder,
-    tx: UdpLink,
+    tx: Link,
     peer: Shared<Option<SocketAddr>>,
     buf: Vec<u8>,
     clock: Clock,
@@ -295,8 +295,8 @@ impl Handler<TickLogMsg> for GcsBridge {
 /// Reads datagrams on its own thread and hands each batch of messages to `to`.
 fn spawn_rx<A>(
     name: &str,
-    mut link: UdpLink,
-    mut dec: Decoder,
+    mut dec: AnyDecoder,
+    mut link: Link,
     peer: Shared<Option<SocketAddr>>,
     to: Addr<A>,
     stop: Arc<AtomicBool>,
@@ -321,7 +321,7 @@ where
                         if !out.is_empty() {
                             to.do_send(RxMsg(std::mem::take(&mut out), arrived));
                         }
-                        on_stats(&dec.stats);
+                        on_stats(dec.stats());
                     }
                     Ok(None) => {}
                     Err(e) => {
@@ -360,11 +360,11 @@ pub fn run_onboard(
             Some((key, clock_file))
         }
     };
-    let ap_link = UdpLink::open(&o.autopilot)
+    let ap_link = Link::open(&o.autopilot)
         .with_context(|| format!("autopilot endpoint {:?}", o.autopilot))?;
     let gcs_link =
-        UdpLink::open(&o.gcs).with_context(|| format!("ground-station endpoint {:?}", o.gcs))?;
-    tracing::info!(autopilot = %ap_link.local_addr()?, gcs = %gcs_link.local_addr()?, "links open");
+        Link::open(&o.gcs).with_context(|| format!("ground-station endpoint {:?}", o.gcs))?;
+    tracing::info!(autopilot = %ap_link.describe(), gcs = %gcs_link.describe(), "links open");
     let o = o.clone();
     let supervision = supervision.clone();
     let system = actix::System::new();
@@ -414,8 +414,8 @@ pub fn run_onboard(
         .start();
         spawn_rx(
             "autopilot-rx",
+            ap_link.decoder(None),
             ap_link,
-            Decoder::new(None),
             ap_peer,
             bridge.clone(),
             stop.clone(),
@@ -458,8 +458,8 @@ pub fn run_onboard(
         .start();
         spawn_rx(
             "gcs-rx",
+            gcs_link.decoder(signing(0)),
             gcs_link,
-            Decoder::new(signing(0)),
             gcs_peer,
             gcs_bridge.clone(),
             stop.clone(),

@@ -265,6 +265,87 @@ impl Decoder {
     }
 }
 
+/// Decodes a byte stream (a serial port), where reads split frames anywhere: complete frames
+/// are cut out of a buffer and decoded one at a time; garbage before a frame is skipped a byte
+/// at a time; an incomplete frame waits for the next read.
+pub struct StreamDecoder {
+    pub decoder: Decoder,
+    pending: Vec<u8>,
+    /// Bytes skipped while looking for a frame start.
+    pub skipped: u64,
+}
+
+/// Largest MAVLink 2 frame: 10 header, 255 payload, 2 CRC, 13 signature.
+const MAX_FRAME: usize = 280;
+
+impl StreamDecoder {
+    pub fn new(signing: Option<Signing>) -> Self {
+        StreamDecoder {
+            decoder: Decoder::new(signing),
+            pending: Vec::with_capacity(4 * MAX_FRAME),
+            skipped: 0,
+        }
+    }
+
+    /// Appends the messages completed by `chunk` to `out`.
+    pub fn push(&mut self, chunk: &[u8], out: &mut Vec<Received>) {
+        self.pending.extend_from_slice(chunk);
+        let mut at = 0;
+        while at < self.pending.len() {
+            let rest = &self.pending[at..];
+            let len = match rest[0] {
+                0xFD if rest.len() >= 3 => {
+                    let signed = rest[2] & mavlink::consts::v2::IFLAG_SIGNED != 0;
+                    12 + rest[1] as usize + if signed { 13 } else { 0 }
+                }
+                0xFE if rest.len() >= 2 => 8 + rest[1] as usize,
+                0xFD | 0xFE => break, // header not complete yet
+                _ => {
+                    at += 1;
+                    self.skipped += 1;
+                    continue;
+                }
+            };
+            if rest.len() < len {
+                break;
+            }
+            if frame_crc_ok(&rest[..len]) {
+                self.decoder.decode(&rest[..len], out);
+                at += len;
+            } else {
+                // Not a frame (bad CRC): the magic byte was data; look further.
+                at += 1;
+                self.skipped += 1;
+            }
+        }
+        self.pending.drain(..at);
+        if self.pending.len() > 4 * MAX_FRAME {
+            // Cannot happen with the length bound above; never let the buffer grow.
+            let n = self.pending.len() - MAX_FRAME;
+            self.pending.drain(..n);
+            self.skipped += n as u64;
+        }
+    }
+}
+
+/// Whether `f` is one whole MAVLink frame with a valid CRC (v2 or v1).
+fn frame_crc_ok(f: &[u8]) -> bool {
+    let (crc_end, msgid) = match f.first() {
+        Some(0xFD) if f.len() >= 12 => {
+            let n = f[1] as usize;
+            (10 + n, u32::from_le_bytes([f[7], f[8], f[9], 0]))
+        }
+        Some(0xFE) if f.len() >= 8 => (6 + f[1] as usize, f[5] as u32),
+        _ => return false,
+    };
+    if f.len() < crc_end + 2 {
+        return false;
+    }
+    let extra = MavMessage::extra_crc(msgid);
+    let crc = mavlink::calculate_crc(&f[1..crc_end], extra);
+    crc == u16::from_le_bytes([f[crc_end], f[crc_end + 1]])
+}
+
 /// Encodes messages as MAVLink 2 frames from one system and component, signed when the link has
 /// a key.
 pub struct Encoder {
@@ -458,6 +539,33 @@ mod tests {
         let raw_ts =
             u64::from_le_bytes([buf[23], buf[24], buf[25], buf[26], buf[27], buf[28], 0, 0]);
         assert!(raw_ts > far, "{raw_ts} ≤ {far}");
+    }
+
+    #[test]
+    fn a_stream_split_anywhere_yields_every_frame() {
+        let mut enc = Encoder::new(1, 1, None);
+        let mut stream = Vec::new();
+        let mut buf = Vec::new();
+        for k in 0..50u8 {
+            stream.extend_from_slice(&[k, 0xFD, 0xFE]); // garbage, with magic bytes
+            enc.encode(&heartbeat(), &mut buf);
+            stream.extend_from_slice(&buf);
+        }
+        // A magic byte in garbage declares a length that is waited for: traffic that follows
+        // (a serial link keeps streaming) releases the frames behind it.
+        for _ in 0..30 {
+            enc.encode(&heartbeat(), &mut buf);
+            stream.extend_from_slice(&buf);
+        }
+        for chunk in [1, 2, 7, 64, 1000] {
+            let mut d = StreamDecoder::new(None);
+            let mut out = Vec::new();
+            for c in stream.chunks(chunk) {
+                d.push(c, &mut out);
+            }
+            assert!(out.len() >= 50, "chunks of {chunk}: {}", out.len());
+            assert!(d.skipped >= 100);
+        }
     }
 
     #[test]

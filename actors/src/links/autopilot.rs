@@ -11,7 +11,8 @@
 //!   HEARTBEAT (armed, mode), EXTENDED_SYS_STATE (landed state), TIMESYNC answers, COMMAND_ACK.
 //! - Time: the autopilot's boot-time clock is mapped to local time by TIMESYNC (the offset of
 //!   the round trip with the shortest delay in a window); before the first answer, by the first
-//!   IMU sample's arrival.
+//!   IMU sample's arrival. The offset applied to samples slews towards the measured one by at
+//!   most [`MAX_SLEW_S`] per sample, so sample times never step backwards.
 //! - Link loss: nothing heard for `link_timeout_s`.
 
 use arrayvec::ArrayVec;
@@ -31,6 +32,9 @@ use super::codec::Received;
 /// PX4 custom modes (main mode in bits 16–23, sub mode in bits 24–31).
 pub const PX4_OFFBOARD: u32 = 6 << 16;
 pub const PX4_AUTO_LOITER: u32 = (4 << 16) | (3 << 24);
+
+/// Largest change of the applied clock offset per IMU sample, s (1 % of a 200 Hz period).
+pub const MAX_SLEW_S: f64 = 50e-6;
 
 /// HIGHRES_IMU and ATTITUDE_QUATERNION message ids.
 const HIGHRES_IMU_ID: u32 = 105;
@@ -111,8 +115,9 @@ pub struct AutopilotLink {
     pub state: AutopilotState,
     pub stats: AutopilotLinkStats,
     attitude: Option<UnitQuaternion<f64>>,
-    /// Local time minus autopilot boot time, s.
+    /// Local time minus autopilot boot time, s: as measured, and as applied to samples.
     offset: Option<f64>,
+    applied: Option<f64>,
     /// Best (shortest) TIMESYNC round trip of the current window and its offset.
     best_sync: Option<(f64, f64)>,
     next_heartbeat: f64,
@@ -131,6 +136,7 @@ impl AutopilotLink {
             stats: AutopilotLinkStats::default(),
             attitude: None,
             offset: None,
+            applied: None,
             best_sync: None,
             next_heartbeat: now,
             next_sync: now,
@@ -140,12 +146,18 @@ impl AutopilotLink {
         }
     }
 
-    /// Local time of an autopilot timestamp (µs since its boot).
+    /// Local time of an autopilot timestamp (µs since its boot), with the applied offset.
     pub fn local_time(&self, autopilot_us: u64) -> Option<f64> {
-        self.offset.map(|o| autopilot_us as f64 * 1e-6 + o)
+        self.applied.map(|o| autopilot_us as f64 * 1e-6 + o)
     }
 
+    /// The offset applied to samples (local − autopilot clock), s.
     pub fn offset(&self) -> Option<f64> {
+        self.applied
+    }
+
+    /// The offset TIMESYNC measured, s.
+    pub fn measured_offset(&self) -> Option<f64> {
         self.offset
     }
 
@@ -173,7 +185,12 @@ impl AutopilotLink {
                     return None;
                 };
                 let t_ap = m.time_usec as f64 * 1e-6;
-                let offset = *self.offset.get_or_insert(now - t_ap);
+                let measured = *self.offset.get_or_insert(now - t_ap);
+                let offset = match self.applied {
+                    None => measured,
+                    Some(a) => a + (measured - a).clamp(-MAX_SLEW_S, MAX_SLEW_S),
+                };
+                self.applied = Some(offset);
                 self.stats.imu += 1;
                 Some(AutopilotEvent::Imu(ImuSample {
                     t: t_ap + offset,
@@ -475,9 +492,39 @@ mod tests {
         };
         // Autopilot clock = local − 7 s. Request at local 11.0 (ts1 = 1 s since our boot).
         l.on_message(11.2, &answer(1_000_000_000, 11.1 - 7.0));
-        assert!((l.offset().unwrap() - 7.0).abs() < 1e-9);
+        assert!((l.measured_offset().unwrap() - 7.0).abs() < 1e-9);
         // A slower round trip with a skewed answer is not taken.
         l.on_message(12.9, &answer(2_000_000_000, 12.0 - 7.0));
-        assert!((l.offset().unwrap() - 7.0).abs() < 1e-9);
+        assert!((l.measured_offset().unwrap() - 7.0).abs() < 1e-9);
+        // Samples take the offset at once when it is the first, then slew towards changes.
+        l.on_message(
+            13.0,
+            &rx(AutopilotLink::attitude_message(
+                0,
+                &UnitQuaternion::identity(),
+            )),
+        );
+        let imu = |us: u64| {
+            rx(MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                time_usec: us,
+                ..Default::default()
+            }))
+        };
+        let Some(AutopilotEvent::Imu(a)) = l.on_message(13.0, &imu(6_000_000)) else {
+            panic!()
+        };
+        assert!((a.t - 13.0).abs() < 1e-6, "{}", a.t);
+        l.offset = Some(6.99); // a new measurement 10 ms earlier
+        let mut last = a.t;
+        for k in 1..=300u64 {
+            let Some(AutopilotEvent::Imu(s)) = l.on_message(13.0, &imu(6_000_000 + 5_000 * k))
+            else {
+                panic!()
+            };
+            let dt = s.t - last;
+            assert!(dt > 0.005 - 51e-6 && dt < 0.005 + 1e-9, "dt {dt}");
+            last = s.t;
+        }
+        assert!((l.offset().unwrap() - 6.99).abs() < 1e-6);
     }
 }

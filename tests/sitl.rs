@@ -209,19 +209,37 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
     if router.is_some() {
         std::thread::sleep(Duration::from_secs(2));
     }
-    let mut fly_args: Vec<String> = vec![
-        "fly".into(),
-        "--autopilot".into(),
+    let mut fly_args: Vec<String> = vec!["fly".into()];
+    let (autopilot, gcs_ep, camera) = (
         format!("udpout:127.0.0.1:{proxy_port}"),
-        "--gcs".into(),
         format!("udpin:127.0.0.1:{gcs}"),
-        "--camera".into(),
         format!("tcp:127.0.0.1:{cam}"),
-        "--gcs-key".into(),
-        key.to_string_lossy().into_owned(),
-        "--duration".into(),
-        format!("{duration_s}"),
-    ];
+    );
+    if route == Route::MavProxy {
+        // Everything from the configuration file's [onboard] table (the key relative to it).
+        let cfg = dir.join("fly.toml");
+        std::fs::write(
+            &cfg,
+            format!(
+                "base = \"paper-moving\"\n[onboard]\nautopilot = \"{autopilot}\"\n\
+                 gcs = \"{gcs_ep}\"\ncamera = \"{camera}\"\ngcs_key = \"gcs.key\"\n"
+            ),
+        )
+        .unwrap();
+        fly_args.extend(["--config".into(), cfg.to_string_lossy().into_owned()]);
+    } else {
+        fly_args.extend([
+            "--autopilot".into(),
+            autopilot,
+            "--gcs".into(),
+            gcs_ep,
+            "--camera".into(),
+            camera,
+            "--gcs-key".into(),
+            key.to_string_lossy().into_owned(),
+        ]);
+    }
+    fly_args.extend(["--duration".into(), format!("{duration_s}")]);
     if let Some(plan) = faults {
         let p = dir.join("faults.toml");
         std::fs::write(&p, plan).unwrap();

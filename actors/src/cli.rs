@@ -107,37 +107,41 @@ pub struct SitlArgs {
     pub out: PathBuf,
 }
 
+/// `deckland fly`'s options; each overrides the `[onboard]` table of `--config` (whose
+/// defaults are in brackets).
 #[derive(Debug, clap::Args)]
 pub struct FlyArgs {
-    /// The autopilot's MAVLink endpoint.
-    #[arg(long, default_value = "udpout:127.0.0.1:14540")]
-    pub autopilot: String,
-    /// The ground station's MAVLink endpoint (`udpin:` waits for the ground station).
-    #[arg(long, default_value = "udpin:127.0.0.1:14550")]
-    pub gcs: String,
-    /// `tcp:HOST:PORT` (the sitl frame stream), a V4L2 device (`/dev/video0`), a video file,
-    /// or `none`.
-    #[arg(long, default_value = "tcp:127.0.0.1:5600")]
-    pub camera: String,
+    /// The autopilot: udpin:/udpout:/udp:HOST:PORT or serial:PATH:BAUD
+    /// [udpout:127.0.0.1:14540].
+    #[arg(long)]
+    pub autopilot: Option<String>,
+    /// The ground station's endpoint (`udpin:` waits for it) [udpin:127.0.0.1:14550].
+    #[arg(long)]
+    pub gcs: Option<String>,
+    /// `tcp:HOST:PORT` (the sitl frame stream), a V4L2 device (`/dev/video0`), a video file, or
+    /// `none` [tcp:127.0.0.1:5600].
+    #[arg(long)]
+    pub camera: Option<String>,
     /// The flight configuration: a scenario file or built-in name (its vehicle, markers,
-    /// camera, estimator, guidance, control, phases, vision and supervision tables).
+    /// camera, estimator, guidance, control, phases, vision, supervision and onboard tables).
     #[arg(long, default_value = DEFAULT_SCENARIO)]
     pub config: String,
     /// Signing key file of the ground-station link (32 bytes, 64 hex digits or a passphrase).
     #[arg(long)]
     pub gcs_key: Option<PathBuf>,
-    #[arg(long, default_value_t = 0.5)]
-    pub hover_thrust: f64,
+    /// Normalised thrust that hovers the vehicle [0.5].
+    #[arg(long)]
+    pub hover_thrust: Option<f64>,
     /// Stop after this many seconds (default: once landed).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Watchdog: hold when no command has left for this long, s. Over a real link the IMU
-    /// stream has gaps (loss, latency spikes), so the default is looser than in simulation.
-    #[arg(long, default_value_t = 0.15)]
-    pub command_timeout: f64,
-    /// Watchdog: hold when a command flew on an estimate older than this, s.
-    #[arg(long, default_value_t = 0.25)]
-    pub estimate_timeout: f64,
+    /// Watchdog: hold when no command has left for this long, s [0.15]. Over a real link the
+    /// IMU stream has gaps (loss, latency spikes), so it is looser than in simulation.
+    #[arg(long)]
+    pub command_timeout: Option<f64>,
+    /// Watchdog: hold when a command flew on an estimate older than this, s [0.25].
+    #[arg(long)]
+    pub estimate_timeout: Option<f64>,
     /// A fault plan (TOML) of actor faults, times in seconds since start: tests the failsafes
     /// against a real (or simulated) autopilot.
     #[arg(long)]
@@ -385,17 +389,40 @@ fn run_sitl(args: &SitlArgs) -> anyhow::Result<()> {
 
 fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
     let loaded = config::load(&args.config)?;
+    let mut on = loaded.onboard.clone();
+    if let Some(v) = &args.autopilot {
+        on.autopilot = v.clone();
+    }
+    if let Some(v) = &args.gcs {
+        on.gcs = v.clone();
+    }
+    if let Some(v) = &args.camera {
+        on.camera = v.clone();
+    }
+    if let Some(v) = &args.gcs_key {
+        on.gcs_key = Some(v.clone());
+    }
+    if let Some(v) = args.hover_thrust {
+        on.hover_thrust = v;
+    }
+    if let Some(v) = args.command_timeout {
+        on.command_timeout_s = v;
+    }
+    if let Some(v) = args.estimate_timeout {
+        on.estimate_timeout_s = v;
+    }
+    on.validate().map_err(|e| anyhow::anyhow!("options: {e}"))?;
     let link = crate::links::autopilot::AutopilotLinkConfig {
-        hover_thrust: args.hover_thrust,
+        hover_thrust: on.hover_thrust,
         mass_kg: loaded.scenario.vehicle.mass,
         imu_rate_hz: loaded.scenario.imu.rate_hz,
         ..Default::default()
     };
     let o = crate::app::onboard::OnboardOptions {
-        autopilot: args.autopilot.parse().map_err(anyhow::Error::msg)?,
-        gcs: args.gcs.parse().map_err(anyhow::Error::msg)?,
-        camera: args.camera.parse().map_err(anyhow::Error::msg)?,
-        gcs_key: args.gcs_key.clone(),
+        autopilot: on.autopilot.parse().map_err(anyhow::Error::msg)?,
+        gcs: on.gcs.parse().map_err(anyhow::Error::msg)?,
+        camera: on.camera.parse().map_err(anyhow::Error::msg)?,
+        gcs_key: on.gcs_key.clone(),
         link,
         duration: args.duration,
         faults: match &args.faults {
@@ -404,8 +431,8 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
         },
     };
     let mut supervision = loaded.supervision.clone();
-    supervision.command_timeout_s = args.command_timeout;
-    supervision.estimate_timeout_s = args.estimate_timeout;
+    supervision.command_timeout_s = on.command_timeout_s;
+    supervision.estimate_timeout_s = on.estimate_timeout_s;
     let r = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
     println!("{}", serde_json::to_string_pretty(&r)?);
     Ok(())

@@ -171,6 +171,8 @@ impl fmt::Display for Source {
 #[derive(Clone, Debug)]
 struct Layer {
     file: String,
+    /// The file's directory (`None` for a built-in), for paths it names.
+    dir: Option<PathBuf>,
     table: Table,
 }
 
@@ -180,6 +182,9 @@ pub struct Loaded {
     pub scenario: Scenario,
     /// The `[supervision]` table of the actor application (defaults when absent).
     pub supervision: crate::app::supervision::SupervisionConfig,
+    /// The `[onboard]` table of `deckland fly` (defaults when absent); `gcs_key` resolved
+    /// against the directory of the file that names it.
+    pub onboard: crate::app::onboard::OnboardConfig,
     pub files: Vec<String>,
 }
 
@@ -251,11 +256,45 @@ pub fn load(arg: &str) -> Result<Loaded, ConfigError> {
             sup
         }
     };
+    let onboard = match merged.remove("onboard") {
+        None => Default::default(),
+        Some(v) => {
+            let file = file_defining(&chain, &[Seg::Key("onboard".to_string())]);
+            let mut cfg: crate::app::onboard::OnboardConfig = serde_path_to_error::deserialize(v)
+                .map_err(|e| ConfigError::Key {
+                file: file.clone(),
+                key: format!("onboard.{}", e.path()),
+                reason: message(e.inner()),
+            })?;
+            cfg.validate().map_err(|reason| ConfigError::Invalid {
+                file: file.clone(),
+                section: "onboard".into(),
+                reason,
+            })?;
+            if let Some(k) = &cfg.gcs_key
+                && k.is_relative()
+            {
+                let key_file = file_defining(
+                    &chain,
+                    &[Seg::Key("onboard".into()), Seg::Key("gcs_key".into())],
+                );
+                let dir = chain
+                    .iter()
+                    .find(|l| l.file == key_file)
+                    .and_then(|l| l.dir.clone());
+                if let Some(d) = dir {
+                    cfg.gcs_key = Some(d.join(k));
+                }
+            }
+            cfg
+        }
+    };
     let scenario = deserialize(&chain, merged)?;
     validate(&scenario, &chain)?;
     Ok(Loaded {
         scenario,
         supervision,
+        onboard,
         files: chain.into_iter().map(|l| l.file).collect(),
     })
 }
@@ -358,7 +397,11 @@ fn load_chain(source: Source, stack: &mut Vec<Source>) -> Result<Vec<Layer>, Con
         }
     };
     stack.pop();
-    chain.push(Layer { file, table });
+    let dir = match &source {
+        Source::File { canonical, .. } => canonical.parent().map(Path::to_path_buf),
+        Source::Builtin(_) => None,
+    };
+    chain.push(Layer { file, dir, table });
     Ok(chain)
 }
 
@@ -730,6 +773,44 @@ mod tests {
 
     fn err(arg: &str) -> String {
         load(arg).expect_err("should fail").to_string()
+    }
+
+    #[test]
+    fn onboard_table_is_checked_and_its_key_path_resolved() {
+        let d = tmp_dir();
+        let f = write(
+            &d,
+            "fly.toml",
+            "base = \"paper-moving\"\n[onboard]\ngcs_key = \"keys/gcs.key\"\nhover_thrust = 0.4\n",
+        );
+        let l = load(&f).unwrap();
+        assert_eq!(l.onboard.hover_thrust, 0.4);
+        let k = l.onboard.gcs_key.unwrap();
+        assert!(
+            k.ends_with("keys/gcs.key") && k.is_absolute(),
+            "{}",
+            k.display()
+        );
+        let bad = write(
+            &d,
+            "bad.toml",
+            "base = \"paper-moving\"\n[onboard]\nautopilt = \"x\"\n",
+        );
+        let e = err(&bad);
+        assert!(
+            e.contains("bad.toml") && e.contains("onboard.autopilt"),
+            "{e}"
+        );
+        let bad = write(
+            &d,
+            "bad2.toml",
+            "base = \"paper-moving\"\n[onboard]\nautopilot = \"tcp:1.2.3.4:5\"\n",
+        );
+        let e = err(&bad);
+        assert!(
+            e.contains("bad2.toml") && e.contains("onboard.autopilot"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -68,6 +68,70 @@ impl std::str::FromStr for CameraSource {
     }
 }
 
+/// The `[onboard]` table of a configuration file: how `deckland fly` reaches the autopilot,
+/// the ground station and the camera. Command-line options override it.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OnboardConfig {
+    /// `udpin:`/`udpout:`/`udp:HOST:PORT` or `serial:PATH:BAUD`.
+    pub autopilot: String,
+    pub gcs: String,
+    /// `tcp:HOST:PORT` (the sitl frame stream), `/dev/videoN`, a video file, or `none`.
+    pub camera: String,
+    /// Signing key file of the ground-station link, relative to the configuration file that
+    /// names it; absent: unsigned.
+    pub gcs_key: Option<PathBuf>,
+    /// Normalised thrust (0–1) that hovers the vehicle.
+    pub hover_thrust: f64,
+    /// Watchdog timeouts over a real link, s (looser than in simulation: latency spikes).
+    pub command_timeout_s: f64,
+    pub estimate_timeout_s: f64,
+}
+
+impl Default for OnboardConfig {
+    fn default() -> Self {
+        OnboardConfig {
+            autopilot: "udpout:127.0.0.1:14540".into(),
+            gcs: "udpin:127.0.0.1:14550".into(),
+            camera: "tcp:127.0.0.1:5600".into(),
+            gcs_key: None,
+            hover_thrust: 0.5,
+            command_timeout_s: 0.15,
+            estimate_timeout_s: 0.25,
+        }
+    }
+}
+
+impl OnboardConfig {
+    /// Errors name the key and the reason.
+    pub fn validate(&self) -> Result<(), String> {
+        self.autopilot
+            .parse::<LinkAddress>()
+            .map_err(|e| format!("onboard.autopilot: {e}"))?;
+        self.gcs
+            .parse::<LinkAddress>()
+            .map_err(|e| format!("onboard.gcs: {e}"))?;
+        self.camera
+            .parse::<CameraSource>()
+            .map_err(|e| format!("onboard.camera: {e}"))?;
+        if !(self.hover_thrust > 0.0 && self.hover_thrust < 1.0) {
+            return Err(format!(
+                "onboard.hover_thrust = {}: must be in (0, 1)",
+                self.hover_thrust
+            ));
+        }
+        for (k, v) in [
+            ("command_timeout_s", self.command_timeout_s),
+            ("estimate_timeout_s", self.estimate_timeout_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("onboard.{k} = {v}: must be finite and positive"));
+            }
+        }
+        Ok(())
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct OnboardOptions {
     pub autopilot: LinkAddress,

@@ -116,7 +116,7 @@ pub struct AutopilotLink {
     pub stats: AutopilotLinkStats,
     attitude: Option<UnitQuaternion<f64>>,
     /// Local time minus autopilot boot time, s: as measured, and as applied to samples.
-    offset: Option<f64>,
+    measured: Option<f64>,
     applied: Option<f64>,
     /// Best (shortest) TIMESYNC round trip of the current window and its offset.
     best_sync: Option<(f64, f64)>,
@@ -135,7 +135,7 @@ impl AutopilotLink {
             state: AutopilotState::default(),
             stats: AutopilotLinkStats::default(),
             attitude: None,
-            offset: None,
+            measured: None,
             applied: None,
             best_sync: None,
             next_heartbeat: now,
@@ -158,7 +158,7 @@ impl AutopilotLink {
 
     /// The offset TIMESYNC measured, s.
     pub fn measured_offset(&self) -> Option<f64> {
-        self.offset
+        self.measured
     }
 
     /// Handles one received message at local time `now`.
@@ -185,7 +185,7 @@ impl AutopilotLink {
                     return None;
                 };
                 let t_ap = m.time_usec as f64 * 1e-6;
-                let measured = *self.offset.get_or_insert(now - t_ap);
+                let measured = *self.measured.get_or_insert(now - t_ap);
                 let offset = match self.applied {
                     None => measured,
                     Some(a) => a + (measured - a).clamp(-MAX_SLEW_S, MAX_SLEW_S),
@@ -232,7 +232,7 @@ impl AutopilotLink {
                         let offset = sent + 0.5 * rtt - m.tc1 as f64 * 1e-9;
                         if self.best_sync.is_none_or(|(best, _)| rtt < best) {
                             self.best_sync = Some((rtt, offset));
-                            self.offset = Some(offset);
+                            self.measured = Some(offset);
                         }
                     }
                 }
@@ -514,7 +514,7 @@ mod tests {
             panic!()
         };
         assert!((a.t - 13.0).abs() < 1e-6, "{}", a.t);
-        l.offset = Some(6.99); // a new measurement 10 ms earlier
+        l.measured = Some(6.99); // a new measurement 10 ms earlier
         let mut last = a.t;
         for k in 1..=300u64 {
             let Some(AutopilotEvent::Imu(s)) = l.on_message(13.0, &imu(6_000_000 + 5_000 * k))

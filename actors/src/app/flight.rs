@@ -285,6 +285,8 @@ pub struct GuidanceActor {
     phase_span: tracing::Span,
     pub control: Option<Recipient<GuidanceMsg>>,
     pub estimator: Option<Recipient<ResetEstimatorMsg>>,
+    /// The autopilot's landed state (EXTENDED_SYS_STATE on a real link).
+    landed: bool,
 }
 
 impl GuidanceActor {
@@ -299,6 +301,7 @@ impl GuidanceActor {
             phase_span,
             control: None,
             estimator: None,
+            landed: false,
         }
     }
 
@@ -306,7 +309,7 @@ impl GuidanceActor {
         match i {
             GuidanceInput::Estimate(e) => {
                 let (g, rel, events) =
-                    guidance_step(&mut self.g, &mut self.last_fusion_seen, false, &e.out);
+                    guidance_step(&mut self.g, &mut self.last_fusion_seen, self.landed, &e.out);
                 if g.reset_estimator {
                     self.last_fusion_seen = None;
                 }
@@ -403,6 +406,14 @@ impl Handler<EstimateMsg> for GuidanceActor {
     }
 }
 
+impl Handler<AutopilotStatusMsg> for GuidanceActor {
+    type Result = ();
+    fn handle(&mut self, m: AutopilotStatusMsg, _: &mut Context<Self>) {
+        if m.0.t.is_finite() {
+            self.landed = m.0.landed;
+        }
+    }
+}
 impl Handler<OperatorMsg> for GuidanceActor {
     type Result = ();
     fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {

@@ -182,3 +182,8 @@ pub struct TakeLatencies;
 #[derive(Message, Clone, Copy, Debug)]
 #[rtype(result = "deckland_models::flight::vision::VisionStats")]
 pub struct TakeVisionStats;
+
+/// What the autopilot reports about itself: its landed state (autopilot link → guidance).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct AutopilotStatusMsg(pub deckland_models::flight::types::AutopilotStatus);

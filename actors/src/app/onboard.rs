@@ -180,6 +180,7 @@ struct AutopilotBridge {
     buf: Vec<u8>,
     clock: Clock,
     imu: Recipient<ImuMsg>,
+    guidance: Recipient<AutopilotStatusMsg>,
     offset: Shared<Option<f64>>,
     report: Shared<OnboardReport>,
     /// Signalled when the flight is over: landed, or the autopilot gone silent after touchdown
@@ -242,11 +243,15 @@ impl Handler<RxMsg> for AutopilotBridge {
     fn handle(&mut self, m: RxMsg, _: &mut Context<Self>) {
         let now = self.clock.now();
         for r in &m.0 {
-            if let Some(AutopilotEvent::Imu(s)) = self.link.on_message(now, r) {
-                self.imu.do_send(ImuMsg(s));
-                if self.imu_latency.len() < MAX_LATENCIES {
-                    self.imu_latency.push(m.1.elapsed().as_secs_f64());
+            match self.link.on_message(now, r) {
+                Some(AutopilotEvent::Imu(s)) => {
+                    self.imu.do_send(ImuMsg(s));
+                    if self.imu_latency.len() < MAX_LATENCIES {
+                        self.imu_latency.push(m.1.elapsed().as_secs_f64());
+                    }
                 }
+                Some(AutopilotEvent::Status(s)) => self.guidance.do_send(AutopilotStatusMsg(s)),
+                None => {}
             }
         }
         *self.offset.lock().expect("offset") = self.link.offset();
@@ -451,6 +456,7 @@ pub fn run_onboard(
             imu,
             gcs,
             watchdog,
+            guidance,
             ..
         } = start_flight(&sc, &run, &supervision, core, vision, faults, clock);
         let report: Shared<OnboardReport> = Arc::default();
@@ -470,6 +476,7 @@ pub fn run_onboard(
             buf: Vec::new(),
             clock,
             imu: imu.clone().recipient(),
+            guidance: guidance.clone().recipient(),
             offset: offset.clone(),
             report: report.clone(),
             done: done.clone(),

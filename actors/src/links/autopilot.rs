@@ -478,6 +478,19 @@ mod tests {
         assert_eq!(l.stats.link_losses, 1);
         l.on_message(0.7, &rx(MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())));
         assert!(!l.state.link_lost);
+        let landed = rx(MavMessage::EXTENDED_SYS_STATE(
+            mavlink::dialects::common::EXTENDED_SYS_STATE_DATA {
+                vtol_state: mavlink::dialects::common::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+            },
+        ));
+        assert_eq!(
+            l.on_message(0.8, &landed),
+            Some(AutopilotEvent::Status(AutopilotStatus {
+                t: 0.8,
+                landed: true
+            }))
+        );
     }
 
     #[test]

@@ -42,6 +42,18 @@ fn spawn_py(script: &str, args: &[String]) -> Child {
         .expect("start the pymavlink peer")
 }
 
+/// The JSON lines a peer printed, once it exits successfully.
+fn json_lines(py: &mut Child) -> Vec<serde_json::Value> {
+    let out = py.stdout.take().unwrap();
+    let lines = BufReader::new(out)
+        .lines()
+        .map_while(Result::ok)
+        .map(|l| serde_json::from_str(&l).unwrap())
+        .collect();
+    assert!(py.wait().unwrap().success());
+    lines
+}
+
 fn heartbeat() -> MavMessage {
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
         base_mode: MavModeFlag::empty(),
@@ -114,13 +126,7 @@ fn pymavlink_autopilot_interop() {
         }
     }
     // Keep answering for the rest of the script's listening time.
-    let out = py.stdout.take().unwrap();
-    let lines: Vec<serde_json::Value> = BufReader::new(out)
-        .lines()
-        .map_while(Result::ok)
-        .map(|l| serde_json::from_str(&l).unwrap())
-        .collect();
-    assert!(py.wait().unwrap().success());
+    let lines = json_lines(&mut py);
 
     assert_eq!(imu.len(), n_imu, "IMU samples: {:?}", dec.stats);
     for (k, s) in imu.iter().enumerate() {
@@ -230,13 +236,7 @@ fn pymavlink_signing_interop() {
         link.send(&buf).unwrap();
         std::thread::sleep(Duration::from_millis(10));
     }
-    let out = py.stdout.take().unwrap();
-    let lines: Vec<serde_json::Value> = BufReader::new(out)
-        .lines()
-        .map_while(Result::ok)
-        .map(|l| serde_json::from_str(&l).unwrap())
-        .collect();
-    assert!(py.wait().unwrap().success());
+    let lines = json_lines(&mut py);
     let hb: Vec<_> = lines.iter().filter(|l| l["type"] == "HEARTBEAT").collect();
     assert_eq!(hb.len(), 3, "{lines:?}");
     assert!(hb.iter().all(|l| l["signed"] == true));
@@ -426,13 +426,7 @@ fn pymavlink_ground_station_interop() {
             break;
         }
     }
-    let out = py.stdout.take().unwrap();
-    let lines: Vec<serde_json::Value> = BufReader::new(out)
-        .lines()
-        .map_while(Result::ok)
-        .map(|l| serde_json::from_str(&l).unwrap())
-        .collect();
-    assert!(py.wait().unwrap().success());
+    let lines = json_lines(&mut py);
     assert_eq!(
         ops,
         vec![

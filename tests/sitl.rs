@@ -344,18 +344,13 @@ fn fly_lands_safe_against_sitl_through_a_lossy_link() {
     assert!(f.gcs["landing_targets"].as_u64().unwrap() > 10);
 }
 
-/// The control actor hangs mid-approach (the setpoint stream stops): the application's
-/// watchdog commands the autopilot's hold at once, and the vehicle does not descend while it
-/// holds (beyond braking from its descent rate).
-#[test]
-fn a_hung_control_actor_makes_the_watchdog_hold_and_nothing_descends() {
-    let plan = "[[faults]]\nat = 3.5\ntarget = \"control\"\nkind = \"hang\"\nduration = 2.0\n";
-    let f = fly_against_sitl("hung-control", Some(plan), 14.0);
+/// The failsafe held (`held` names how the sitl's output shows it), and the vehicle did not
+/// descend while holding beyond braking from its descent rate, then climbed back.
+fn assert_held_without_descent(f: &Flight, held: &str) {
     println!("{}", f.sitl_out);
-    let holds = f.sitl_out.contains("hold commands") && !f.sitl_out.contains(", 0 hold commands");
     assert!(
-        holds,
-        "the watchdog's hold reached the autopilot:\n{}",
+        !f.sitl_out.contains(&format!(" 0 {held}")),
+        "no {held}:\n{}",
         f.sitl_out
     );
     let (descent, net, stretches) = descent_while_holding(&f.series);
@@ -364,38 +359,28 @@ fn a_hung_control_actor_makes_the_watchdog_hold_and_nothing_descends() {
          net change over the long ones {net:+.3} m"
     );
     assert!(stretches >= 2, "the start and the failsafe");
-    // The vehicle was descending when the hold began: it brakes within a few centimetres,
-    // then climbs back to the hold point.
     assert!(descent < 0.10, "descended {descent} m while holding");
     assert!(net < 0.0, "net descent {net} m over a hold");
 }
 
+/// The control actor hangs mid-approach (the setpoint stream stops): the application's
+/// watchdog commands the autopilot's hold at once, and nothing descends while it holds.
+#[test]
+fn a_hung_control_actor_makes_the_watchdog_hold_and_nothing_descends() {
+    let plan = "[[faults]]\nat = 3.5\ntarget = \"control\"\nkind = \"hang\"\nduration = 2.0\n";
+    let f = fly_against_sitl("hung-control", Some(plan), 14.0);
+    assert_held_without_descent(&f, "hold commands");
+}
+
 /// The autopilot-link actor hangs (nothing leaves, not even the watchdog's hold): the
-/// simulated autopilot's offboard-loss failsafe holds after 0.5 s, and the vehicle does not
-/// descend while it holds (beyond braking from its descent rate).
+/// simulated autopilot's offboard-loss failsafe holds after 0.5 s, and nothing descends.
 #[test]
 fn a_hung_autopilot_link_trips_the_autopilot_failsafe_and_nothing_descends() {
     let plan =
         "[[faults]]\nat = 3.5\ntarget = \"autopilot-link\"\nkind = \"hang\"\nduration = 2.0\n";
     let f = fly_against_sitl("hung-link", Some(plan), 14.0);
-    println!("{}", f.sitl_out);
-    assert!(
-        !f.sitl_out.contains(" 0 failsafe holds"),
-        "the autopilot's failsafe held:\n{}",
-        f.sitl_out
-    );
-    let (descent, net, stretches) = descent_while_holding(&f.series);
-    println!(
-        "hold stretches {stretches}: largest descent while braking {descent:.3} m, \
-         net change over the long ones {net:+.3} m"
-    );
-    assert!(stretches >= 2, "the start and the failsafe");
-    // The vehicle was descending when the hold began: it brakes within a few centimetres,
-    // then climbs back to the hold point.
-    assert!(descent < 0.10, "descended {descent} m while holding");
-    assert!(net < 0.0, "net descent {net} m over a hold");
+    assert_held_without_descent(&f, "failsafe holds");
 }
-
 /// The same landing routed through MAVProxy, an independent MAVLink router, when it installed
 /// into the ci/ venv (ci/requirements.txt lists it).
 #[test]

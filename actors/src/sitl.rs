@@ -19,9 +19,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA,
-    HighresImuUpdatedFlags, MavAutopilot, MavCmd, MavLandedState, MavMessage, MavModeFlag,
-    MavResult, MavState, MavType, MavVtolState, TIMESYNC_DATA,
+    EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA, HighresImuUpdatedFlags,
+    MavAutopilot, MavCmd, MavLandedState, MavMessage, MavModeFlag, MavResult, MavState, MavType,
+    MavVtolState, TIMESYNC_DATA,
 };
 use nalgebra::{Quaternion, UnitQuaternion};
 
@@ -139,7 +139,7 @@ pub fn run_sitl(scenario: &Scenario, o: &SitlOptions) -> anyhow::Result<(RunResu
             rx.clear();
             dec.decode(d, &mut rx);
             for r in rx.drain(..) {
-                match r.message {
+                match &r.message {
                     MavMessage::SET_ATTITUDE_TARGET(s) => {
                         stats.setpoints += 1;
                         last_setpoint = Some(t);
@@ -158,14 +158,7 @@ pub fn run_sitl(scenario: &Scenario, o: &SitlOptions) -> anyhow::Result<(RunResu
                             }
                             _ => MavResult::MAV_RESULT_UNSUPPORTED,
                         };
-                        let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                            command: c.command,
-                            result,
-                            progress: 0,
-                            result_param2: 0,
-                            target_system: r.header.system_id as u8,
-                            target_component: r.header.component_id,
-                        });
+                        let ack = crate::links::command_ack(&r, c.command, result);
                         send(&mut link, &ack, &mut enc, &mut buf);
                     }
                     MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {

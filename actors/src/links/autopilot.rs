@@ -17,9 +17,8 @@
 
 use arrayvec::ArrayVec;
 use mavlink::dialects::common::{
-    ATTITUDE_QUATERNION_DATA, AttitudeTargetTypemask, COMMAND_LONG_DATA, HEARTBEAT_DATA,
-    MavAutopilot, MavCmd, MavLandedState, MavMessage, MavModeFlag, MavResult, MavState, MavType,
-    SET_ATTITUDE_TARGET_DATA, TIMESYNC_DATA,
+    ATTITUDE_QUATERNION_DATA, AttitudeTargetTypemask, COMMAND_LONG_DATA, MavCmd, MavLandedState,
+    MavMessage, MavModeFlag, MavResult, SET_ATTITUDE_TARGET_DATA, TIMESYNC_DATA,
 };
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -267,14 +266,7 @@ impl AutopilotLink {
         }
         if now >= self.next_heartbeat {
             self.next_heartbeat = now + 1.0;
-            out.push(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: 0,
-                mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                base_mode: MavModeFlag::empty(),
-                system_status: MavState::MAV_STATE_ACTIVE,
-                mavlink_version: 3,
-            }));
+            out.push(super::onboard_heartbeat());
         }
         if now >= self.next_intervals && !self.state.intervals_acked.iter().all(|a| *a) {
             self.next_intervals = now + 1.0;
@@ -394,7 +386,7 @@ impl AutopilotLink {
 mod tests {
     use super::*;
     use mavlink::MavHeader;
-    use mavlink::dialects::common::HIGHRES_IMU_DATA;
+    use mavlink::dialects::common::{HEARTBEAT_DATA, HIGHRES_IMU_DATA};
 
     fn rx(message: MavMessage) -> Received {
         Received {

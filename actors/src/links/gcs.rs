@@ -18,9 +18,8 @@
 
 use arrayvec::ArrayVec;
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, DEBUG_FLOAT_ARRAY_DATA, HEARTBEAT_DATA, LANDING_TARGET_DATA,
-    LandingTargetType, MavAutopilot, MavBool, MavFrame, MavMessage, MavModeFlag, MavResult,
-    MavSeverity, MavState, MavType, STATUSTEXT_DATA,
+    DEBUG_FLOAT_ARRAY_DATA, LANDING_TARGET_DATA, LandingTargetType, MavBool, MavFrame, MavMessage,
+    MavResult, MavSeverity, STATUSTEXT_DATA,
 };
 use serde::Serialize;
 
@@ -94,15 +93,7 @@ impl GcsLink {
             self.stats.unsupported += 1;
             MavResult::MAV_RESULT_UNSUPPORTED
         };
-        let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-            command: c.command,
-            result,
-            progress: 0,
-            result_param2: 0,
-            target_system: r.header.system_id as u8,
-            target_component: r.header.component_id,
-        });
-        (op, Some(ack))
+        (op, Some(super::command_ack(r, c.command, result)))
     }
 
     /// Telemetry at `now` for the latest estimate and phase: a heartbeat when due, the landing
@@ -116,14 +107,7 @@ impl GcsLink {
         let mut out = ArrayVec::new();
         if now >= self.next_heartbeat {
             self.next_heartbeat = now + 1.0;
-            out.push(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: 0,
-                mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                base_mode: MavModeFlag::empty(),
-                system_status: MavState::MAV_STATE_ACTIVE,
-                mavlink_version: 3,
-            }));
+            out.push(super::onboard_heartbeat());
         }
         if self.last_phase != Some(phase) {
             let from = self.last_phase.map_or("start", |p| p.name());

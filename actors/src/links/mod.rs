@@ -120,3 +120,33 @@ impl AnyDecoder {
         }
     }
 }
+
+/// Our HEARTBEAT: an onboard controller (no autopilot of its own), active.
+pub fn onboard_heartbeat() -> mavlink::dialects::common::MavMessage {
+    use mavlink::dialects::common::*;
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+/// The COMMAND_ACK answering `command` from the sender of `to`.
+pub fn command_ack(
+    to: &Received,
+    command: mavlink::dialects::common::MavCmd,
+    result: mavlink::dialects::common::MavResult,
+) -> mavlink::dialects::common::MavMessage {
+    use mavlink::dialects::common::*;
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: to.header.system_id as u8,
+        target_component: to.header.component_id,
+    })
+}

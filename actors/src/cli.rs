@@ -51,6 +51,13 @@ pub enum Command {
     /// Run the light detector on an image or a video; print the detections, optionally write
     /// an annotated image (to tune the thresholds on real frames).
     Detect(DetectArgs),
+    /// Print the flight side's configuration of a scenario as TOML (the FMU's
+    /// `resources/flight.toml`).
+    FlightConfig {
+        /// A TOML scenario file or a built-in scenario name.
+        #[arg(default_value = DEFAULT_SCENARIO)]
+        scenario: String,
+    },
     /// List the built-in scenarios.
     Scenarios,
     /// Load and validate a scenario file (or a built-in name).
@@ -250,6 +257,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::FaultPlan { seed } => {
             let plan = deckland_models::world::faults::random_plan(seed, &Default::default());
             print!("{}", toml::to_string(&plan)?);
+            Ok(())
+        }
+        Command::FlightConfig { scenario } => {
+            let loaded = config::load(&scenario)?;
+            print!("{}", toml::to_string(&loaded.scenario.flight_config())?);
             Ok(())
         }
         Command::Scenarios => {

@@ -1,0 +1,722 @@
+//! The FMI 2.0 co-simulation C ABI: all 34 functions of the standard (common + CS), each body
+//! behind `catch_unwind` (a panic returns `fmi2Error` and the host lives), the standard's
+//! call-order state machine enforced (a call out of order returns `fmi2Error` and says why
+//! through the logger). No global state: an instance owns everything.
+
+use std::ffi::{CStr, CString, c_char, c_int, c_void};
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::PathBuf;
+
+use deckland_models::flight::FlightConfig;
+
+use crate::model::Model;
+use crate::xml::GUID;
+
+pub type Component = *mut c_void;
+pub type Env = *mut c_void;
+pub type Status = c_int;
+pub const OK: Status = 0;
+pub const WARNING: Status = 1;
+pub const DISCARD: Status = 2;
+pub const ERROR: Status = 3;
+
+type Logger = unsafe extern "C" fn(Env, *const c_char, Status, *const c_char, *const c_char, ...);
+
+#[repr(C)]
+pub struct CallbackFunctions {
+    logger: Option<Logger>,
+    allocate_memory: Option<unsafe extern "C" fn(usize, usize) -> *mut c_void>,
+    free_memory: Option<unsafe extern "C" fn(*mut c_void)>,
+    step_finished: Option<unsafe extern "C" fn(Env, Status)>,
+    component_environment: Env,
+}
+
+/// The standard's states (FMI 2.0, section 4.2.4).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum State {
+    Instantiated,
+    InitializationMode,
+    StepComplete,
+    Terminated,
+    Error,
+}
+use State::*;
+
+struct Instance {
+    name: CString,
+    env: Env,
+    logger: Option<Logger>,
+    logging: bool,
+    state: State,
+    model: Model,
+    /// The model as instantiated, for `fmi2Reset`.
+    initial: Model,
+    time: f64,
+}
+
+struct Snapshot {
+    model: Model,
+    time: f64,
+    state: State,
+}
+
+impl Instance {
+    fn log(&self, status: Status, category: &str, msg: &str) {
+        if !self.logging && status == OK {
+            return;
+        }
+        let Some(logger) = self.logger else { return };
+        // The logger formats the message as printf does.
+        let msg = CString::new(msg.replace('%', "%%")).unwrap_or_default();
+        let cat = CString::new(category).unwrap_or_default();
+        // SAFETY: the host's logger, called with NUL-terminated strings that outlive the call.
+        unsafe {
+            logger(
+                self.env,
+                self.name.as_ptr(),
+                status,
+                cat.as_ptr(),
+                msg.as_ptr(),
+            )
+        };
+    }
+}
+
+/// Runs `f` on the instance if the call is allowed in its state, behind a panic guard.
+fn guard(
+    c: Component,
+    func: &str,
+    allowed: &[State],
+    f: impl FnOnce(&mut Instance) -> Status,
+) -> Status {
+    if c.is_null() {
+        return ERROR;
+    }
+    // SAFETY: a non-null component is one of ours, from fmi2Instantiate, not yet freed; the
+    // standard forbids concurrent calls on one instance.
+    let inst = unsafe { &mut *(c as *mut Instance) };
+    if !allowed.contains(&inst.state) {
+        inst.log(
+            ERROR,
+            "logStatusError",
+            &format!("{func} called in state {:?}: not allowed there", inst.state),
+        );
+        return ERROR;
+    }
+    match catch_unwind(AssertUnwindSafe(|| f(inst))) {
+        Ok(s) => s,
+        Err(p) => {
+            let why = p
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            inst.state = Error;
+            inst.log(
+                ERROR,
+                "logStatusError",
+                &format!("{func}: internal error: {why}"),
+            );
+            ERROR
+        }
+    }
+}
+
+/// Reads `n` values from a C array (`None` when the pointer is null and `n > 0`).
+unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
+    if n == 0 {
+        return Some(&[]);
+    }
+    // SAFETY: the caller passes an array of n elements (the standard's contract).
+    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts(p, n) })
+}
+
+unsafe fn slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
+    if n == 0 {
+        return Some(&mut []);
+    }
+    // SAFETY: as `slice`, writable.
+    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts_mut(p, n) })
+}
+
+const ALL: &[State] = &[
+    Instantiated,
+    InitializationMode,
+    StepComplete,
+    Terminated,
+    Error,
+];
+const SET_STATES: &[State] = &[Instantiated, InitializationMode, StepComplete];
+const GET_STATES: &[State] = &[InitializationMode, StepComplete, Terminated, Error];
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetTypesPlatform() -> *const c_char {
+    c"default".as_ptr()
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetVersion() -> *const c_char {
+    c"2.0".as_ptr()
+}
+
+fn resource_dir(location: *const c_char) -> Option<PathBuf> {
+    if location.is_null() {
+        return None;
+    }
+    // SAFETY: a NUL-terminated string from the host.
+    let s = unsafe { CStr::from_ptr(location) }.to_str().ok()?;
+    let path = s
+        .strip_prefix("file://localhost")
+        .or_else(|| s.strip_prefix("file://"))
+        .or_else(|| s.strip_prefix("file:"))
+        .unwrap_or(s);
+    // Percent-decoding of the few characters paths here may carry.
+    let path = path.replace("%20", " ");
+    Some(PathBuf::from(path))
+}
+
+/// The flight configuration in `resources/flight.toml`.
+pub fn load_config(dir: &std::path::Path) -> Result<FlightConfig, String> {
+    let p = dir.join("flight.toml");
+    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+    toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+}
+
+/// # Safety
+/// Called by an FMI host with the standard's arguments.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2Instantiate(
+    instance_name: *const c_char,
+    fmu_type: c_int,
+    guid: *const c_char,
+    resource_location: *const c_char,
+    functions: *const CallbackFunctions,
+    _visible: c_int,
+    logging_on: c_int,
+) -> Component {
+    let r = catch_unwind(|| {
+        // SAFETY: the host passes valid pointers or null.
+        let (logger, env) = match unsafe { functions.as_ref() } {
+            Some(f) => (f.logger, f.component_environment),
+            None => (None, std::ptr::null_mut()),
+        };
+        let name = if instance_name.is_null() {
+            CString::new("deckland").expect("name")
+        } else {
+            // SAFETY: NUL-terminated string from the host.
+            unsafe { CStr::from_ptr(instance_name) }.to_owned()
+        };
+        let fail = |msg: String| {
+            if let Some(l) = logger {
+                let m = CString::new(msg.replace('%', "%%")).unwrap_or_default();
+                // SAFETY: the host's logger with NUL-terminated strings.
+                unsafe {
+                    l(
+                        env,
+                        name.as_ptr(),
+                        ERROR,
+                        c"logStatusError".as_ptr(),
+                        m.as_ptr(),
+                    );
+                }
+            }
+            std::ptr::null_mut()
+        };
+        if fmu_type != 1 {
+            return fail("this FMU supports co-simulation only (fmi2CoSimulation)".into());
+        }
+        // SAFETY: NUL-terminated string from the host.
+        let g = (!guid.is_null()).then(|| unsafe { CStr::from_ptr(guid) }.to_string_lossy());
+        if g.as_deref() != Some(GUID) {
+            return fail(format!("GUID {g:?} does not match this binary's {GUID}"));
+        }
+        let Some(dir) = resource_dir(resource_location) else {
+            return fail("no fmuResourceLocation".into());
+        };
+        let cfg = match load_config(&dir) {
+            Ok(c) => c,
+            Err(e) => return fail(format!("default configuration: {e}")),
+        };
+        let model = Model::new(cfg);
+        let inst = Box::new(Instance {
+            name: name.clone(),
+            env,
+            logger,
+            logging: logging_on != 0,
+            state: Instantiated,
+            initial: model.clone(),
+            model,
+            time: 0.0,
+        });
+        Box::into_raw(inst) as Component
+    });
+    r.unwrap_or(std::ptr::null_mut())
+}
+
+/// # Safety
+/// `c` from `fmi2Instantiate`, not used again.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2FreeInstance(c: Component) {
+    if c.is_null() {
+        return;
+    }
+    let _ = catch_unwind(|| {
+        // SAFETY: ours, from Box::into_raw; freed once.
+        drop(unsafe { Box::from_raw(c as *mut Instance) });
+    });
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2SetDebugLogging(
+    c: Component,
+    logging_on: c_int,
+    _n: usize,
+    _categories: *const *const c_char,
+) -> Status {
+    guard(c, "fmi2SetDebugLogging", ALL, |i| {
+        i.logging = logging_on != 0;
+        OK
+    })
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2SetupExperiment(
+    c: Component,
+    _tolerance_defined: c_int,
+    _tolerance: f64,
+    start_time: f64,
+    _stop_time_defined: c_int,
+    _stop_time: f64,
+) -> Status {
+    guard(c, "fmi2SetupExperiment", &[Instantiated], |i| {
+        i.time = start_time;
+        OK
+    })
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2EnterInitializationMode(c: Component) -> Status {
+    guard(c, "fmi2EnterInitializationMode", &[Instantiated], |i| {
+        i.state = InitializationMode;
+        OK
+    })
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2ExitInitializationMode(c: Component) -> Status {
+    guard(
+        c,
+        "fmi2ExitInitializationMode",
+        &[InitializationMode],
+        |i| match i.model.build() {
+            Ok(()) => {
+                i.state = StepComplete;
+                OK
+            }
+            Err(e) => {
+                i.log(
+                    ERROR,
+                    "logStatusError",
+                    &format!("parameters rejected: {e}"),
+                );
+                ERROR
+            }
+        },
+    )
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2Terminate(c: Component) -> Status {
+    guard(c, "fmi2Terminate", &[StepComplete, Error], |i| {
+        i.state = Terminated;
+        OK
+    })
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2Reset(c: Component) -> Status {
+    guard(c, "fmi2Reset", ALL, |i| {
+        i.model = i.initial.clone();
+        i.time = 0.0;
+        i.state = Instantiated;
+        OK
+    })
+}
+
+macro_rules! get_set {
+    ($get:ident, $set:ident, $cty:ty, $field:ident, $to_c:expr, $from_c:expr) => {
+        /// # Safety
+        /// Arrays of `n` elements, as the standard requires.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn $get(
+            c: Component,
+            vr: *const u32,
+            n: usize,
+            value: *mut $cty,
+        ) -> Status {
+            guard(c, stringify!($get), GET_STATES, |i| {
+                // SAFETY: n-element arrays from the host.
+                let (Some(vr), Some(out)) =
+                    (unsafe { slice(vr, n) }, unsafe { slice_mut(value, n) })
+                else {
+                    i.log(
+                        ERROR,
+                        "logStatusError",
+                        concat!(stringify!($get), ": null array"),
+                    );
+                    return ERROR;
+                };
+                for (r, o) in vr.iter().zip(out.iter_mut()) {
+                    match i.model.$field.get(*r as usize) {
+                        Some(v) => *o = $to_c(*v),
+                        None => {
+                            i.log(
+                                ERROR,
+                                "logStatusError",
+                                &format!("{}: no value reference {r}", stringify!($get)),
+                            );
+                            return ERROR;
+                        }
+                    }
+                }
+                OK
+            })
+        }
+
+        /// # Safety
+        /// Arrays of `n` elements, as the standard requires.
+        #[unsafe(no_mangle)]
+        pub unsafe extern "C" fn $set(
+            c: Component,
+            vr: *const u32,
+            n: usize,
+            value: *const $cty,
+        ) -> Status {
+            guard(c, stringify!($set), SET_STATES, |i| {
+                // SAFETY: n-element arrays from the host.
+                let (Some(vr), Some(vals)) = (unsafe { slice(vr, n) }, unsafe { slice(value, n) })
+                else {
+                    i.log(
+                        ERROR,
+                        "logStatusError",
+                        concat!(stringify!($set), ": null array"),
+                    );
+                    return ERROR;
+                };
+                for (r, v) in vr.iter().zip(vals) {
+                    match i.model.$field.get_mut(*r as usize) {
+                        Some(slot) => *slot = $from_c(*v),
+                        None => {
+                            i.log(
+                                ERROR,
+                                "logStatusError",
+                                &format!("{}: no value reference {r}", stringify!($set)),
+                            );
+                            return ERROR;
+                        }
+                    }
+                }
+                OK
+            })
+        }
+    };
+}
+
+get_set!(fmi2GetReal, fmi2SetReal, f64, reals, |v: f64| v, |v: f64| v);
+get_set!(
+    fmi2GetInteger,
+    fmi2SetInteger,
+    c_int,
+    ints,
+    |v: i32| v,
+    |v: c_int| v
+);
+get_set!(
+    fmi2GetBoolean,
+    fmi2SetBoolean,
+    c_int,
+    bools,
+    |v: bool| v as c_int,
+    |v: c_int| v != 0
+);
+
+/// # Safety
+/// As the standard requires. There are no string variables.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2GetString(
+    c: Component,
+    _vr: *const u32,
+    n: usize,
+    _v: *mut *const c_char,
+) -> Status {
+    guard(c, "fmi2GetString", GET_STATES, |i| {
+        if n == 0 {
+            return OK;
+        }
+        i.log(
+            ERROR,
+            "logStatusError",
+            "fmi2GetString: this FMU has no string variables",
+        );
+        ERROR
+    })
+}
+
+/// # Safety
+/// As the standard requires. There are no string variables.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2SetString(
+    c: Component,
+    _vr: *const u32,
+    n: usize,
+    _v: *const *const c_char,
+) -> Status {
+    guard(c, "fmi2SetString", SET_STATES, |i| {
+        if n == 0 {
+            return OK;
+        }
+        i.log(
+            ERROR,
+            "logStatusError",
+            "fmi2SetString: this FMU has no string variables",
+        );
+        ERROR
+    })
+}
+
+/// # Safety
+/// `state` is a writable pointer.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut *mut c_void) -> Status {
+    guard(c, "fmi2GetFMUstate", ALL, |i| {
+        if state.is_null() {
+            return ERROR;
+        }
+        let snap = Box::new(Snapshot {
+            model: i.model.clone(),
+            time: i.time,
+            state: i.state,
+        });
+        // SAFETY: writable pointer from the host. A previous snapshot passed in is replaced
+        // (the host frees it through fmi2FreeFMUstate, as the standard allows reuse).
+        unsafe {
+            if !(*state).is_null() {
+                drop(Box::from_raw(*state as *mut Snapshot));
+            }
+            *state = Box::into_raw(snap) as *mut c_void;
+        }
+        OK
+    })
+}
+
+/// # Safety
+/// `state` from `fmi2GetFMUstate` of this FMU.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, state: *mut c_void) -> Status {
+    guard(c, "fmi2SetFMUstate", ALL, |i| {
+        if state.is_null() {
+            return ERROR;
+        }
+        // SAFETY: ours, from fmi2GetFMUstate, still alive.
+        let s = unsafe { &*(state as *const Snapshot) };
+        i.model = s.model.clone();
+        i.time = s.time;
+        i.state = s.state;
+        OK
+    })
+}
+
+/// # Safety
+/// `state` points to a snapshot from `fmi2GetFMUstate` (or null).
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2FreeFMUstate(c: Component, state: *mut *mut c_void) -> Status {
+    guard(c, "fmi2FreeFMUstate", ALL, |_| {
+        if state.is_null() {
+            return OK;
+        }
+        // SAFETY: a snapshot pointer from fmi2GetFMUstate, freed once.
+        unsafe {
+            if !(*state).is_null() {
+                drop(Box::from_raw(*state as *mut Snapshot));
+                *state = std::ptr::null_mut();
+            }
+        }
+        OK
+    })
+}
+
+fn unsupported(c: Component, func: &str, why: &str) -> Status {
+    guard(c, func, ALL, |i| {
+        i.log(ERROR, "logStatusError", &format!("{func}: {why}"));
+        ERROR
+    })
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2SerializedFMUstateSize(
+    c: Component,
+    _s: *mut c_void,
+    _size: *mut usize,
+) -> Status {
+    unsupported(
+        c,
+        "fmi2SerializedFMUstateSize",
+        "canSerializeFMUstate is false",
+    )
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2SerializeFMUstate(
+    c: Component,
+    _s: *mut c_void,
+    _b: *mut u8,
+    _n: usize,
+) -> Status {
+    unsupported(c, "fmi2SerializeFMUstate", "canSerializeFMUstate is false")
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2DeSerializeFMUstate(
+    c: Component,
+    _b: *const u8,
+    _n: usize,
+    _s: *mut *mut c_void,
+) -> Status {
+    unsupported(
+        c,
+        "fmi2DeSerializeFMUstate",
+        "canSerializeFMUstate is false",
+    )
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetDirectionalDerivative(
+    c: Component,
+    _u: *const u32,
+    _nu: usize,
+    _z: *const u32,
+    _nz: usize,
+    _du: *const f64,
+    _dz: *mut f64,
+) -> Status {
+    unsupported(
+        c,
+        "fmi2GetDirectionalDerivative",
+        "providesDirectionalDerivative is false",
+    )
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2SetRealInputDerivatives(
+    c: Component,
+    _vr: *const u32,
+    _n: usize,
+    _order: *const c_int,
+    _v: *const f64,
+) -> Status {
+    unsupported(
+        c,
+        "fmi2SetRealInputDerivatives",
+        "canInterpolateInputs is false",
+    )
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetRealOutputDerivatives(
+    c: Component,
+    _vr: *const u32,
+    _n: usize,
+    _order: *const c_int,
+    _v: *mut f64,
+) -> Status {
+    unsupported(
+        c,
+        "fmi2GetRealOutputDerivatives",
+        "maxOutputDerivativeOrder is 0",
+    )
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2DoStep(c: Component, t: f64, h: f64, _no_prior: c_int) -> Status {
+    guard(c, "fmi2DoStep", &[StepComplete], |i| {
+        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
+            i.log(
+                ERROR,
+                "logStatusError",
+                &format!("fmi2DoStep: bad step t={t} h={h}"),
+            );
+            return ERROR;
+        }
+        if (t - i.time).abs() > 1e-9 * (1.0 + t.abs()) {
+            i.log(
+                WARNING,
+                "logStatusWarning",
+                &format!("fmi2DoStep at t={t}, but the FMU is at {}", i.time),
+            );
+        }
+        let phase_before = i.model.phase();
+        match i.model.step(t) {
+            Ok(()) => {
+                // Set, not accumulated (FACTS: no drift).
+                i.time = t + h;
+                let phase = i.model.phase();
+                if phase != phase_before {
+                    i.log(
+                        OK,
+                        "logEvents",
+                        &format!("t={t}: phase {phase_before} -> {phase}"),
+                    );
+                }
+                OK
+            }
+            Err(e) => {
+                i.log(ERROR, "logStatusError", &format!("fmi2DoStep: {e}"));
+                ERROR
+            }
+        }
+    })
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2CancelStep(c: Component) -> Status {
+    unsupported(c, "fmi2CancelStep", "steps are not asynchronous")
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetStatus(c: Component, _kind: c_int, _v: *mut Status) -> Status {
+    unsupported(c, "fmi2GetStatus", "steps are not asynchronous")
+}
+
+/// # Safety
+/// `v` is writable.
+#[unsafe(no_mangle)]
+pub unsafe extern "C" fn fmi2GetRealStatus(c: Component, kind: c_int, v: *mut f64) -> Status {
+    guard(c, "fmi2GetRealStatus", ALL, |i| {
+        // fmi2LastSuccessfulTime = 2
+        if kind == 2 && !v.is_null() {
+            // SAFETY: writable pointer from the host.
+            unsafe { *v = i.time };
+            return OK;
+        }
+        DISCARD
+    })
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetIntegerStatus(c: Component, _kind: c_int, _v: *mut c_int) -> Status {
+    unsupported(c, "fmi2GetIntegerStatus", "no integer status")
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetBooleanStatus(c: Component, _kind: c_int, _v: *mut c_int) -> Status {
+    unsupported(c, "fmi2GetBooleanStatus", "steps are not asynchronous")
+}
+
+#[unsafe(no_mangle)]
+pub extern "C" fn fmi2GetStringStatus(
+    c: Component,
+    _kind: c_int,
+    _v: *mut *const c_char,
+) -> Status {
+    unsupported(c, "fmi2GetStringStatus", "steps are not asynchronous")
+}

@@ -1,0 +1,278 @@
+//! The FMU's model: the variable values, the flight core built from the parameters, and one
+//! communication step. Pure Rust (the C ABI is in [`crate::fmi2`]), so it is tested natively.
+//!
+//! A step at communication point `t`, in the order the lockstep runner uses: a new frame (when
+//! `frame.counter` changed) is fused; then the operator inputs (an `autonomy.enable` change, a
+//! rising `estimator.reset`); then the IMU sample stamped `t`; then guidance and control at `t`,
+//! whose command and estimate are the outputs.
+
+use arrayvec::ArrayVec;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+use deckland_models::flight::phases::Phase;
+use deckland_models::flight::types::{
+    CommandMode, Detection, Frame, ImuSample, MAX_DETECTIONS as FRAME_MAX, OperatorCommand,
+};
+use deckland_models::flight::{FlightConfig, FlightCore};
+
+use crate::vars::{Kind, MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table};
+
+/// Value references the step uses, looked up once.
+#[derive(Clone, Debug)]
+struct Refs {
+    force: usize,
+    gyro: usize,
+    quat: usize,
+    t_capture: usize,
+    det: usize,
+    counter: usize,
+    det_valid: usize,
+    autonomy: usize,
+    reset: usize,
+    estimate: usize,
+    sigma: usize,
+    command: usize,
+    setpoint: usize,
+    nis: usize,
+    phase: usize,
+    mode: usize,
+    estimate_valid: usize,
+    panic: usize,
+}
+
+/// Values, the core and the edge detectors: everything an FMU state snapshot holds.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub reals: Vec<f64>,
+    pub ints: Vec<i32>,
+    pub bools: Vec<bool>,
+    core: Option<FlightCore>,
+    last_counter: i32,
+    last_autonomy: bool,
+    last_reset: bool,
+    refs: Refs,
+    base: FlightConfig,
+    /// IMU samples the core rejected (non-finite, out of range, out of order).
+    pub imu_rejected: u64,
+}
+
+pub fn phase_index(p: Phase) -> i32 {
+    match p {
+        Phase::Idle => 0,
+        Phase::Tracking => 1,
+        Phase::Approach => 2,
+        Phase::Touchdown => 3,
+        Phase::Landed => 4,
+        Phase::Abort => 5,
+    }
+}
+
+impl Model {
+    /// The model with every variable at its start value.
+    pub fn new(base: FlightConfig) -> Self {
+        let t = Table::new(&base);
+        let mut reals = vec![0.0; t.count(Kind::Real)];
+        let mut ints = vec![0; t.count(Kind::Integer)];
+        let mut bools = vec![false; t.count(Kind::Boolean)];
+        for v in &t.vars {
+            let s = v.start.unwrap_or(0.0);
+            match v.kind {
+                Kind::Real => reals[v.vr as usize] = s,
+                Kind::Integer => ints[v.vr as usize] = s as i32,
+                Kind::Boolean => bools[v.vr as usize] = s != 0.0,
+            }
+        }
+        let r = |n: &str| t.vr(n) as usize;
+        let refs = Refs {
+            force: r("imu.specific_force.x"),
+            gyro: r("imu.gyro.x"),
+            quat: r("attitude.qw"),
+            t_capture: r("frame.t_capture"),
+            det: r("det0.azimuth"),
+            counter: r("frame.counter"),
+            det_valid: r("det0.valid"),
+            autonomy: r("autonomy.enable"),
+            reset: r("estimator.reset"),
+            estimate: r("estimate.x"),
+            sigma: r("sigma.x"),
+            command: r("command.thrust"),
+            setpoint: r("setpoint.position.x"),
+            nis: r("nis"),
+            phase: r("phase"),
+            mode: r("command.mode"),
+            estimate_valid: r("estimate.valid"),
+            panic: r("test.panic_in_do_step"),
+        };
+        let mut m = Model {
+            reals,
+            ints,
+            bools,
+            core: None,
+            last_counter: 0,
+            last_autonomy: false,
+            last_reset: false,
+            refs,
+            base,
+            imu_rejected: 0,
+        };
+        m.reals[m.refs.nis] = f64::NAN;
+        m
+    }
+
+    /// The flight configuration the parameters describe.
+    pub fn config(&self) -> Result<FlightConfig, String> {
+        let t = Table::new(&self.base);
+        let g = |n: &str| self.reals[t.vr(n) as usize];
+        let mut c = self.base.clone();
+        c.vehicle_mass = g("vehicle.mass");
+        c.guidance.k = g("guidance.k");
+        c.guidance.t_g = g("guidance.t_g");
+        for (i, a) in ["x", "y", "z"].iter().enumerate() {
+            c.control.k[i] = g(&format!("control.k.{a}"));
+            c.control.b[i] = g(&format!("control.b.{a}"));
+            c.mount.position[i] = g(&format!("camera.mount.{a}"));
+        }
+        for (i, a) in ["roll", "pitch", "yaw"].iter().enumerate() {
+            c.mount.tilt_deg[i] = g(&format!("camera.tilt.{a}"));
+        }
+        let n = self.ints[t.vr("markers.count") as usize];
+        if !(3..=MAX_MARKERS as i32).contains(&n) {
+            return Err(format!("markers.count = {n}: must be 3 to {MAX_MARKERS}"));
+        }
+        c.markers = (0..n as usize)
+            .map(|m| {
+                let p = |a: &str| g(&format!("marker{m}.{a}"));
+                [p("x"), p("y"), p("z")]
+            })
+            .collect();
+        c.estimator.sigma_bearing = g("estimator.sigma_bearing");
+        c.estimator.sigma_bearing_rate = g("estimator.sigma_bearing_rate");
+        c.estimator.init_min_markers = c.estimator.init_min_markers.min(c.markers.len());
+        Ok(c)
+    }
+
+    /// Builds the flight core from the parameters (at the end of initialisation).
+    pub fn build(&mut self) -> Result<(), String> {
+        let c = self.config()?;
+        self.core = Some(FlightCore::new(&c).map_err(|e| e.to_string())?);
+        self.last_counter = self.ints[self.refs.counter];
+        self.last_autonomy = false;
+        self.last_reset = self.bools[self.refs.reset];
+        Ok(())
+    }
+
+    pub fn is_built(&self) -> bool {
+        self.core.is_some()
+    }
+
+    /// One communication step at `t` (see the module documentation).
+    pub fn step(&mut self, t: f64) -> Result<(), String> {
+        let rf = self.refs.clone();
+        if self.bools[rf.panic] {
+            panic!("test.panic_in_do_step is set");
+        }
+        let core = self.core.as_mut().ok_or("the flight core is not built")?;
+        let counter = self.ints[rf.counter];
+        if counter != self.last_counter {
+            self.last_counter = counter;
+            let mut detections = ArrayVec::<Detection, FRAME_MAX>::new();
+            for i in 0..MAX_DETECTIONS {
+                if !self.bools[rf.det_valid + 2 * i] {
+                    continue;
+                }
+                let d = &self.reals[rf.det + 4 * i..rf.det + 4 * i + 4];
+                detections.push(Detection {
+                    azimuth: d[0],
+                    depression: d[1],
+                    rate: self.bools[rf.det_valid + 2 * i + 1].then_some([d[2], d[3]]),
+                });
+            }
+            core.on_frame(&Frame {
+                t_capture: self.reals[rf.t_capture],
+                seq: counter as u64,
+                detections,
+            });
+        }
+        let autonomy = self.bools[rf.autonomy];
+        if autonomy != self.last_autonomy {
+            self.last_autonomy = autonomy;
+            core.on_operator(if autonomy {
+                OperatorCommand::EnableAutonomy
+            } else {
+                OperatorCommand::DisableAutonomy
+            });
+        }
+        let reset = self.bools[rf.reset];
+        if reset && !self.last_reset {
+            core.on_operator(OperatorCommand::ResetEstimator);
+        }
+        self.last_reset = reset;
+        let v3 = |i: usize| Vector3::new(self.reals[i], self.reals[i + 1], self.reals[i + 2]);
+        let q = &self.reals[rf.quat..rf.quat + 4];
+        let sample = ImuSample {
+            t,
+            specific_force: v3(rf.force),
+            gyro: v3(rf.gyro),
+            attitude: UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3])),
+        };
+        // A non-unit quaternion is normalised; a zero or non-finite one is bad input, which the
+        // core rejects and counts with the sample.
+        let sample = ImuSample {
+            attitude: UnitQuaternion::try_new(sample.attitude.into_inner(), 1e-12)
+                .unwrap_or(sample.attitude),
+            ..sample
+        };
+        if core.on_imu(&sample).is_err() {
+            self.imu_rejected += 1;
+        }
+        let tick = core.tick(t);
+        let valid = tick.estimate.is_some();
+        self.bools[rf.estimate_valid] = valid;
+        for i in 0..STATE_NAMES.len() {
+            let (x, s) = match &tick.estimate {
+                Some(e) => (e.x[i], e.sigma()[i]),
+                None => (f64::NAN, f64::NAN),
+            };
+            self.reals[rf.estimate + i] = x;
+            self.reals[rf.sigma + i] = s;
+        }
+        let c = &tick.command;
+        self.reals[rf.command..rf.command + 4].copy_from_slice(&[c.thrust, c.roll, c.pitch, c.yaw]);
+        self.ints[rf.mode] = match c.mode {
+            CommandMode::Hold => 0,
+            CommandMode::Attitude => 1,
+            CommandMode::Idle => 2,
+        };
+        let sp = tick.setpoint.map_or([f64::NAN; 9], |s| {
+            let mut a = [0.0; 9];
+            for i in 0..3 {
+                a[i] = s.position[i];
+                a[3 + i] = s.velocity[i];
+                a[6 + i] = s.acceleration[i];
+            }
+            a
+        });
+        self.reals[rf.setpoint..rf.setpoint + 9].copy_from_slice(&sp);
+        if let Some(f) = core.estimator.last_fusion() {
+            self.reals[rf.nis] = f.nis;
+        }
+        self.ints[rf.phase] = phase_index(tick.phase);
+        Ok(())
+    }
+
+    /// The flight phase output (see the `phase` variable).
+    pub fn phase(&self) -> i32 {
+        self.ints[self.refs.phase]
+    }
+
+    /// The command of the last step (for equality with the native runners).
+    pub fn command(&self) -> [f64; 4] {
+        let c = self.refs.command;
+        [
+            self.reals[c],
+            self.reals[c + 1],
+            self.reals[c + 2],
+            self.reals[c + 3],
+        ]
+    }
+}

@@ -1,0 +1,351 @@
+//! The one table of the FMU's variables: names (a public contract, documented in
+//! `fmu/README.md`), value references, causality and start values. `modelDescription.xml` is
+//! generated from it ([`crate::xml`]) and the model reads and writes through it.
+
+use deckland_models::flight::FlightConfig;
+
+/// FMI base types.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    Real,
+    Integer,
+    Boolean,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Causality {
+    Parameter,
+    Input,
+    Output,
+}
+
+/// One variable; `vr` indexes the value array of its kind.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Var {
+    pub name: String,
+    pub kind: Kind,
+    pub vr: u32,
+    pub causality: Causality,
+    pub start: Option<f64>,
+    pub description: String,
+}
+
+/// Most detections per frame.
+pub const MAX_DETECTIONS: usize = 8;
+/// Most markers in the layout.
+pub const MAX_MARKERS: usize = deckland_models::flight::types::MAX_MARKERS;
+pub const STATE_NAMES: [&str; 12] = [
+    "x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r",
+];
+
+/// Builds the table in a fixed order, from the default configuration's values.
+pub struct Table {
+    pub vars: Vec<Var>,
+    counts: [u32; 3],
+}
+
+impl Table {
+    fn add(&mut self, name: &str, kind: Kind, causality: Causality, start: Option<f64>, d: &str) {
+        let i = kind as usize;
+        let vr = self.counts[i];
+        self.counts[i] += 1;
+        self.vars.push(Var {
+            name: name.into(),
+            kind,
+            vr,
+            causality,
+            start,
+            description: d.into(),
+        });
+    }
+
+    pub fn count(&self, kind: Kind) -> usize {
+        self.counts[kind as usize] as usize
+    }
+
+    /// The value reference of a variable by name.
+    pub fn vr(&self, name: &str) -> u32 {
+        self.vars
+            .iter()
+            .find(|v| v.name == name)
+            .unwrap_or_else(|| panic!("no variable {name}"))
+            .vr
+    }
+
+    pub fn new(cfg: &FlightConfig) -> Self {
+        use Causality::*;
+        use Kind::*;
+        let mut t = Table {
+            vars: Vec::new(),
+            counts: [0; 3],
+        };
+        // Inputs.
+        for a in ["x", "y", "z"] {
+            t.add(
+                &format!("imu.specific_force.{a}"),
+                Real,
+                Input,
+                Some(if a == "z" { -9.80665 } else { 0.0 }),
+                "IMU specific force, body FRD, m/s2",
+            );
+        }
+        for a in ["x", "y", "z"] {
+            t.add(
+                &format!("imu.gyro.{a}"),
+                Real,
+                Input,
+                Some(0.0),
+                "IMU angular rate, body FRD, rad/s",
+            );
+        }
+        for (a, s) in [("w", 1.0), ("x", 0.0), ("y", 0.0), ("z", 0.0)] {
+            t.add(
+                &format!("attitude.q{a}"),
+                Real,
+                Input,
+                Some(s),
+                "vehicle attitude quaternion from the autopilot (body to NED)",
+            );
+        }
+        t.add(
+            "frame.t_capture",
+            Real,
+            Input,
+            Some(0.0),
+            "capture time of the current frame, s",
+        );
+        for i in 0..MAX_DETECTIONS {
+            t.add(
+                &format!("det{i}.azimuth"),
+                Real,
+                Input,
+                Some(0.0),
+                "bearing azimuth (15), rad",
+            );
+            t.add(
+                &format!("det{i}.depression"),
+                Real,
+                Input,
+                Some(0.0),
+                "bearing depression (15), rad",
+            );
+            t.add(
+                &format!("det{i}.azimuth_rate"),
+                Real,
+                Input,
+                Some(0.0),
+                "azimuth rate (17), rad/s",
+            );
+            t.add(
+                &format!("det{i}.depression_rate"),
+                Real,
+                Input,
+                Some(0.0),
+                "depression rate (17), rad/s",
+            );
+        }
+        t.add(
+            "frame.counter",
+            Integer,
+            Input,
+            Some(0.0),
+            "changes with each new frame",
+        );
+        for i in 0..MAX_DETECTIONS {
+            t.add(
+                &format!("det{i}.valid"),
+                Boolean,
+                Input,
+                Some(0.0),
+                "detection present",
+            );
+            t.add(
+                &format!("det{i}.rate_valid"),
+                Boolean,
+                Input,
+                Some(0.0),
+                "bearing rates present",
+            );
+        }
+        t.add(
+            "autonomy.enable",
+            Boolean,
+            Input,
+            Some(0.0),
+            "operator: autonomy on",
+        );
+        t.add(
+            "estimator.reset",
+            Boolean,
+            Input,
+            Some(0.0),
+            "operator: reset the estimator (rising edge)",
+        );
+        // Outputs.
+        for n in STATE_NAMES {
+            t.add(
+                &format!("estimate.{n}"),
+                Real,
+                Output,
+                None,
+                "relative deck state (1)",
+            );
+        }
+        for n in STATE_NAMES {
+            t.add(
+                &format!("sigma.{n}"),
+                Real,
+                Output,
+                None,
+                "standard deviation of the estimate",
+            );
+        }
+        for n in ["thrust", "roll", "pitch", "yaw"] {
+            t.add(
+                &format!("command.{n}"),
+                Real,
+                Output,
+                None,
+                "command: thrust N, angles rad",
+            );
+        }
+        for k in ["position", "velocity", "acceleration"] {
+            for a in ["x", "y", "z"] {
+                t.add(
+                    &format!("setpoint.{k}.{a}"),
+                    Real,
+                    Output,
+                    None,
+                    "trajectory setpoint, deck axes",
+                );
+            }
+        }
+        t.add(
+            "nis",
+            Real,
+            Output,
+            None,
+            "normalised innovation squared of the last fusion",
+        );
+        t.add(
+            "phase",
+            Integer,
+            Output,
+            None,
+            "0 idle, 1 tracking, 2 approach, 3 touchdown, 4 landed, 5 abort",
+        );
+        t.add(
+            "command.mode",
+            Integer,
+            Output,
+            None,
+            "0 hold, 1 attitude, 2 idle",
+        );
+        t.add(
+            "estimate.valid",
+            Boolean,
+            Output,
+            None,
+            "an estimate exists",
+        );
+        // Parameters.
+        t.add(
+            "vehicle.mass",
+            Real,
+            Parameter,
+            Some(cfg.vehicle_mass),
+            "kg",
+        );
+        t.add(
+            "guidance.k",
+            Real,
+            Parameter,
+            Some(cfg.guidance.k),
+            "tau coupling constant",
+        );
+        t.add(
+            "guidance.t_g",
+            Real,
+            Parameter,
+            Some(cfg.guidance.t_g),
+            "time to touchdown, s",
+        );
+        for (i, a) in ["x", "y", "z"].iter().enumerate() {
+            t.add(
+                &format!("control.k.{a}"),
+                Real,
+                Parameter,
+                Some(cfg.control.k[i]),
+                "PD stiffness",
+            );
+        }
+        for (i, a) in ["x", "y", "z"].iter().enumerate() {
+            t.add(
+                &format!("control.b.{a}"),
+                Real,
+                Parameter,
+                Some(cfg.control.b[i]),
+                "PD damping",
+            );
+        }
+        for (i, a) in ["x", "y", "z"].iter().enumerate() {
+            t.add(
+                &format!("camera.mount.{a}"),
+                Real,
+                Parameter,
+                Some(cfg.mount.position[i]),
+                "camera position, body axes, m",
+            );
+        }
+        for (i, a) in ["roll", "pitch", "yaw"].iter().enumerate() {
+            t.add(
+                &format!("camera.tilt.{a}"),
+                Real,
+                Parameter,
+                Some(cfg.mount.tilt_deg[i]),
+                "camera tilt from straight down, deg",
+            );
+        }
+        for m in 0..MAX_MARKERS {
+            for (i, a) in ["x", "y", "z"].iter().enumerate() {
+                let v = cfg.markers.get(m).map_or(0.0, |p| p[i]);
+                t.add(
+                    &format!("marker{m}.{a}"),
+                    Real,
+                    Parameter,
+                    Some(v),
+                    "marker, deck axes, m",
+                );
+            }
+        }
+        t.add(
+            "estimator.sigma_bearing",
+            Real,
+            Parameter,
+            Some(cfg.estimator.sigma_bearing),
+            "rad",
+        );
+        t.add(
+            "estimator.sigma_bearing_rate",
+            Real,
+            Parameter,
+            Some(cfg.estimator.sigma_bearing_rate),
+            "rad/s",
+        );
+        t.add(
+            "markers.count",
+            Integer,
+            Parameter,
+            Some(cfg.markers.len() as f64),
+            "markers used",
+        );
+        t.add(
+            "test.panic_in_do_step",
+            Boolean,
+            Parameter,
+            Some(0.0),
+            "test only: panic inside fmi2DoStep (the guard must return fmi2Error)",
+        );
+        t
+    }
+}

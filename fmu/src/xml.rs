@@ -1,0 +1,95 @@
+//! `modelDescription.xml` (FMI 2.0 co-simulation), generated from the variable table.
+
+use std::fmt::Write;
+
+use deckland_models::flight::FlightConfig;
+
+use crate::vars::{Causality, Kind, Table};
+
+pub const MODEL_IDENTIFIER: &str = "deckland";
+/// Changes whenever the variable table changes.
+pub const GUID: &str = "{6d656b6c-6431-4b7f-9a55-deck1and0002}";
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+pub fn model_description(cfg: &FlightConfig) -> String {
+    let t = Table::new(cfg);
+    let mut x = String::new();
+    let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
+    let _ = writeln!(
+        x,
+        r#"<fmiModelDescription fmiVersion="2.0" modelName="deckland" guid="{GUID}" description="Deck estimator (12-state UKF), tau guidance and control for landing a multirotor on a moving deck" generationTool="deckland-fmu {}" variableNamingConvention="structured" numberOfEventIndicators="0">"#,
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(
+        x,
+        r#"  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>"#
+    );
+    let _ = writeln!(x, "  <LogCategories>");
+    for (c, d) in [
+        ("logStatusError", "errors, call-order violations"),
+        ("logStatusWarning", "rejected inputs"),
+        ("logEvents", "phase changes"),
+    ] {
+        let _ = writeln!(x, r#"    <Category name="{c}" description="{d}"/>"#);
+    }
+    let _ = writeln!(x, "  </LogCategories>");
+    let _ = writeln!(
+        x,
+        r#"  <DefaultExperiment startTime="0" stopTime="30" stepSize="0.005"/>"#
+    );
+    let _ = writeln!(x, "  <ModelVariables>");
+    let mut outputs = Vec::new();
+    for (i, v) in t.vars.iter().enumerate() {
+        let (causality, variability, initial) = match (v.causality, v.kind) {
+            (Causality::Parameter, _) => ("parameter", "fixed", Some("exact")),
+            (Causality::Input, Kind::Real) => ("input", "continuous", None),
+            (Causality::Input, _) => ("input", "discrete", None),
+            (Causality::Output, Kind::Real) => ("output", "continuous", Some("calculated")),
+            (Causality::Output, _) => ("output", "discrete", Some("calculated")),
+        };
+        if v.causality == Causality::Output {
+            outputs.push(i + 1);
+        }
+        let initial = initial.map_or(String::new(), |s| format!(r#" initial="{s}""#));
+        let _ = writeln!(
+            x,
+            r#"    <ScalarVariable name="{}" valueReference="{}" causality="{causality}" variability="{variability}"{initial} description="{}">"#,
+            esc(&v.name),
+            v.vr,
+            esc(&v.description)
+        );
+        let start = v.start.map(|s| match v.kind {
+            Kind::Real => format!(r#" start="{s:?}""#),
+            Kind::Integer => format!(r#" start="{}""#, s as i64),
+            Kind::Boolean => format!(r#" start="{}""#, s != 0.0),
+        });
+        let tag = match v.kind {
+            Kind::Real => "Real",
+            Kind::Integer => "Integer",
+            Kind::Boolean => "Boolean",
+        };
+        let _ = writeln!(x, "      <{tag}{}/>", start.unwrap_or_default());
+        let _ = writeln!(x, "    </ScalarVariable>");
+    }
+    let _ = writeln!(x, "  </ModelVariables>");
+    let _ = writeln!(x, "  <ModelStructure>");
+    let _ = writeln!(x, "    <Outputs>");
+    for i in &outputs {
+        let _ = writeln!(x, r#"      <Unknown index="{i}"/>"#);
+    }
+    let _ = writeln!(x, "    </Outputs>");
+    let _ = writeln!(x, "    <InitialUnknowns>");
+    for i in &outputs {
+        let _ = writeln!(x, r#"      <Unknown index="{i}"/>"#);
+    }
+    let _ = writeln!(x, "    </InitialUnknowns>");
+    let _ = writeln!(x, "  </ModelStructure>");
+    let _ = writeln!(x, "</fmiModelDescription>");
+    x
+}

@@ -1,0 +1,99 @@
+//! The packaged FMU in fmpy (the ci/ venv): validation, two instances, call order, a forced
+//! panic, the state calls and reset (tests/py/fmu_checks.py).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use deckland_models::flight::FlightConfig;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Packs the FMU from the cdylib cargo built beside this test (`target/release`).
+fn package(cfg: &FlightConfig) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let release = exe.parent().unwrap().parent().unwrap();
+    let so = release.join("libdeckland_fmu.so");
+    assert!(
+        so.exists(),
+        "{} missing (cargo builds the cdylib with the crate)",
+        so.display()
+    );
+    let stage = std::env::temp_dir().join(format!("deckland-fmu-stage-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&stage);
+    std::fs::create_dir_all(stage.join("binaries/linux64")).unwrap();
+    std::fs::create_dir_all(stage.join("resources")).unwrap();
+    std::fs::copy(&so, stage.join("binaries/linux64/deckland.so")).unwrap();
+    std::fs::write(
+        stage.join("resources/flight.toml"),
+        toml::to_string(cfg).unwrap(),
+    )
+    .unwrap();
+    std::fs::write(
+        stage.join("modelDescription.xml"),
+        deckland_fmu::xml::model_description(cfg),
+    )
+    .unwrap();
+    let fmu = stage.with_extension("fmu");
+    let py = "import os,sys,zipfile\nstage,out=sys.argv[1],sys.argv[2]\nwith zipfile.ZipFile(out,'w') as z:\n  for r,_,fs in os.walk(stage):\n    for f in fs:\n      p=os.path.join(r,f); z.write(p, os.path.relpath(p, stage))\n";
+    let ok = Command::new("python3")
+        .args(["-c", py])
+        .arg(&stage)
+        .arg(&fmu)
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    fmu
+}
+
+fn flight_config() -> FlightConfig {
+    // The FMU's own default: the resources file ci/fmu writes comes from the same loader;
+    // here any valid configuration does, the paper layout's.
+    let text = include_str!("../../config/paper-base.toml");
+    let t: toml::Table = text.parse().unwrap();
+    let mut f = toml::Table::new();
+    f.insert("vehicle_mass".into(), t["vehicle"]["mass"].clone());
+    f.insert("markers".into(), t["markers"].clone());
+    f.insert("mount".into(), t["camera"]["mount"].clone());
+    for k in ["estimator", "guidance", "control", "phases"] {
+        f.insert(k.into(), t[k].clone());
+    }
+    toml::Value::Table(f)
+        .try_into()
+        .expect("flight configuration")
+}
+
+#[test]
+fn fmpy_validates_and_drives_the_fmu() {
+    let fmu = package(&flight_config());
+    let python = repo().join(".venv/bin/python");
+    assert!(
+        python.exists(),
+        "run ci/deps (the README's test command does)"
+    );
+    let o = Command::new(python)
+        .arg(repo().join("tests/py/fmu_checks.py"))
+        .arg(&fmu)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.success(),
+        "fmpy checks failed:\n{stdout}\n{stderr}"
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    println!("{v}");
+    assert_eq!(
+        v["validate"],
+        serde_json::json!([]),
+        "fmpy validate problems"
+    );
+    assert_eq!(v["out_of_order"], "error");
+    assert_eq!(v["mass"], serde_json::json!([1.5, 2.0]));
+    assert_eq!(v["state_calls_ok"], true);
+    assert_eq!(v["reset_ok"], true);
+    assert_eq!(v["panic"], "error");
+    assert_eq!(v["alive_after_panic"], true);
+}

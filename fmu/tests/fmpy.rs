@@ -10,8 +10,14 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// Packs the FMU from the cdylib cargo built beside this test (`target/release`).
+/// Packs the FMU from the cdylib cargo built beside this test (`target/release`), once for
+/// all the tests of this process.
 fn package(cfg: &FlightConfig) -> PathBuf {
+    static FMU: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    FMU.get_or_init(|| package_once(cfg)).clone()
+}
+
+fn package_once(cfg: &FlightConfig) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let release = exe.parent().unwrap().parent().unwrap();
     let so = release.join("libdeckland_fmu.so");
@@ -96,4 +102,57 @@ fn fmpy_validates_and_drives_the_fmu() {
     assert_eq!(v["reset_ok"], true);
     assert_eq!(v["panic"], "error");
     assert_eq!(v["alive_after_panic"], true);
+}
+
+/// `fmutool -input X.fmu -check` (fmu-manipulation-toolbox, an independent checker) finds no
+/// problem.
+#[test]
+fn fmutool_check_finds_no_problem() {
+    let fmu = package(&flight_config());
+    let tool = repo().join(".venv/bin/fmutool");
+    assert!(
+        tool.exists(),
+        "run ci/deps (the README's test command does)"
+    );
+    let o = Command::new(tool)
+        .args(["-input"])
+        .arg(&fmu)
+        .arg("-check")
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("compliant with FMI-2.0"), "{text}");
+    assert!(text.contains("No semantic error"), "{text}");
+}
+
+/// A co-simulation in fmpy with the ship's motion and the vehicle (with IMU and camera) written
+/// in Python (tests/py/fmu_cosim.py), not deckland's world: the FMU lands the vehicle safely on
+/// the moving deck, for several seeds.
+#[test]
+fn fmpy_cosimulation_with_python_ship_and_vehicle_lands_safe() {
+    let fmu = package(&flight_config());
+    let python = repo().join(".venv/bin/python");
+    for seed in 1..=3 {
+        let o = Command::new(&python)
+            .arg(repo().join("tests/py/fmu_cosim.py"))
+            .arg(&fmu)
+            .arg(seed.to_string())
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+        println!("seed {seed}: {v}");
+        assert_eq!(v["outcome"], "landed", "seed {seed}: {v}");
+        assert_eq!(v["safe"], true, "seed {seed}: {v}");
+    }
 }

@@ -93,3 +93,83 @@ pub fn model_description(cfg: &FlightConfig) -> String {
     let _ = writeln!(x, "</fmiModelDescription>");
     x
 }
+
+/// `modelDescription.xml` of the FMI 3.0 co-simulation artifact (value references as
+/// [`crate::fmi3::vr3`] maps them; `time` is the independent variable, 0).
+pub fn model_description_fmi3(cfg: &FlightConfig) -> String {
+    use crate::fmi3::vr3;
+    let t = Table::new(cfg);
+    let mut x = String::new();
+    let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
+    let _ = writeln!(
+        x,
+        r#"<fmiModelDescription fmiVersion="3.0" modelName="deckland" instantiationToken="{GUID}" description="Deck estimator (12-state UKF), tau guidance and control for landing a multirotor on a moving deck" generationTool="deckland-fmu {}" variableNamingConvention="structured">"#,
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(
+        x,
+        r#"  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUState="true" canSerializeFMUState="false" providesDirectionalDerivatives="false" providesAdjointDerivatives="false" canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" providesIntermediateUpdate="false"/>"#
+    );
+    let _ = writeln!(x, "  <LogCategories>");
+    for (c, d) in [
+        ("logStatusError", "errors, call-order violations"),
+        ("logStatusWarning", "rejected inputs"),
+        ("logEvents", "phase changes"),
+    ] {
+        let _ = writeln!(x, r#"    <Category name="{c}" description="{d}"/>"#);
+    }
+    let _ = writeln!(x, "  </LogCategories>");
+    let _ = writeln!(
+        x,
+        r#"  <DefaultExperiment startTime="0" stopTime="30" stepSize="0.005"/>"#
+    );
+    let _ = writeln!(x, "  <ModelVariables>");
+    let _ = writeln!(
+        x,
+        r#"    <Float64 name="time" valueReference="0" causality="independent" variability="continuous" description="simulation time, s"/>"#
+    );
+    let mut outputs = Vec::new();
+    for v in &t.vars {
+        let vr = vr3(v.kind, v.vr);
+        let (causality, variability, initial) = match (v.causality, v.kind) {
+            (Causality::Parameter, _) => ("parameter", "fixed", Some("exact")),
+            (Causality::Input, Kind::Real) => ("input", "continuous", None),
+            (Causality::Input, _) => ("input", "discrete", None),
+            (Causality::Output, Kind::Real) => ("output", "continuous", Some("calculated")),
+            (Causality::Output, _) => ("output", "discrete", Some("calculated")),
+        };
+        if v.causality == Causality::Output {
+            outputs.push(vr);
+        }
+        let initial = initial.map_or(String::new(), |s| format!(r#" initial="{s}""#));
+        let (tag, start) = match v.kind {
+            Kind::Real => ("Float64", v.start.map(|s| format!(r#" start="{s:?}""#))),
+            Kind::Integer => (
+                "Int32",
+                v.start.map(|s| format!(r#" start="{}""#, s as i64)),
+            ),
+            Kind::Boolean => (
+                "Boolean",
+                v.start.map(|s| format!(r#" start="{}""#, s != 0.0)),
+            ),
+        };
+        let _ = writeln!(
+            x,
+            r#"    <{tag} name="{}" valueReference="{vr}" causality="{causality}" variability="{variability}"{initial}{} description="{}"/>"#,
+            esc(&v.name),
+            start.unwrap_or_default(),
+            esc(&v.description)
+        );
+    }
+    let _ = writeln!(x, "  </ModelVariables>");
+    let _ = writeln!(x, "  <ModelStructure>");
+    for vr in &outputs {
+        let _ = writeln!(x, r#"    <Output valueReference="{vr}"/>"#);
+    }
+    for vr in &outputs {
+        let _ = writeln!(x, r#"    <InitialUnknown valueReference="{vr}"/>"#);
+    }
+    let _ = writeln!(x, "  </ModelStructure>");
+    let _ = writeln!(x, "</fmiModelDescription>");
+    x
+}

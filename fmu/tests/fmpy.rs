@@ -10,37 +10,54 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// Packs the FMU from the cdylib cargo built beside this test (`target/release`), once for
-/// all the tests of this process.
+/// Packs the FMI 2.0 FMU from the cdylib cargo built beside this test (`target/release`), once
+/// for all the tests of this process.
 fn package(cfg: &FlightConfig) -> PathBuf {
     static FMU: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    FMU.get_or_init(|| package_once(cfg)).clone()
+    FMU.get_or_init(|| package_once(cfg, false)).clone()
 }
 
-fn package_once(cfg: &FlightConfig) -> PathBuf {
+/// The FMI 3.0 artifact of the same library.
+fn package3(cfg: &FlightConfig) -> PathBuf {
+    static FMU: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    FMU.get_or_init(|| package_once(cfg, true)).clone()
+}
+
+fn package_once(cfg: &FlightConfig, fmi3: bool) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let release = exe.parent().unwrap().parent().unwrap();
     let so = release.join("libdeckland_fmu.so");
     assert!(
         so.exists(),
-        "{} missing (cargo builds the cdylib with the crate)",
+        "{} missing: `cargo build --release -p deckland-fmu` first (ci/test does)",
         so.display()
     );
-    let stage = std::env::temp_dir().join(format!("deckland-fmu-stage-{}", std::process::id()));
+    let (platform, xml) = if fmi3 {
+        (
+            "x86_64-linux",
+            deckland_fmu::xml::model_description_fmi3(cfg),
+        )
+    } else {
+        ("linux64", deckland_fmu::xml::model_description(cfg))
+    };
+    let stage = std::env::temp_dir().join(format!(
+        "deckland-fmu-stage-{platform}-{}",
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&stage);
-    std::fs::create_dir_all(stage.join("binaries/linux64")).unwrap();
+    std::fs::create_dir_all(stage.join("binaries").join(platform)).unwrap();
     std::fs::create_dir_all(stage.join("resources")).unwrap();
-    std::fs::copy(&so, stage.join("binaries/linux64/deckland.so")).unwrap();
+    std::fs::copy(
+        &so,
+        stage.join("binaries").join(platform).join("deckland.so"),
+    )
+    .unwrap();
     std::fs::write(
         stage.join("resources/flight.toml"),
         toml::to_string(cfg).unwrap(),
     )
     .unwrap();
-    std::fs::write(
-        stage.join("modelDescription.xml"),
-        deckland_fmu::xml::model_description(cfg),
-    )
-    .unwrap();
+    std::fs::write(stage.join("modelDescription.xml"), xml).unwrap();
     let fmu = stage.with_extension("fmu");
     let py = "import os,sys,zipfile\nstage,out=sys.argv[1],sys.argv[2]\nwith zipfile.ZipFile(out,'w') as z:\n  for r,_,fs in os.walk(stage):\n    for f in fs:\n      p=os.path.join(r,f); z.write(p, os.path.relpath(p, stage))\n";
     let ok = Command::new("python3")
@@ -104,30 +121,72 @@ fn fmpy_validates_and_drives_the_fmu() {
     assert_eq!(v["alive_after_panic"], true);
 }
 
-/// `fmutool -input X.fmu -check` (fmu-manipulation-toolbox, an independent checker) finds no
-/// problem.
+/// `fmpy validate` and `fmutool -input X.fmu -check` (fmu-manipulation-toolbox, an
+/// independent checker) find no problem in either artifact.
 #[test]
-fn fmutool_check_finds_no_problem() {
-    let fmu = package(&flight_config());
+fn fmutool_and_fmpy_find_no_problem_in_either_artifact() {
+    let cfg = flight_config();
     let tool = repo().join(".venv/bin/fmutool");
     assert!(
         tool.exists(),
         "run ci/deps (the README's test command does)"
     );
-    let o = Command::new(tool)
-        .args(["-input"])
-        .arg(&fmu)
-        .arg("-check")
-        .output()
-        .unwrap();
-    let text = format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    );
-    assert!(o.status.success(), "{text}");
-    assert!(text.contains("compliant with FMI-2.0"), "{text}");
-    assert!(text.contains("No semantic error"), "{text}");
+    for (fmu, version) in [(package(&cfg), "2.0"), (package3(&cfg), "3.0")] {
+        let o = Command::new(&tool)
+            .arg("-input")
+            .arg(&fmu)
+            .arg("-check")
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(o.status.success(), "{text}");
+        assert!(
+            text.contains(&format!("compliant with FMI-{version}")),
+            "{text}"
+        );
+        assert!(text.contains("No semantic error"), "{text}");
+        let o = Command::new(repo().join(".venv/bin/fmpy"))
+            .arg("validate")
+            .arg(&fmu)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "fmpy validate {version}: {}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+    }
+}
+
+/// The FMI 3.0 artifact in fmpy (FMU3Slave): the same co-simulated landing, safe, and the same
+/// touchdown as the FMI 2.0 artifact to the last digit.
+#[test]
+fn fmi3_artifact_lands_the_same_in_fmpy() {
+    let cfg = flight_config();
+    let python = repo().join(".venv/bin/python");
+    let run = |fmu: PathBuf| -> serde_json::Value {
+        let o = Command::new(&python)
+            .arg(repo().join("tests/py/fmu_cosim.py"))
+            .arg(&fmu)
+            .arg("1")
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            o.status.success(),
+            "{stdout}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+    };
+    let (v2, v3) = (run(package(&cfg)), run(package3(&cfg)));
+    println!("FMI 3.0: {v3}");
+    assert_eq!(v3["safe"], true, "{v3}");
+    assert_eq!(v2, v3);
 }
 
 /// A co-simulation in fmpy with the ship's motion and the vehicle (with IMU and camera) written

@@ -2,7 +2,7 @@
 motion and the vehicle (with its IMU and camera) are models written here, in Python, not
 deckland's Rust world. fmu/tests/fmpy.rs runs this.
 
-Usage: fmu_cosim.py FMU SEED. Prints one JSON line: outcome, touchdown velocity relative to
+Usage: fmu_cosim.py FMU SEED (an FMI 2.0 or 3.0 FMU). Prints one JSON line: outcome, touchdown velocity relative to
 the deck, miss distance, tilt, and whether the touchdown is safe (paper criteria).
 """
 import json
@@ -12,6 +12,7 @@ import sys
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 G = 9.80665
 # DEBUG=1 prints the estimate against the truth every 0.5 s; NOISE=0 turns the IMU noise off.
@@ -98,6 +99,38 @@ class Vehicle:
         return f_b, e @ rate, r
 
 
+class Fmi3:
+    """The FMI 2.0 calls this script makes, on an FMI 3.0 slave."""
+
+    def __init__(self, s):
+        self.s = s
+        self.setReal, self.getReal = s.setFloat64, s.getFloat64
+        self.setInteger, self.getInteger = s.setInt32, s.getInt32
+        self.setBoolean, self.getBoolean = s.setBoolean, s.getBoolean
+        self.terminate, self.freeInstance = s.terminate, s.freeInstance
+
+    def doStep(self, t, h):
+        self.s.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+
+
+def open_slave(fmu, md):
+    """An initialised co-simulation slave of either FMI version."""
+    kw = dict(guid=md.guid, unzipDirectory=extract(fmu),
+              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="deckland")
+    if md.fmiVersion.startswith("3"):
+        s = FMU3Slave(**kw)
+        s.instantiate()
+        s.enterInitializationMode(startTime=0.0)
+        s.exitInitializationMode()
+        return Fmi3(s)
+    s = FMU2Slave(**kw)
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    return s
+
+
 def main():
     fmu, seed = sys.argv[1], int(sys.argv[2])
     rng = np.random.default_rng(seed)
@@ -109,12 +142,7 @@ def main():
     markers = [np.array([float(start[f"marker{m}.{a}"]) for a in "xyz"]) for m in range(n_markers)]
     mass = float(start["vehicle.mass"])
 
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="deckland")
-    s.instantiate()
-    s.setupExperiment(startTime=0.0)
-    s.enterInitializationMode()
-    s.exitInitializationMode()
+    s = open_slave(fmu, md)
 
     ship = Ship(rng.uniform(0, 2 * math.pi))
     d0, _ = ship.pose(0.0)

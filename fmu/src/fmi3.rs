@@ -472,8 +472,10 @@ get_set3!(
     }
 );
 
+/// # Safety
+/// The flag and time pointers are writable or null.
 #[unsafe(no_mangle)]
-pub extern "C" fn fmi3DoStep(
+pub unsafe extern "C" fn fmi3DoStep(
     c: Instance3,
     t: f64,
     h: f64,

@@ -10,6 +10,7 @@ use std::path::PathBuf;
 use deckland_models::flight::FlightConfig;
 
 use crate::model::Model;
+use crate::session::Session;
 use crate::xml::GUID;
 
 pub type Component = *mut c_void;
@@ -47,17 +48,7 @@ struct Instance {
     env: Env,
     logger: Option<Logger>,
     logging: bool,
-    state: State,
-    model: Model,
-    /// The model as instantiated, for `fmi2Reset`.
-    initial: Model,
-    time: f64,
-}
-
-struct Snapshot {
-    model: Model,
-    time: f64,
-    state: State,
+    s: Session<State>,
 }
 
 impl Instance {
@@ -95,11 +86,14 @@ fn guard(
     // SAFETY: a non-null component is one of ours, from fmi2Instantiate, not yet freed; the
     // standard forbids concurrent calls on one instance.
     let inst = unsafe { &mut *(c as *mut Instance) };
-    if !allowed.contains(&inst.state) {
+    if !allowed.contains(&inst.s.state) {
         inst.log(
             ERROR,
             "logStatusError",
-            &format!("{func} called in state {:?}: not allowed there", inst.state),
+            &format!(
+                "{func} called in state {:?}: not allowed there",
+                inst.s.state
+            ),
         );
         return ERROR;
     }
@@ -111,7 +105,7 @@ fn guard(
                 .map(|s| s.to_string())
                 .or_else(|| p.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
-            inst.state = Error;
+            inst.s.state = Error;
             inst.log(
                 ERROR,
                 "logStatusError",
@@ -243,10 +237,7 @@ pub unsafe extern "C" fn fmi2Instantiate(
             env,
             logger,
             logging: logging_on != 0,
-            state: Instantiated,
-            initial: model.clone(),
-            model,
-            time: 0.0,
+            s: Session::new(model, Instantiated),
         });
         Box::into_raw(inst) as Component
     });
@@ -289,7 +280,7 @@ pub extern "C" fn fmi2SetupExperiment(
     _stop_time: f64,
 ) -> Status {
     guard(c, "fmi2SetupExperiment", &[Instantiated], |i| {
-        i.time = start_time;
+        i.s.time = start_time;
         OK
     })
 }
@@ -297,7 +288,7 @@ pub extern "C" fn fmi2SetupExperiment(
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi2EnterInitializationMode(c: Component) -> Status {
     guard(c, "fmi2EnterInitializationMode", &[Instantiated], |i| {
-        i.state = InitializationMode;
+        i.s.state = InitializationMode;
         OK
     })
 }
@@ -308,9 +299,9 @@ pub extern "C" fn fmi2ExitInitializationMode(c: Component) -> Status {
         c,
         "fmi2ExitInitializationMode",
         &[InitializationMode],
-        |i| match i.model.build() {
+        |i| match i.s.model.build() {
             Ok(()) => {
-                i.state = StepComplete;
+                i.s.state = StepComplete;
                 OK
             }
             Err(e) => {
@@ -328,7 +319,7 @@ pub extern "C" fn fmi2ExitInitializationMode(c: Component) -> Status {
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi2Terminate(c: Component) -> Status {
     guard(c, "fmi2Terminate", &[StepComplete, Error], |i| {
-        i.state = Terminated;
+        i.s.state = Terminated;
         OK
     })
 }
@@ -336,9 +327,7 @@ pub extern "C" fn fmi2Terminate(c: Component) -> Status {
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi2Reset(c: Component) -> Status {
     guard(c, "fmi2Reset", ALL, |i| {
-        i.model = i.initial.clone();
-        i.time = 0.0;
-        i.state = Instantiated;
+        i.s.reset(Instantiated);
         OK
     })
 }
@@ -367,7 +356,7 @@ macro_rules! get_set {
                     return ERROR;
                 };
                 for (r, o) in vr.iter().zip(out.iter_mut()) {
-                    match i.model.$field.get(*r as usize) {
+                    match i.s.model.$field.get(*r as usize) {
                         Some(v) => *o = $to_c(*v),
                         None => {
                             i.log(
@@ -404,7 +393,7 @@ macro_rules! get_set {
                     return ERROR;
                 };
                 for (r, v) in vr.iter().zip(vals) {
-                    match i.model.$field.get_mut(*r as usize) {
+                    match i.s.model.$field.get_mut(*r as usize) {
                         Some(slot) => *slot = $from_c(*v),
                         None => {
                             i.log(
@@ -489,23 +478,12 @@ pub unsafe extern "C" fn fmi2SetString(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut *mut c_void) -> Status {
     guard(c, "fmi2GetFMUstate", ALL, |i| {
-        if state.is_null() {
-            return ERROR;
+        // SAFETY: the host's writable slot, holding null or one of our snapshots.
+        if unsafe { i.s.save(state) } {
+            OK
+        } else {
+            ERROR
         }
-        let snap = Box::new(Snapshot {
-            model: i.model.clone(),
-            time: i.time,
-            state: i.state,
-        });
-        // SAFETY: writable pointer from the host. A previous snapshot passed in is replaced
-        // (the host frees it through fmi2FreeFMUstate, as the standard allows reuse).
-        unsafe {
-            if !(*state).is_null() {
-                drop(Box::from_raw(*state as *mut Snapshot));
-            }
-            *state = Box::into_raw(snap) as *mut c_void;
-        }
-        OK
     })
 }
 
@@ -514,15 +492,12 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut *mut c_void) 
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, state: *mut c_void) -> Status {
     guard(c, "fmi2SetFMUstate", ALL, |i| {
-        if state.is_null() {
-            return ERROR;
+        // SAFETY: a snapshot from our own GetFMUstate, still alive.
+        if unsafe { i.s.restore(state) } {
+            OK
+        } else {
+            ERROR
         }
-        // SAFETY: ours, from fmi2GetFMUstate, still alive.
-        let s = unsafe { &*(state as *const Snapshot) };
-        i.model = s.model.clone();
-        i.time = s.time;
-        i.state = s.state;
-        OK
     })
 }
 
@@ -531,16 +506,8 @@ pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, state: *mut c_void) -> St
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2FreeFMUstate(c: Component, state: *mut *mut c_void) -> Status {
     guard(c, "fmi2FreeFMUstate", ALL, |_| {
-        if state.is_null() {
-            return OK;
-        }
-        // SAFETY: a snapshot pointer from fmi2GetFMUstate, freed once.
-        unsafe {
-            if !(*state).is_null() {
-                drop(Box::from_raw(*state as *mut Snapshot));
-                *state = std::ptr::null_mut();
-            }
-        }
+        // SAFETY: the host's slot, holding null or one of our snapshots, freed once.
+        unsafe { Session::<State>::free(state) };
         OK
     })
 }
@@ -639,42 +606,41 @@ pub extern "C" fn fmi2GetRealOutputDerivatives(
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi2DoStep(c: Component, t: f64, h: f64, _no_prior: c_int) -> Status {
     guard(c, "fmi2DoStep", &[StepComplete], |i| {
-        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
-            i.log(
-                ERROR,
-                "logStatusError",
-                &format!("fmi2DoStep: bad step t={t} h={h}"),
-            );
-            return ERROR;
-        }
-        if (t - i.time).abs() > 1e-9 * (1.0 + t.abs()) {
-            i.log(
-                WARNING,
-                "logStatusWarning",
-                &format!("fmi2DoStep at t={t}, but the FMU is at {}", i.time),
-            );
-        }
-        let phase_before = i.model.phase();
-        match i.model.step(t) {
-            Ok(()) => {
-                // Set, not accumulated (FACTS: no drift).
-                i.time = t + h;
-                let phase = i.model.phase();
-                if phase != phase_before {
-                    i.log(
-                        OK,
-                        "logEvents",
-                        &format!("t={t}: phase {phase_before} -> {phase}"),
-                    );
-                }
-                OK
-            }
-            Err(e) => {
-                i.log(ERROR, "logStatusError", &format!("fmi2DoStep: {e}"));
-                ERROR
-            }
-        }
+        let r = i.s.step(t, h);
+        log_step(i, "fmi2DoStep", t, r)
     })
+}
+
+/// Logs what a step did and gives its status.
+fn log_step(
+    i: &Instance,
+    func: &str,
+    t: f64,
+    r: Result<crate::session::Stepped, String>,
+) -> Status {
+    match r {
+        Ok(s) => {
+            if let Some(at) = s.time_mismatch {
+                i.log(
+                    WARNING,
+                    "logStatusWarning",
+                    &format!("{func} at t={t}, but the FMU was at {at}"),
+                );
+            }
+            if s.phase.0 != s.phase.1 {
+                i.log(
+                    OK,
+                    "logEvents",
+                    &format!("t={t}: phase {} -> {}", s.phase.0, s.phase.1),
+                );
+            }
+            OK
+        }
+        Err(e) => {
+            i.log(ERROR, "logStatusError", &format!("{func}: {e}"));
+            ERROR
+        }
+    }
 }
 
 #[unsafe(no_mangle)]
@@ -695,7 +661,7 @@ pub unsafe extern "C" fn fmi2GetRealStatus(c: Component, kind: c_int, v: *mut f6
         // fmi2LastSuccessfulTime = 2
         if kind == 2 && !v.is_null() {
             // SAFETY: writable pointer from the host.
-            unsafe { *v = i.time };
+            unsafe { *v = i.s.time };
             return OK;
         }
         DISCARD

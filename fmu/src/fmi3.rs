@@ -13,6 +13,7 @@ use std::path::PathBuf;
 
 use crate::fmi2::load_config;
 use crate::model::Model;
+use crate::session::Session;
 use crate::vars::Kind;
 use crate::xml::GUID;
 
@@ -47,16 +48,7 @@ struct Inst {
     env: *mut c_void,
     log_message: Option<LogMessage>,
     logging: bool,
-    state: State,
-    model: Model,
-    initial: Model,
-    time: f64,
-}
-
-struct Snapshot {
-    model: Model,
-    time: f64,
-    state: State,
+    s: Session<State>,
 }
 
 impl Inst {
@@ -83,11 +75,14 @@ fn guard(
     }
     // SAFETY: a non-null instance is ours (from fmi3InstantiateCoSimulation), not yet freed.
     let inst = unsafe { &mut *(c as *mut Inst) };
-    if !allowed.contains(&inst.state) {
+    if !allowed.contains(&inst.s.state) {
         inst.log(
             ERROR,
             "logStatusError",
-            &format!("{func} called in state {:?}: not allowed there", inst.state),
+            &format!(
+                "{func} called in state {:?}: not allowed there",
+                inst.s.state
+            ),
         );
         return ERROR;
     }
@@ -99,7 +94,7 @@ fn guard(
                 .map(|s| s.to_string())
                 .or_else(|| p.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
-            inst.state = Error;
+            inst.s.state = Error;
             inst.log(
                 ERROR,
                 "logStatusError",
@@ -174,10 +169,7 @@ pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
             env,
             log_message,
             logging: logging_on != 0,
-            state: Instantiated,
-            initial: model.clone(),
-            model,
-            time: 0.0,
+            s: Session::new(model, Instantiated),
         });
         Box::into_raw(inst) as Instance3
     })
@@ -253,8 +245,8 @@ pub extern "C" fn fmi3EnterInitializationMode(
     _stop: f64,
 ) -> Status {
     guard(c, "fmi3EnterInitializationMode", &[Instantiated], |i| {
-        i.time = start;
-        i.state = InitializationMode;
+        i.s.time = start;
+        i.s.state = InitializationMode;
         OK
     })
 }
@@ -265,9 +257,9 @@ pub extern "C" fn fmi3ExitInitializationMode(c: Instance3) -> Status {
         c,
         "fmi3ExitInitializationMode",
         &[InitializationMode],
-        |i| match i.model.build() {
+        |i| match i.s.model.build() {
             Ok(()) => {
-                i.state = StepMode;
+                i.s.state = StepMode;
                 OK
             }
             Err(e) => {
@@ -285,7 +277,7 @@ pub extern "C" fn fmi3ExitInitializationMode(c: Instance3) -> Status {
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi3Terminate(c: Instance3) -> Status {
     guard(c, "fmi3Terminate", &[StepMode, Error], |i| {
-        i.state = Terminated;
+        i.s.state = Terminated;
         OK
     })
 }
@@ -293,9 +285,7 @@ pub extern "C" fn fmi3Terminate(c: Instance3) -> Status {
 #[unsafe(no_mangle)]
 pub extern "C" fn fmi3Reset(c: Instance3) -> Status {
     guard(c, "fmi3Reset", ALL, |i| {
-        i.model = i.initial.clone();
-        i.time = 0.0;
-        i.state = Instantiated;
+        i.s.reset(Instantiated);
         OK
     })
 }
@@ -424,8 +414,8 @@ macro_rules! get_set3 {
 
 fn read_real(i: &Inst, s: Slot) -> f64 {
     match s {
-        Slot::Time => i.time,
-        Slot::Var(_, x) => i.model.reals.get(x).copied().unwrap_or(f64::NAN),
+        Slot::Time => i.s.time,
+        Slot::Var(_, x) => i.s.model.reals.get(x).copied().unwrap_or(f64::NAN),
     }
 }
 
@@ -436,7 +426,7 @@ get_set3!(
     Kind::Real,
     read_real,
     |i: &mut Inst, x: usize, v: f64| {
-        if let Some(s) = i.model.reals.get_mut(x) {
+        if let Some(s) = i.s.model.reals.get_mut(x) {
             *s = v
         }
     }
@@ -447,11 +437,11 @@ get_set3!(
     i32,
     Kind::Integer,
     |i: &Inst, s: Slot| match s {
-        Slot::Var(_, x) => i.model.ints.get(x).copied().unwrap_or(0),
+        Slot::Var(_, x) => i.s.model.ints.get(x).copied().unwrap_or(0),
         Slot::Time => 0,
     },
     |i: &mut Inst, x: usize, v: i32| {
-        if let Some(s) = i.model.ints.get_mut(x) {
+        if let Some(s) = i.s.model.ints.get_mut(x) {
             *s = v
         }
     }
@@ -462,11 +452,11 @@ get_set3!(
     Bool3,
     Kind::Boolean,
     |i: &Inst, s: Slot| match s {
-        Slot::Var(_, x) => i.model.bools.get(x).copied().unwrap_or(false) as u8,
+        Slot::Var(_, x) => i.s.model.bools.get(x).copied().unwrap_or(false) as u8,
         Slot::Time => 0,
     },
     |i: &mut Inst, x: usize, v: Bool3| {
-        if let Some(s) = i.model.bools.get_mut(x) {
+        if let Some(s) = i.s.model.bools.get_mut(x) {
             *s = v != 0
         }
     }
@@ -486,46 +476,32 @@ pub unsafe extern "C" fn fmi3DoStep(
     last_time: *mut f64,
 ) -> Status {
     guard(c, "fmi3DoStep", &[StepMode], |i| {
-        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
-            i.log(
-                ERROR,
-                "logStatusError",
-                &format!("fmi3DoStep: bad step t={t} h={h}"),
-            );
-            return ERROR;
-        }
-        if (t - i.time).abs() > 1e-9 * (1.0 + t.abs()) {
-            i.log(
-                WARNING,
-                "logStatusWarning",
-                &format!("fmi3DoStep at t={t}, but the FMU is at {}", i.time),
-            );
-        }
-        let before = i.model.phase();
-        let r = i.model.step(t);
-        // SAFETY: writable flags from the host (or null).
+        let r = i.s.step(t, h);
+        // SAFETY: writable flags and time from the host (or null).
         unsafe {
             for p in [event_needed, terminate, early_return] {
                 if !p.is_null() {
                     *p = 0;
                 }
             }
+            if r.is_ok() && !last_time.is_null() {
+                *last_time = i.s.time;
+            }
         }
         match r {
-            Ok(()) => {
-                i.time = t + h;
-                // SAFETY: as above.
-                unsafe {
-                    if !last_time.is_null() {
-                        *last_time = i.time;
-                    }
+            Ok(s) => {
+                if let Some(at) = s.time_mismatch {
+                    i.log(
+                        WARNING,
+                        "logStatusWarning",
+                        &format!("fmi3DoStep at t={t}, but the FMU was at {at}"),
+                    );
                 }
-                let after = i.model.phase();
-                if after != before {
+                if s.phase.0 != s.phase.1 {
                     i.log(
                         OK,
                         "logEvents",
-                        &format!("t={t}: phase {before} -> {after}"),
+                        &format!("t={t}: phase {} -> {}", s.phase.0, s.phase.1),
                     );
                 }
                 OK
@@ -543,22 +519,8 @@ pub unsafe extern "C" fn fmi3DoStep(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3GetFMUState(c: Instance3, s: *mut *mut c_void) -> Status {
     guard(c, "fmi3GetFMUState", ALL, |i| {
-        if s.is_null() {
-            return ERROR;
-        }
-        let snap = Box::new(Snapshot {
-            model: i.model.clone(),
-            time: i.time,
-            state: i.state,
-        });
-        // SAFETY: writable pointer; a previous snapshot passed in is replaced.
-        unsafe {
-            if !(*s).is_null() {
-                drop(Box::from_raw(*s as *mut Snapshot));
-            }
-            *s = Box::into_raw(snap) as *mut c_void;
-        }
-        OK
+        // SAFETY: the host's writable slot, holding null or one of our snapshots.
+        if unsafe { i.s.save(s) } { OK } else { ERROR }
     })
 }
 
@@ -567,15 +529,8 @@ pub unsafe extern "C" fn fmi3GetFMUState(c: Instance3, s: *mut *mut c_void) -> S
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3SetFMUState(c: Instance3, s: *mut c_void) -> Status {
     guard(c, "fmi3SetFMUState", ALL, |i| {
-        if s.is_null() {
-            return ERROR;
-        }
-        // SAFETY: ours, alive.
-        let snap = unsafe { &*(s as *const Snapshot) };
-        i.model = snap.model.clone();
-        i.time = snap.time;
-        i.state = snap.state;
-        OK
+        // SAFETY: a snapshot from our own GetFMUstate, still alive.
+        if unsafe { i.s.restore(s) } { OK } else { ERROR }
     })
 }
 
@@ -584,16 +539,8 @@ pub unsafe extern "C" fn fmi3SetFMUState(c: Instance3, s: *mut c_void) -> Status
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3FreeFMUState(c: Instance3, s: *mut *mut c_void) -> Status {
     guard(c, "fmi3FreeFMUState", ALL, |_| {
-        if s.is_null() {
-            return OK;
-        }
-        // SAFETY: a snapshot from fmi3GetFMUState, freed once.
-        unsafe {
-            if !(*s).is_null() {
-                drop(Box::from_raw(*s as *mut Snapshot));
-                *s = std::ptr::null_mut();
-            }
-        }
+        // SAFETY: the host's slot, holding null or one of our snapshots, freed once.
+        unsafe { Session::<State>::free(s) };
         OK
     })
 }

@@ -8,5 +8,6 @@
 pub mod fmi2;
 pub mod fmi3;
 pub mod model;
+pub mod session;
 pub mod vars;
 pub mod xml;

@@ -17,19 +17,8 @@ fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-pub fn model_description(cfg: &FlightConfig) -> String {
-    let t = Table::new(cfg);
-    let mut x = String::new();
-    let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
-    let _ = writeln!(
-        x,
-        r#"<fmiModelDescription fmiVersion="2.0" modelName="deckland" guid="{GUID}" description="Deck estimator (12-state UKF), tau guidance and control for landing a multirotor on a moving deck" generationTool="deckland-fmu {}" variableNamingConvention="structured" numberOfEventIndicators="0">"#,
-        env!("CARGO_PKG_VERSION")
-    );
-    let _ = writeln!(
-        x,
-        r#"  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>"#
-    );
+/// The log categories and the default experiment, the same in both versions.
+fn log_categories_and_experiment(x: &mut String) {
     let _ = writeln!(x, "  <LogCategories>");
     for (c, d) in [
         ("logStatusError", "errors, call-order violations"),
@@ -43,16 +32,37 @@ pub fn model_description(cfg: &FlightConfig) -> String {
         x,
         r#"  <DefaultExperiment startTime="0" stopTime="30" stepSize="0.005"/>"#
     );
+}
+
+/// Causality, variability and `initial` of a table variable (the same in both versions).
+fn attributes(v: &crate::vars::Var) -> (&'static str, &'static str, Option<&'static str>) {
+    match (v.causality, v.kind) {
+        (Causality::Parameter, _) => ("parameter", "fixed", Some("exact")),
+        (Causality::Input, Kind::Real) => ("input", "continuous", None),
+        (Causality::Input, _) => ("input", "discrete", None),
+        (Causality::Output, Kind::Real) => ("output", "continuous", Some("calculated")),
+        (Causality::Output, _) => ("output", "discrete", Some("calculated")),
+    }
+}
+
+pub fn model_description(cfg: &FlightConfig) -> String {
+    let t = Table::new(cfg);
+    let mut x = String::new();
+    let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
+    let _ = writeln!(
+        x,
+        r#"<fmiModelDescription fmiVersion="2.0" modelName="deckland" guid="{GUID}" description="Deck estimator (12-state UKF), tau guidance and control for landing a multirotor on a moving deck" generationTool="deckland-fmu {}" variableNamingConvention="structured" numberOfEventIndicators="0">"#,
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(
+        x,
+        r#"  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>"#
+    );
+    log_categories_and_experiment(&mut x);
     let _ = writeln!(x, "  <ModelVariables>");
     let mut outputs = Vec::new();
     for (i, v) in t.vars.iter().enumerate() {
-        let (causality, variability, initial) = match (v.causality, v.kind) {
-            (Causality::Parameter, _) => ("parameter", "fixed", Some("exact")),
-            (Causality::Input, Kind::Real) => ("input", "continuous", None),
-            (Causality::Input, _) => ("input", "discrete", None),
-            (Causality::Output, Kind::Real) => ("output", "continuous", Some("calculated")),
-            (Causality::Output, _) => ("output", "discrete", Some("calculated")),
-        };
+        let (causality, variability, initial) = attributes(v);
         if v.causality == Causality::Output {
             outputs.push(i + 1);
         }
@@ -110,19 +120,7 @@ pub fn model_description_fmi3(cfg: &FlightConfig) -> String {
         x,
         r#"  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUState="true" canSerializeFMUState="false" providesDirectionalDerivatives="false" providesAdjointDerivatives="false" canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" providesIntermediateUpdate="false"/>"#
     );
-    let _ = writeln!(x, "  <LogCategories>");
-    for (c, d) in [
-        ("logStatusError", "errors, call-order violations"),
-        ("logStatusWarning", "rejected inputs"),
-        ("logEvents", "phase changes"),
-    ] {
-        let _ = writeln!(x, r#"    <Category name="{c}" description="{d}"/>"#);
-    }
-    let _ = writeln!(x, "  </LogCategories>");
-    let _ = writeln!(
-        x,
-        r#"  <DefaultExperiment startTime="0" stopTime="30" stepSize="0.005"/>"#
-    );
+    log_categories_and_experiment(&mut x);
     let _ = writeln!(x, "  <ModelVariables>");
     let _ = writeln!(
         x,
@@ -131,13 +129,7 @@ pub fn model_description_fmi3(cfg: &FlightConfig) -> String {
     let mut outputs = Vec::new();
     for v in &t.vars {
         let vr = vr3(v.kind, v.vr);
-        let (causality, variability, initial) = match (v.causality, v.kind) {
-            (Causality::Parameter, _) => ("parameter", "fixed", Some("exact")),
-            (Causality::Input, Kind::Real) => ("input", "continuous", None),
-            (Causality::Input, _) => ("input", "discrete", None),
-            (Causality::Output, Kind::Real) => ("output", "continuous", Some("calculated")),
-            (Causality::Output, _) => ("output", "discrete", Some("calculated")),
-        };
+        let (causality, variability, initial) = attributes(v);
         if v.causality == Causality::Output {
             outputs.push(vr);
         }

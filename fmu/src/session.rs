@@ -1,0 +1,104 @@
+//! What the FMI 2.0 and 3.0 instances share: the model, the model as instantiated (for reset),
+//! the time, the standard's state (each ABI's own enum), FMU-state snapshots and one step.
+
+use std::ffi::c_void;
+
+use crate::model::Model;
+
+#[derive(Clone, Debug)]
+pub struct Session<S: Copy> {
+    pub model: Model,
+    pub initial: Model,
+    pub time: f64,
+    pub state: S,
+}
+
+/// What one communication step did.
+pub struct Stepped {
+    /// The phase output before and after the step.
+    pub phase: (i32, i32),
+    /// The step started away from the FMU's time (the host skipped or repeated time).
+    pub time_mismatch: Option<f64>,
+}
+
+impl<S: Copy> Session<S> {
+    pub fn new(model: Model, state: S) -> Self {
+        Session {
+            initial: model.clone(),
+            model,
+            time: 0.0,
+            state,
+        }
+    }
+
+    /// Back to the model as instantiated.
+    pub fn reset(&mut self, state: S) {
+        self.model = self.initial.clone();
+        self.time = 0.0;
+        self.state = state;
+    }
+
+    /// One step from `t` over `h`; the time is set to `t + h`, not accumulated.
+    pub fn step(&mut self, t: f64, h: f64) -> Result<Stepped, String> {
+        if !(h > 0.0 && h.is_finite() && t.is_finite()) {
+            return Err(format!("bad step t={t} h={h}"));
+        }
+        let time_mismatch = ((t - self.time).abs() > 1e-9 * (1.0 + t.abs())).then_some(self.time);
+        let before = self.model.phase();
+        self.model.step(t)?;
+        self.time = t + h;
+        Ok(Stepped {
+            phase: (before, self.model.phase()),
+            time_mismatch,
+        })
+    }
+
+    /// Stores a snapshot in `*slot` (replacing one already there); false for a null slot.
+    ///
+    /// # Safety
+    /// `slot` is null or writable, and `*slot` null or a snapshot of this session type.
+    pub unsafe fn save(&self, slot: *mut *mut c_void) -> bool {
+        if slot.is_null() {
+            return false;
+        }
+        let snap = Box::into_raw(Box::new(self.clone())) as *mut c_void;
+        // SAFETY: the caller's contract.
+        unsafe {
+            if !(*slot).is_null() {
+                drop(Box::from_raw(*slot as *mut Self));
+            }
+            *slot = snap;
+        }
+        true
+    }
+
+    /// Restores a snapshot; false for null.
+    ///
+    /// # Safety
+    /// `snap` is null or a live snapshot of this session type.
+    pub unsafe fn restore(&mut self, snap: *mut c_void) -> bool {
+        if snap.is_null() {
+            return false;
+        }
+        // SAFETY: the caller's contract.
+        *self = unsafe { &*(snap as *const Self) }.clone();
+        true
+    }
+
+    /// Frees the snapshot in `*slot` and nulls it.
+    ///
+    /// # Safety
+    /// `slot` is null or points to null or a snapshot of this session type, freed once.
+    pub unsafe fn free(slot: *mut *mut c_void) {
+        if slot.is_null() {
+            return;
+        }
+        // SAFETY: the caller's contract.
+        unsafe {
+            if !(*slot).is_null() {
+                drop(Box::from_raw(*slot as *mut Self));
+                *slot = std::ptr::null_mut();
+            }
+        }
+    }
+}

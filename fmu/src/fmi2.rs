@@ -4,7 +4,7 @@
 //! through the logger). No global state: an instance owns everything.
 
 use std::ffi::{CStr, CString, c_char, c_int, c_void};
-use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::panic::catch_unwind;
 use std::path::PathBuf;
 
 use deckland_models::flight::FlightConfig;
@@ -73,47 +73,27 @@ impl Instance {
     }
 }
 
-/// Runs `f` on the instance if the call is allowed in its state, behind a panic guard.
+impl crate::session::Guarded for Instance {
+    type State = State;
+    fn state(&self) -> State {
+        self.s.state
+    }
+    fn set_error(&mut self) {
+        self.s.state = Error;
+    }
+    fn log_error(&self, msg: &str) {
+        self.log(ERROR, "logStatusError", msg);
+    }
+}
+
+/// [`crate::session::guard`] on this ABI's instances.
 fn guard(
     c: Component,
     func: &str,
     allowed: &[State],
     f: impl FnOnce(&mut Instance) -> Status,
 ) -> Status {
-    if c.is_null() {
-        return ERROR;
-    }
-    // SAFETY: a non-null component is one of ours, from fmi2Instantiate, not yet freed; the
-    // standard forbids concurrent calls on one instance.
-    let inst = unsafe { &mut *(c as *mut Instance) };
-    if !allowed.contains(&inst.s.state) {
-        inst.log(
-            ERROR,
-            "logStatusError",
-            &format!(
-                "{func} called in state {:?}: not allowed there",
-                inst.s.state
-            ),
-        );
-        return ERROR;
-    }
-    match catch_unwind(AssertUnwindSafe(|| f(inst))) {
-        Ok(s) => s,
-        Err(p) => {
-            let why = p
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| p.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "unknown panic".into());
-            inst.s.state = Error;
-            inst.log(
-                ERROR,
-                "logStatusError",
-                &format!("{func}: internal error: {why}"),
-            );
-            ERROR
-        }
-    }
+    crate::session::guard::<Instance>(c, func, allowed, ERROR, f)
 }
 
 /// Reads `n` values from a C array (`None` when the pointer is null and `n > 0`).

@@ -8,7 +8,7 @@
 //! Float64 variables `1 + vr`, Int32 `1000 + vr`, Boolean `2000 + vr` ([`vr3`]).
 
 use std::ffi::{CStr, CString, c_char, c_int, c_void};
-use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::panic::catch_unwind;
 use std::path::PathBuf;
 
 use crate::fmi2::load_config;
@@ -64,45 +64,27 @@ impl Inst {
     }
 }
 
+impl crate::session::Guarded for Inst {
+    type State = State;
+    fn state(&self) -> State {
+        self.s.state
+    }
+    fn set_error(&mut self) {
+        self.s.state = Error;
+    }
+    fn log_error(&self, msg: &str) {
+        self.log(ERROR, "logStatusError", msg);
+    }
+}
+
+/// [`crate::session::guard`] on this ABI's instances.
 fn guard(
     c: Instance3,
     func: &str,
     allowed: &[State],
     f: impl FnOnce(&mut Inst) -> Status,
 ) -> Status {
-    if c.is_null() {
-        return ERROR;
-    }
-    // SAFETY: a non-null instance is ours (from fmi3InstantiateCoSimulation), not yet freed.
-    let inst = unsafe { &mut *(c as *mut Inst) };
-    if !allowed.contains(&inst.s.state) {
-        inst.log(
-            ERROR,
-            "logStatusError",
-            &format!(
-                "{func} called in state {:?}: not allowed there",
-                inst.s.state
-            ),
-        );
-        return ERROR;
-    }
-    match catch_unwind(AssertUnwindSafe(|| f(inst))) {
-        Ok(s) => s,
-        Err(p) => {
-            let why = p
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| p.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "unknown panic".into());
-            inst.s.state = Error;
-            inst.log(
-                ERROR,
-                "logStatusError",
-                &format!("{func}: internal error: {why}"),
-            );
-            ERROR
-        }
-    }
+    crate::session::guard::<Inst>(c, func, allowed, ERROR, f)
 }
 
 const ALL: &[State] = &[

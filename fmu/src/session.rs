@@ -102,3 +102,51 @@ impl<S: Copy> Session<S> {
         }
     }
 }
+
+/// An ABI's instance, as the call guard sees it.
+pub trait Guarded {
+    type State: Copy + PartialEq + std::fmt::Debug;
+    fn state(&self) -> Self::State;
+    /// Enters the standard's error state.
+    fn set_error(&mut self);
+    /// Reports an error through the host's logger.
+    fn log_error(&self, msg: &str);
+}
+
+/// Runs `f` on the instance behind `c` if the call is allowed in its state, behind a panic
+/// guard: a panic enters the error state and answers `error`; a call out of order is logged and
+/// answers `error`.
+pub fn guard<I: Guarded>(
+    c: *mut c_void,
+    func: &str,
+    allowed: &[I::State],
+    error: i32,
+    f: impl FnOnce(&mut I) -> i32,
+) -> i32 {
+    if c.is_null() {
+        return error;
+    }
+    // SAFETY: a non-null instance is one of ours, from the ABI's instantiate function, not yet
+    // freed; the standards forbid concurrent calls on one instance.
+    let inst = unsafe { &mut *(c as *mut I) };
+    if !allowed.contains(&inst.state()) {
+        inst.log_error(&format!(
+            "{func} called in state {:?}: not allowed there",
+            inst.state()
+        ));
+        return error;
+    }
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| f(inst))) {
+        Ok(s) => s,
+        Err(p) => {
+            let why = p
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            inst.set_error();
+            inst.log_error(&format!("{func}: internal error: {why}"));
+            error
+        }
+    }
+}

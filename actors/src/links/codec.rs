@@ -536,8 +536,11 @@ mod tests {
         );
         let mut buf = Vec::new();
         enc.encode(&heartbeat(), &mut buf);
-        let raw_ts =
-            u64::from_le_bytes([buf[23], buf[24], buf[25], buf[26], buf[27], buf[28], 0, 0]);
+        // Signature block after header (10), payload and CRC (2): link id, 6-byte timestamp.
+        let at = 10 + buf[1] as usize + 2 + 1;
+        let mut ts = [0u8; 8];
+        ts[..6].copy_from_slice(&buf[at..at + 6]);
+        let raw_ts = u64::from_le_bytes(ts);
         assert!(raw_ts > far, "{raw_ts} ≤ {far}");
     }
 

@@ -18,7 +18,7 @@ use deckland_models::flight::{FlightConfig, FlightCore};
 use crate::vars::{Kind, MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table};
 
 /// Value references the step uses, looked up once.
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 struct Refs {
     force: usize,
     gyro: usize,
@@ -161,13 +161,9 @@ impl Model {
         Ok(())
     }
 
-    pub fn is_built(&self) -> bool {
-        self.core.is_some()
-    }
-
     /// One communication step at `t` (see the module documentation).
     pub fn step(&mut self, t: f64) -> Result<(), String> {
-        let rf = self.refs.clone();
+        let rf = self.refs;
         if self.bools[rf.panic] {
             panic!("test.panic_in_do_step is set");
         }
@@ -228,13 +224,16 @@ impl Model {
         let tick = core.tick(t);
         let valid = tick.estimate.is_some();
         self.bools[rf.estimate_valid] = valid;
-        for i in 0..STATE_NAMES.len() {
-            let (x, s) = match &tick.estimate {
-                Some(e) => (e.x[i], e.sigma()[i]),
-                None => (f64::NAN, f64::NAN),
-            };
-            self.reals[rf.estimate + i] = x;
-            self.reals[rf.sigma + i] = s;
+        let n = STATE_NAMES.len();
+        match &tick.estimate {
+            Some(e) => {
+                self.reals[rf.estimate..rf.estimate + n].copy_from_slice(e.x.as_slice());
+                self.reals[rf.sigma..rf.sigma + n].copy_from_slice(e.sigma().as_slice());
+            }
+            None => {
+                self.reals[rf.estimate..rf.estimate + n].fill(f64::NAN);
+                self.reals[rf.sigma..rf.sigma + n].fill(f64::NAN);
+            }
         }
         let c = &tick.command;
         self.reals[rf.command..rf.command + 4].copy_from_slice(&[c.thrust, c.roll, c.pitch, c.yaw]);
@@ -263,16 +262,5 @@ impl Model {
     /// The flight phase output (see the `phase` variable).
     pub fn phase(&self) -> i32 {
         self.ints[self.refs.phase]
-    }
-
-    /// The command of the last step (for equality with the native runners).
-    pub fn command(&self) -> [f64; 4] {
-        let c = self.refs.command;
-        [
-            self.reals[c],
-            self.reals[c + 1],
-            self.reals[c + 2],
-            self.reals[c + 3],
-        ]
     }
 }

@@ -145,11 +145,6 @@ impl AutopilotLink {
         }
     }
 
-    /// Local time of an autopilot timestamp (µs since its boot), with the applied offset.
-    pub fn local_time(&self, autopilot_us: u64) -> Option<f64> {
-        self.applied.map(|o| autopilot_us as f64 * 1e-6 + o)
-    }
-
     /// The offset applied to samples (local − autopilot clock), s.
     pub fn offset(&self) -> Option<f64> {
         self.applied
@@ -361,11 +356,6 @@ impl AutopilotLink {
             thrust_body: [0.0, 0.0, 0.0],
         }));
         out
-    }
-
-    /// The attitude quaternion last received (`q_ih`).
-    pub fn attitude(&self) -> Option<UnitQuaternion<f64>> {
-        self.attitude
     }
 
     /// An ATTITUDE_QUATERNION message, for simulated autopilots and tests.

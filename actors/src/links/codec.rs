@@ -318,13 +318,8 @@ impl StreamDecoder {
                 self.skipped += 1;
             }
         }
+        // What is left is one incomplete frame at most (shorter than its declared length).
         self.pending.drain(..at);
-        if self.pending.len() > 4 * MAX_FRAME {
-            // Cannot happen with the length bound above; never let the buffer grow.
-            let n = self.pending.len() - MAX_FRAME;
-            self.pending.drain(..n);
-            self.skipped += n as u64;
-        }
     }
 }
 

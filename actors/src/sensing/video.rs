@@ -132,19 +132,6 @@ impl VideoSource {
         })
     }
 
-    pub fn kind(&self) -> SourceKind {
-        self.kind
-    }
-
-    /// Frame size the capture reports (0 × 0 when it does not know).
-    pub fn size(&self) -> (u32, u32) {
-        let get = |p| self.cap.get(p).unwrap_or(0.0).max(0.0) as u32;
-        (
-            get(videoio::CAP_PROP_FRAME_WIDTH),
-            get(videoio::CAP_PROP_FRAME_HEIGHT),
-        )
-    }
-
     /// The next frame; `Ok(None)` at the end of a file (or a truncated one). A frame that
     /// decodes but cannot be converted is an error for that frame only: the next call goes on.
     pub fn next_frame(&mut self) -> Result<Option<ImageFrame>, VideoError> {

@@ -295,10 +295,6 @@ impl Vision {
         self.detector = Some(detector);
     }
 
-    pub fn has_detector(&self) -> bool {
-        self.detector.is_some()
-    }
-
     pub fn stats(&self) -> &VisionStats {
         &self.state.stats
     }

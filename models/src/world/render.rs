@@ -434,7 +434,6 @@ pub fn light_views(
 pub struct RenderedCamera {
     renderer: Renderer,
     rng: ChaCha8Rng,
-    views: ArrayVec<LightView, MAX_DETECTIONS>,
 }
 
 impl RenderedCamera {
@@ -442,17 +441,7 @@ impl RenderedCamera {
         RenderedCamera {
             renderer: Renderer::new(cfg, intrinsics, seed),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_7e11),
-            views: ArrayVec::new(),
         }
-    }
-
-    pub fn renderer(&self) -> &Renderer {
-        &self.renderer
-    }
-
-    /// The lights drawn in the last frame (truth, spurious ones included).
-    pub fn views(&self) -> &[LightView] {
-        &self.views
     }
 
     /// One image of the markers: each visible light is missed with the camera's
@@ -501,7 +490,7 @@ impl RenderedCamera {
             points: views.iter().map(|v| v.pixel).collect(),
         };
         edit(&mut px);
-        self.views.clear();
+        let mut drawn = ArrayVec::<LightView, MAX_DETECTIONS>::new();
         for p in &px.points {
             let view = views
                 .iter()
@@ -512,10 +501,10 @@ impl RenderedCamera {
                     range_m: spurious_range,
                     velocity_px: [0.0; 2],
                 });
-            self.views.push(view);
+            drawn.push(view);
         }
         let mut image = Image::default();
-        self.renderer.render_into(&self.views, &mut image);
+        self.renderer.render_into(&drawn, &mut image);
         image
     }
 }

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use deckland_models::flight::FlightConfig;
 
 use crate::model::Model;
-use crate::session::Session;
+use crate::session::{Session, host_slice, host_slice_mut};
 use crate::xml::GUID;
 
 pub type Component = *mut c_void;
@@ -94,23 +94,6 @@ fn guard(
     f: impl FnOnce(&mut Instance) -> Status,
 ) -> Status {
     crate::session::guard::<Instance>(c, func, allowed, ERROR, f)
-}
-
-/// Reads `n` values from a C array (`None` when the pointer is null and `n > 0`).
-unsafe fn slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
-    if n == 0 {
-        return Some(&[]);
-    }
-    // SAFETY: the caller passes an array of n elements (the standard's contract).
-    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts(p, n) })
-}
-
-unsafe fn slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
-    if n == 0 {
-        return Some(&mut []);
-    }
-    // SAFETY: as `slice`, writable.
-    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts_mut(p, n) })
 }
 
 const ALL: &[State] = &[
@@ -325,9 +308,9 @@ macro_rules! get_set {
         ) -> Status {
             guard(c, stringify!($get), GET_STATES, |i| {
                 // SAFETY: n-element arrays from the host.
-                let (Some(vr), Some(out)) =
-                    (unsafe { slice(vr, n) }, unsafe { slice_mut(value, n) })
-                else {
+                let (Some(vr), Some(out)) = (unsafe { host_slice(vr, n) }, unsafe {
+                    host_slice_mut(value, n)
+                }) else {
                     i.log(
                         ERROR,
                         "logStatusError",
@@ -363,8 +346,9 @@ macro_rules! get_set {
         ) -> Status {
             guard(c, stringify!($set), SET_STATES, |i| {
                 // SAFETY: n-element arrays from the host.
-                let (Some(vr), Some(vals)) = (unsafe { slice(vr, n) }, unsafe { slice(value, n) })
-                else {
+                let (Some(vr), Some(vals)) = (unsafe { host_slice(vr, n) }, unsafe {
+                    host_slice(value, n)
+                }) else {
                     i.log(
                         ERROR,
                         "logStatusError",
@@ -493,10 +477,7 @@ pub unsafe extern "C" fn fmi2FreeFMUstate(c: Component, state: *mut *mut c_void)
 }
 
 fn unsupported(c: Component, func: &str, why: &str) -> Status {
-    guard(c, func, ALL, |i| {
-        i.log(ERROR, "logStatusError", &format!("{func}: {why}"));
-        ERROR
-    })
+    crate::session::unsupported::<Instance>(c, func, why, ALL, ERROR)
 }
 
 #[unsafe(no_mangle)]

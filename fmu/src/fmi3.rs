@@ -13,7 +13,7 @@ use std::path::PathBuf;
 
 use crate::fmi2::load_config;
 use crate::model::Model;
-use crate::session::Session;
+use crate::session::{Session, host_slice, host_slice_mut};
 use crate::vars::Kind;
 use crate::xml::GUID;
 
@@ -288,26 +288,6 @@ fn slot(vr: u32) -> Option<Slot> {
     }
 }
 
-/// # Safety
-/// `p` points to `n` elements (or `n` is 0).
-unsafe fn arr<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
-    if n == 0 {
-        return Some(&[]);
-    }
-    // SAFETY: the caller's contract.
-    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts(p, n) })
-}
-
-/// # Safety
-/// `p` points to `n` writable elements (or `n` is 0).
-unsafe fn arr_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
-    if n == 0 {
-        return Some(&mut []);
-    }
-    // SAFETY: the caller's contract.
-    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts_mut(p, n) })
-}
-
 macro_rules! get_set3 {
     ($get:ident, $set:ident, $t:ty, $kind:expr, $read:expr, $write:expr) => {
         /// # Safety
@@ -322,8 +302,9 @@ macro_rules! get_set3 {
         ) -> Status {
             guard(c, stringify!($get), GET_STATES, |i| {
                 // SAFETY: arrays from the host.
-                let (Some(vr), Some(out)) = (unsafe { arr(vr, n) }, unsafe { arr_mut(v, nv) })
-                else {
+                let (Some(vr), Some(out)) = (unsafe { host_slice(vr, n) }, unsafe {
+                    host_slice_mut(v, nv)
+                }) else {
                     return ERROR;
                 };
                 if n != nv {
@@ -364,7 +345,9 @@ macro_rules! get_set3 {
         ) -> Status {
             guard(c, stringify!($set), SET_STATES, |i| {
                 // SAFETY: arrays from the host.
-                let (Some(vr), Some(vals)) = (unsafe { arr(vr, n) }, unsafe { arr(v, nv) }) else {
+                let (Some(vr), Some(vals)) =
+                    (unsafe { host_slice(vr, n) }, unsafe { host_slice(v, nv) })
+                else {
                     return ERROR;
                 };
                 if n != nv {
@@ -528,10 +511,7 @@ pub unsafe extern "C" fn fmi3FreeFMUState(c: Instance3, s: *mut *mut c_void) -> 
 }
 
 fn unsupported(c: Instance3, func: &str, why: &str) -> Status {
-    guard(c, func, ALL, |i| {
-        i.log(ERROR, "logStatusError", &format!("{func}: {why}"));
-        ERROR
-    })
+    crate::session::unsupported::<Inst>(c, func, why, ALL, ERROR)
 }
 
 /// Exports functions this FMU does not support: each logs why and answers `fmi3Error`.

@@ -150,3 +150,41 @@ pub fn guard<I: Guarded>(
         }
     }
 }
+
+/// A call the FMU does not support: logged with the reason, answered `error`.
+pub fn unsupported<I: Guarded>(
+    c: *mut c_void,
+    func: &str,
+    why: &str,
+    any_state: &[I::State],
+    error: i32,
+) -> i32 {
+    guard::<I>(c, func, any_state, error, |i| {
+        i.log_error(&format!("{func}: {why}"));
+        error
+    })
+}
+
+/// The host's array of `n` values (`None` for a null pointer with `n > 0`).
+///
+/// # Safety
+/// `p` points to `n` readable values, or `n` is 0.
+pub unsafe fn host_slice<'a, T>(p: *const T, n: usize) -> Option<&'a [T]> {
+    if n == 0 {
+        return Some(&[]);
+    }
+    // SAFETY: the caller's contract (the standards' array arguments).
+    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts(p, n) })
+}
+
+/// The host's writable array of `n` values.
+///
+/// # Safety
+/// `p` points to `n` writable values, or `n` is 0.
+pub unsafe fn host_slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
+    if n == 0 {
+        return Some(&mut []);
+    }
+    // SAFETY: as `host_slice`, writable.
+    (!p.is_null()).then(|| unsafe { std::slice::from_raw_parts_mut(p, n) })
+}

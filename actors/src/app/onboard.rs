@@ -186,8 +186,9 @@ struct AutopilotBridge {
     /// Signalled when the flight is over: landed, or the autopilot gone silent after touchdown
     /// (a simulator ends at contact).
     done: Shared<Option<tokio::sync::oneshot::Sender<()>>>,
-    /// Seconds from a HIGHRES_IMU datagram's arrival to its sample leaving for the IMU source.
-    imu_latency: Vec<f64>,
+    /// Seconds from a HIGHRES_IMU datagram's arrival to its sample leaving for the IMU source
+    /// (percentiles taken once, when the flight ends).
+    imu_latency: Shared<Vec<f64>>,
 }
 
 const MAX_LATENCIES: usize = 1 << 20;
@@ -221,11 +222,6 @@ impl Actor for AutopilotBridge {
             }
             let mut r = a.report.lock().expect("report");
             r.autopilot = a.link.stats;
-            if a.link.stats.imu.is_multiple_of(200) || a.link.state.link_lost {
-                let mut l = a.imu_latency.clone();
-                r.imu_latency_p50_s = percentile(&mut l, 0.5);
-                r.imu_latency_p99_s = percentile(&mut l, 0.99);
-            }
             let after_touchdown = matches!(r.final_phase.as_deref(), Some("touchdown" | "landed"));
             if a.link.state.link_lost
                 && after_touchdown
@@ -246,8 +242,9 @@ impl Handler<RxMsg> for AutopilotBridge {
             match self.link.on_message(now, r) {
                 Some(AutopilotEvent::Imu(s)) => {
                     self.imu.do_send(ImuMsg(s));
-                    if self.imu_latency.len() < MAX_LATENCIES {
-                        self.imu_latency.push(m.1.elapsed().as_secs_f64());
+                    let mut l = self.imu_latency.lock().expect("latencies");
+                    if l.len() < MAX_LATENCIES {
+                        l.push(m.1.elapsed().as_secs_f64());
                     }
                 }
                 Some(AutopilotEvent::Status(s)) => self.guidance.do_send(AutopilotStatusMsg(s)),
@@ -465,6 +462,7 @@ pub fn run_onboard(
 
         let (done_tx, done_rx) = tokio::sync::oneshot::channel();
         let done = Arc::new(Mutex::new(Some(done_tx)));
+        let latencies: Shared<Vec<f64>> = Arc::default();
         let ap_peer: Shared<Option<SocketAddr>> = Arc::new(Mutex::new(ap_link.peer()));
         let mut link_cfg = o.link;
         link_cfg.mass_kg = sc.vehicle.mass;
@@ -480,7 +478,7 @@ pub fn run_onboard(
             offset: offset.clone(),
             report: report.clone(),
             done: done.clone(),
-            imu_latency: Vec::new(),
+            imu_latency: latencies.clone(),
         }
         .start();
         spawn_rx(
@@ -581,7 +579,10 @@ pub fn run_onboard(
         stop.store(true, Ordering::Relaxed);
         actix::clock::sleep(Duration::from_millis(100)).await;
         System::current().stop();
-        let r = report.lock().expect("report").clone();
+        let mut r = report.lock().expect("report").clone();
+        let mut l = std::mem::take(&mut *latencies.lock().expect("latencies"));
+        r.imu_latency_p50_s = percentile(&mut l, 0.5);
+        r.imu_latency_p99_s = percentile(&mut l, 0.99);
         Ok(r)
     })
 }

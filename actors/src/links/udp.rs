@@ -50,6 +50,8 @@ pub struct UdpLink {
     mode: UdpMode,
     peer: Option<SocketAddr>,
     buf: Vec<u8>,
+    /// The read timeout last set on the socket (set only when it changes).
+    read_timeout: Option<Duration>,
     /// Sends dropped because no peer is known yet (`udpin` before the first datagram).
     pub sends_without_peer: u64,
 }
@@ -72,6 +74,7 @@ impl UdpLink {
             mode: address.mode,
             peer,
             buf: vec![0; MAX_DATAGRAM],
+            read_timeout: None,
             sends_without_peer: 0,
         })
     }
@@ -87,9 +90,30 @@ impl UdpLink {
     /// Waits up to `timeout` for one datagram (`None` on timeout). In `udpin` mode its sender
     /// becomes the peer.
     pub fn recv(&mut self, timeout: Duration) -> std::io::Result<Option<&[u8]>> {
-        self.socket
-            .set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
-        match self.socket.recv_from(&mut self.buf) {
+        let timeout = timeout.max(Duration::from_micros(1));
+        if self.read_timeout != Some(timeout) {
+            self.socket.set_read_timeout(Some(timeout))?;
+            self.read_timeout = Some(timeout);
+        }
+        let r = self.socket.recv_from(&mut self.buf);
+        self.received(r)
+    }
+
+    /// One datagram if one is waiting, without blocking (the socket blocks again after, so
+    /// sends are never refused).
+    pub fn poll(&mut self) -> std::io::Result<Option<&[u8]>> {
+        self.socket.set_nonblocking(true)?;
+        let r = self.socket.recv_from(&mut self.buf);
+        self.socket.set_nonblocking(false)?;
+        self.received(r)
+    }
+
+    /// A read's outcome: the datagram (its sender the `udpin` peer), or `None` when none came.
+    fn received(
+        &mut self,
+        r: std::io::Result<(usize, SocketAddr)>,
+    ) -> std::io::Result<Option<&[u8]>> {
+        match r {
             Ok((n, from)) => {
                 if self.mode == UdpMode::Listen {
                     self.peer = Some(from);
@@ -104,23 +128,6 @@ impl UdpLink {
             {
                 Ok(None)
             }
-            Err(e) => Err(e),
-        }
-    }
-
-    /// One datagram if one is waiting, without blocking.
-    pub fn poll(&mut self) -> std::io::Result<Option<&[u8]>> {
-        self.socket.set_nonblocking(true)?;
-        let r = self.socket.recv_from(&mut self.buf);
-        self.socket.set_nonblocking(false)?;
-        match r {
-            Ok((n, from)) => {
-                if self.mode == UdpMode::Listen {
-                    self.peer = Some(from);
-                }
-                Ok(Some(&self.buf[..n]))
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(None),
             Err(e) => Err(e),
         }
     }
@@ -146,6 +153,7 @@ impl UdpLink {
             mode: self.mode,
             peer: self.peer,
             buf: vec![0; MAX_DATAGRAM],
+            read_timeout: None,
             sends_without_peer: 0,
         })
     }

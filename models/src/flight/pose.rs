@@ -268,17 +268,9 @@ fn evaluate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fixtures::table3_markers as table3;
     use crate::flight::camera::MountConfig;
     use crate::flight::deck_model::predict_marker;
-
-    fn table3() -> Vec<Vector3<f64>> {
-        vec![
-            Vector3::new(-0.128, 0.0, 0.0),
-            Vector3::new(0.052, 0.0, 0.0),
-            Vector3::new(0.0, 0.102, 0.0),
-            Vector3::new(0.0, -0.102, 0.0),
-        ]
-    }
 
     #[test]
     fn recovers_pose_from_shuffled_and_cluttered_detections() {

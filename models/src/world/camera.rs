@@ -249,9 +249,9 @@ fn monotonic_radius(intr: &Intrinsics) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fixtures::{still_deck, table3_markers as markers};
     use crate::flight::camera::bearings_of_normalized;
     use crate::flight::frames::euler_to_r;
-    use crate::world::deck::{DeckMotion, DeckMotionConfig};
     use nalgebra::UnitQuaternion;
 
     fn config() -> CameraSimConfig {
@@ -276,22 +276,6 @@ mod tests {
             spurious_per_frame: 0.0,
             dropout_prob: 0.0,
         }
-    }
-
-    fn still_deck() -> DeckState {
-        DeckMotion::new(&DeckMotionConfig::stationary([0.0, 0.0, 0.0], 0.0), 0)
-            .unwrap()
-            .state(0.0)
-    }
-
-    /// Table 3 of the paper, m.
-    fn markers() -> Vec<Vector3<f64>> {
-        vec![
-            Vector3::new(-0.128, 0.0, 0.0),
-            Vector3::new(0.052, 0.0, 0.0),
-            Vector3::new(0.0, 0.102, 0.0),
-            Vector3::new(0.0, -0.102, 0.0),
-        ]
     }
 
     #[test]

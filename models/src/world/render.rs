@@ -529,9 +529,9 @@ fn propagate(vehicle: &VehicleState, deck: &DeckState, dt: f64) -> (VehicleState
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fixtures::{still_deck, table3_markers as markers};
     use crate::flight::camera::MountConfig;
     use crate::world::camera::CameraSimConfig;
-    use crate::world::deck::{DeckMotion, DeckMotionConfig};
 
     fn intr(width: u32, height: u32) -> Intrinsics {
         Intrinsics {
@@ -1034,21 +1034,6 @@ mod tests {
             },
             0,
         )
-    }
-
-    fn still_deck() -> DeckState {
-        DeckMotion::new(&DeckMotionConfig::stationary([0.0, 0.0, 0.0], 0.0), 0)
-            .unwrap()
-            .state(0.0)
-    }
-
-    fn markers() -> Vec<Vector3<f64>> {
-        vec![
-            Vector3::new(-0.128, 0.0, 0.0),
-            Vector3::new(0.052, 0.0, 0.0),
-            Vector3::new(0.0, 0.102, 0.0),
-            Vector3::new(0.0, -0.102, 0.0),
-        ]
     }
 
     /// The views are the geometric camera's own noise-free pixels; the velocity of a light seen

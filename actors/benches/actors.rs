@@ -58,17 +58,12 @@ fn main() {
     );
     println!("  actors / lockstep wall-time ratio: {:.2}", act / lock);
 
-    // Real time, with one panic in each flight actor spread over the approach.
-    let targets = [
-        Target::CameraSource,
-        Target::Vision,
-        Target::ImuSource,
-        Target::Estimator,
-        Target::Guidance,
-        Target::Control,
-        Target::AutopilotLink,
-        Target::FlightLog,
-    ];
+    // Real time, with one panic in each flight actor on the sensor-to-command path (not the
+    // ground-station link, which sees no traffic mid-approach) spread over the approach.
+    let targets: Vec<Target> = Target::ALL_ACTORS
+        .into_iter()
+        .filter(|t| !matches!(t, Target::World | Target::GroundStationLink))
+        .collect();
     let faults = FaultPlan {
         faults: targets
             .iter()

@@ -245,7 +245,7 @@ pub fn run_sitl(scenario: &Scenario, o: &SitlOptions) -> anyhow::Result<(RunResu
                 let sf = StreamFrame {
                     seq: i.seq,
                     t_capture_us: ap_us(i.t_capture),
-                    image: (*i.image).clone(),
+                    image: i.image,
                 };
                 match frame_tx.try_send(sf) {
                     Ok(()) => stats.frames_sent += 1,

@@ -618,7 +618,7 @@ fn camera_stream(
                     let frame = ImageFrame {
                         t_capture: f.t_capture_us as f64 * 1e-6 + o,
                         seq: f.seq,
-                        image: Arc::new(f.image),
+                        image: f.image,
                     };
                     let _ = to.try_send(CameraFrameMsg(CameraFrame::Image(frame), None));
                 }

@@ -14,6 +14,7 @@
 //! The flight side maps the capture time to its own clock with the autopilot link's offset.
 
 use std::io::{Read, Write};
+use std::sync::Arc;
 
 use deckland_models::flight::vision::Image;
 
@@ -27,7 +28,8 @@ pub const MAX_PIXELS: usize = 4096 * 4096;
 pub struct StreamFrame {
     pub seq: u64,
     pub t_capture_us: u64,
-    pub image: Image,
+    /// Shared with the camera frame it came from (no copy of the pixels).
+    pub image: Arc<Image>,
 }
 
 pub fn write_frame(w: &mut impl Write, f: &StreamFrame) -> std::io::Result<()> {
@@ -74,11 +76,11 @@ pub fn read_frame(r: &mut impl Read) -> std::io::Result<Option<StreamFrame>> {
     Ok(Some(StreamFrame {
         seq: u64_at(8),
         t_capture_us: u64_at(16),
-        image: Image {
+        image: Arc::new(Image {
             width,
             height,
             data,
-        },
+        }),
     }))
 }
 
@@ -91,7 +93,7 @@ mod tests {
         let f = StreamFrame {
             seq: 7,
             t_capture_us: 1_234_567,
-            image: Image::filled(4, 3, 9),
+            image: Arc::new(Image::filled(4, 3, 9)),
         };
         let mut buf = Vec::new();
         write_frame(&mut buf, &f).unwrap();

@@ -58,6 +58,13 @@ pub enum Command {
         #[arg(default_value = DEFAULT_SCENARIO)]
         scenario: String,
     },
+    /// Print a scenario, resolved (bases merged), as one TOML file (the world FMUs'
+    /// `resources/scenario.toml`).
+    ScenarioConfig {
+        /// A TOML scenario file or a built-in scenario name.
+        #[arg(default_value = DEFAULT_SCENARIO)]
+        scenario: String,
+    },
     /// List the built-in scenarios.
     Scenarios,
     /// Load and validate a scenario file (or a built-in name).
@@ -262,6 +269,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::FlightConfig { scenario } => {
             let loaded = config::load(&scenario)?;
             print!("{}", toml::to_string(&loaded.scenario.flight_config())?);
+            Ok(())
+        }
+        Command::ScenarioConfig { scenario } => {
+            let loaded = config::load(&scenario)?;
+            print!("{}", toml::to_string(&loaded.scenario)?);
             Ok(())
         }
         Command::Scenarios => {

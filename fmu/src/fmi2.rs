@@ -9,9 +9,8 @@ use std::path::PathBuf;
 
 use deckland_models::flight::FlightConfig;
 
-use crate::model::Model;
+use crate::kind::{AnyModel, FmuKind};
 use crate::session::{Session, host_slice, host_slice_mut};
-use crate::xml::GUID;
 
 pub type Component = *mut c_void;
 pub type Env = *mut c_void;
@@ -132,7 +131,7 @@ fn resource_dir(location: *const c_char) -> Option<PathBuf> {
     Some(PathBuf::from(path))
 }
 
-/// The flight configuration in `resources/flight.toml`.
+/// The flight configuration in `resources/flight.toml` (the flight FMU's).
 pub fn load_config(dir: &std::path::Path) -> Result<FlightConfig, String> {
     let p = dir.join("flight.toml");
     let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
@@ -184,17 +183,21 @@ pub unsafe extern "C" fn fmi2Instantiate(
         }
         // SAFETY: NUL-terminated string from the host.
         let g = (!guid.is_null()).then(|| unsafe { CStr::from_ptr(guid) }.to_string_lossy());
-        if g.as_deref() != Some(GUID) {
-            return fail(format!("GUID {g:?} does not match this binary's {GUID}"));
-        }
+        let Some(kind) = g.as_deref().and_then(FmuKind::from_guid) else {
+            return fail(format!(
+                "GUID {g:?} is none of this binary's: {}",
+                FmuKind::ALL
+                    .map(|k| format!("{} {}", k.identifier(), k.guid()))
+                    .join(", ")
+            ));
+        };
         let Some(dir) = resource_dir(resource_location) else {
             return fail("no fmuResourceLocation".into());
         };
-        let cfg = match load_config(&dir) {
-            Ok(c) => c,
-            Err(e) => return fail(format!("default configuration: {e}")),
+        let model = match AnyModel::load(kind, &dir) {
+            Ok(m) => m,
+            Err(e) => return fail(format!("{}: default configuration: {e}", kind.identifier())),
         };
-        let model = Model::new(cfg);
         let inst = Box::new(Instance {
             name: name.clone(),
             env,
@@ -262,7 +265,7 @@ pub extern "C" fn fmi2ExitInitializationMode(c: Component) -> Status {
         c,
         "fmi2ExitInitializationMode",
         &[InitializationMode],
-        |i| match i.s.model.build() {
+        |i| match i.s.model.build(i.s.time) {
             Ok(()) => {
                 i.s.state = StepComplete;
                 OK
@@ -319,7 +322,7 @@ macro_rules! get_set {
                     return ERROR;
                 };
                 for (r, o) in vr.iter().zip(out.iter_mut()) {
-                    match i.s.model.$field.get(*r as usize) {
+                    match i.s.model.values().$field.get(*r as usize) {
                         Some(v) => *o = $to_c(*v),
                         None => {
                             i.log(
@@ -357,7 +360,7 @@ macro_rules! get_set {
                     return ERROR;
                 };
                 for (r, v) in vr.iter().zip(vals) {
-                    match i.s.model.$field.get_mut(*r as usize) {
+                    match i.s.model.values_mut().$field.get_mut(*r as usize) {
                         Some(slot) => *slot = $from_c(*v),
                         None => {
                             i.log(
@@ -588,12 +591,8 @@ fn log_step(
                     &format!("{func} at t={t}, but the FMU was at {at}"),
                 );
             }
-            if s.phase.0 != s.phase.1 {
-                i.log(
-                    OK,
-                    "logEvents",
-                    &format!("t={t}: phase {} -> {}", s.phase.0, s.phase.1),
-                );
+            if let Some(e) = &s.event {
+                i.log(OK, "logEvents", e);
             }
             OK
         }

@@ -11,11 +11,9 @@ use std::ffi::{CStr, CString, c_char, c_int, c_void};
 use std::panic::catch_unwind;
 use std::path::PathBuf;
 
-use crate::fmi2::load_config;
-use crate::model::Model;
+use crate::kind::{AnyModel, FmuKind};
 use crate::session::{Session, host_slice, host_slice_mut};
 use crate::vars::Kind;
-use crate::xml::GUID;
 
 pub type Instance3 = *mut c_void;
 pub type Status = c_int;
@@ -130,9 +128,14 @@ pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
         };
         // SAFETY: NUL-terminated strings from the host (or null).
         let tok = (!token.is_null()).then(|| unsafe { CStr::from_ptr(token) }.to_string_lossy());
-        if tok.as_deref() != Some(GUID) {
-            return fail(format!("instantiationToken {tok:?} does not match {GUID}"));
-        }
+        let Some(kind) = tok.as_deref().and_then(FmuKind::from_guid) else {
+            return fail(format!(
+                "instantiationToken {tok:?} is none of this binary's: {}",
+                FmuKind::ALL
+                    .map(|k| format!("{} {}", k.identifier(), k.guid()))
+                    .join(", ")
+            ));
+        };
         if resource_path.is_null() {
             return fail("no resourcePath".into());
         }
@@ -142,11 +145,10 @@ pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
                 .to_string_lossy()
                 .as_ref(),
         );
-        let cfg = match load_config(&dir) {
-            Ok(c) => c,
-            Err(e) => return fail(format!("default configuration: {e}")),
+        let model = match AnyModel::load(kind, &dir) {
+            Ok(m) => m,
+            Err(e) => return fail(format!("{}: default configuration: {e}", kind.identifier())),
         };
-        let model = Model::new(cfg);
         let inst = Box::new(Inst {
             env,
             log_message,
@@ -239,7 +241,7 @@ pub extern "C" fn fmi3ExitInitializationMode(c: Instance3) -> Status {
         c,
         "fmi3ExitInitializationMode",
         &[InitializationMode],
-        |i| match i.s.model.build() {
+        |i| match i.s.model.build(i.s.time) {
             Ok(()) => {
                 i.s.state = StepMode;
                 OK
@@ -276,6 +278,16 @@ pub extern "C" fn fmi3Reset(c: Instance3) -> Status {
 enum Slot {
     Time,
     Var(Kind, usize),
+}
+
+/// How many variables of a kind the instance's model has.
+fn count(i: &Inst, k: Kind) -> usize {
+    let v = i.s.model.values();
+    match k {
+        Kind::Real => v.reals.len(),
+        Kind::Integer => v.ints.len(),
+        Kind::Boolean => v.bools.len(),
+    }
 }
 
 fn slot(vr: u32) -> Option<Slot> {
@@ -318,7 +330,9 @@ macro_rules! get_set3 {
                 for (r, o) in vr.iter().zip(out.iter_mut()) {
                     match slot(*r) {
                         Some(Slot::Time) if $kind == Kind::Real => *o = $read(i, Slot::Time),
-                        Some(Slot::Var(k, x)) if k == $kind => *o = $read(i, Slot::Var(k, x)),
+                        Some(Slot::Var(k, x)) if k == $kind && x < count(i, k) => {
+                            *o = $read(i, Slot::Var(k, x))
+                        }
                         _ => {
                             i.log(
                                 ERROR,
@@ -360,7 +374,9 @@ macro_rules! get_set3 {
                 }
                 for (r, x) in vr.iter().zip(vals) {
                     match slot(*r) {
-                        Some(Slot::Var(k, idx)) if k == $kind => $write(i, idx, *x),
+                        Some(Slot::Var(k, idx)) if k == $kind && idx < count(i, k) => {
+                            $write(i, idx, *x)
+                        }
                         _ => {
                             i.log(
                                 ERROR,
@@ -380,7 +396,7 @@ macro_rules! get_set3 {
 fn read_real(i: &Inst, s: Slot) -> f64 {
     match s {
         Slot::Time => i.s.time,
-        Slot::Var(_, x) => i.s.model.reals.get(x).copied().unwrap_or(f64::NAN),
+        Slot::Var(_, x) => i.s.model.values().reals.get(x).copied().unwrap_or(f64::NAN),
     }
 }
 
@@ -391,7 +407,7 @@ get_set3!(
     Kind::Real,
     read_real,
     |i: &mut Inst, x: usize, v: f64| {
-        if let Some(s) = i.s.model.reals.get_mut(x) {
+        if let Some(s) = i.s.model.values_mut().reals.get_mut(x) {
             *s = v
         }
     }
@@ -402,11 +418,11 @@ get_set3!(
     i32,
     Kind::Integer,
     |i: &Inst, s: Slot| match s {
-        Slot::Var(_, x) => i.s.model.ints.get(x).copied().unwrap_or(0),
+        Slot::Var(_, x) => i.s.model.values().ints.get(x).copied().unwrap_or(0),
         Slot::Time => 0,
     },
     |i: &mut Inst, x: usize, v: i32| {
-        if let Some(s) = i.s.model.ints.get_mut(x) {
+        if let Some(s) = i.s.model.values_mut().ints.get_mut(x) {
             *s = v
         }
     }
@@ -417,11 +433,11 @@ get_set3!(
     Bool3,
     Kind::Boolean,
     |i: &Inst, s: Slot| match s {
-        Slot::Var(_, x) => i.s.model.bools.get(x).copied().unwrap_or(false) as u8,
+        Slot::Var(_, x) => i.s.model.values().bools.get(x).copied().unwrap_or(false) as u8,
         Slot::Time => 0,
     },
     |i: &mut Inst, x: usize, v: Bool3| {
-        if let Some(s) = i.s.model.bools.get_mut(x) {
+        if let Some(s) = i.s.model.values_mut().bools.get_mut(x) {
             *s = v != 0
         }
     }
@@ -462,12 +478,8 @@ pub unsafe extern "C" fn fmi3DoStep(
                         &format!("fmi3DoStep at t={t}, but the FMU was at {at}"),
                     );
                 }
-                if s.phase.0 != s.phase.1 {
-                    i.log(
-                        OK,
-                        "logEvents",
-                        &format!("t={t}: phase {} -> {}", s.phase.0, s.phase.1),
-                    );
+                if let Some(e) = &s.event {
+                    i.log(OK, "logEvents", e);
                 }
                 OK
             }

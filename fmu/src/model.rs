@@ -3,19 +3,20 @@
 //!
 //! A step at communication point `t`, in the order the lockstep runner uses: a new frame (when
 //! `frame.counter` changed) is fused; then the operator inputs (an `autonomy.enable` change, a
-//! rising `estimator.reset`); then the IMU sample stamped `t`; then guidance and control at `t`,
-//! whose command and estimate are the outputs.
+//! rising `estimator.reset`); then the IMU sample stamped `t` and the autopilot's `landed`; then
+//! guidance and control at `t`, whose command and estimate are the outputs.
 
 use arrayvec::ArrayVec;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use deckland_models::flight::phases::Phase;
 use deckland_models::flight::types::{
-    CommandMode, Detection, Frame, ImuSample, MAX_DETECTIONS as FRAME_MAX, OperatorCommand,
+    AutopilotStatus, CommandMode, Detection, Frame, ImuSample, MAX_DETECTIONS as FRAME_MAX,
+    OperatorCommand,
 };
 use deckland_models::flight::{FlightConfig, FlightCore};
 
-use crate::vars::{Kind, MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table};
+use crate::vars::{MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table, Values};
 
 /// Value references the step uses, looked up once.
 #[derive(Clone, Copy, Debug)]
@@ -29,6 +30,7 @@ struct Refs {
     det_valid: usize,
     autonomy: usize,
     reset: usize,
+    landed: usize,
     estimate: usize,
     sigma: usize,
     command: usize,
@@ -43,9 +45,7 @@ struct Refs {
 /// Values, the core and the edge detectors: everything an FMU state snapshot holds.
 #[derive(Clone, Debug)]
 pub struct Model {
-    pub reals: Vec<f64>,
-    pub ints: Vec<i32>,
-    pub bools: Vec<bool>,
+    pub values: Values,
     core: Option<FlightCore>,
     last_counter: i32,
     last_autonomy: bool,
@@ -71,17 +71,6 @@ impl Model {
     /// The model with every variable at its start value.
     pub fn new(base: FlightConfig) -> Self {
         let t = Table::new(&base);
-        let mut reals = vec![0.0; t.count(Kind::Real)];
-        let mut ints = vec![0; t.count(Kind::Integer)];
-        let mut bools = vec![false; t.count(Kind::Boolean)];
-        for v in &t.vars {
-            let s = v.start.unwrap_or(0.0);
-            match v.kind {
-                Kind::Real => reals[v.vr as usize] = s,
-                Kind::Integer => ints[v.vr as usize] = s as i32,
-                Kind::Boolean => bools[v.vr as usize] = s != 0.0,
-            }
-        }
         let r = |n: &str| t.vr(n) as usize;
         let refs = Refs {
             force: r("imu.specific_force.x"),
@@ -93,6 +82,7 @@ impl Model {
             det_valid: r("det0.valid"),
             autonomy: r("autonomy.enable"),
             reset: r("estimator.reset"),
+            landed: r("autopilot.landed"),
             estimate: r("estimate.x"),
             sigma: r("sigma.x"),
             command: r("command.thrust"),
@@ -104,9 +94,7 @@ impl Model {
             panic: r("test.panic_in_do_step"),
         };
         let mut m = Model {
-            reals,
-            ints,
-            bools,
+            values: t.values(),
             core: None,
             last_counter: 0,
             last_autonomy: false,
@@ -115,14 +103,14 @@ impl Model {
             base,
             imu_rejected: 0,
         };
-        m.reals[m.refs.nis] = f64::NAN;
+        m.values.reals[m.refs.nis] = f64::NAN;
         m
     }
 
     /// The flight configuration the parameters describe.
     pub fn config(&self) -> Result<FlightConfig, String> {
         let t = Table::new(&self.base);
-        let g = |n: &str| self.reals[t.vr(n) as usize];
+        let g = |n: &str| self.values.reals[t.vr(n) as usize];
         let mut c = self.base.clone();
         c.vehicle_mass = g("vehicle.mass");
         c.guidance.k = g("guidance.k");
@@ -135,7 +123,7 @@ impl Model {
         for (i, a) in ["roll", "pitch", "yaw"].iter().enumerate() {
             c.mount.tilt_deg[i] = g(&format!("camera.tilt.{a}"));
         }
-        let n = self.ints[t.vr("markers.count") as usize];
+        let n = self.values.ints[t.vr("markers.count") as usize];
         if !(3..=MAX_MARKERS as i32).contains(&n) {
             return Err(format!("markers.count = {n}: must be 3 to {MAX_MARKERS}"));
         }
@@ -155,41 +143,41 @@ impl Model {
     pub fn build(&mut self) -> Result<(), String> {
         let c = self.config()?;
         self.core = Some(FlightCore::new(&c).map_err(|e| e.to_string())?);
-        self.last_counter = self.ints[self.refs.counter];
+        self.last_counter = self.values.ints[self.refs.counter];
         self.last_autonomy = false;
-        self.last_reset = self.bools[self.refs.reset];
+        self.last_reset = self.values.bools[self.refs.reset];
         Ok(())
     }
 
     /// One communication step at `t` (see the module documentation).
     pub fn step(&mut self, t: f64) -> Result<(), String> {
         let rf = self.refs;
-        if self.bools[rf.panic] {
+        if self.values.bools[rf.panic] {
             panic!("test.panic_in_do_step is set");
         }
         let core = self.core.as_mut().ok_or("the flight core is not built")?;
-        let counter = self.ints[rf.counter];
+        let counter = self.values.ints[rf.counter];
         if counter != self.last_counter {
             self.last_counter = counter;
             let mut detections = ArrayVec::<Detection, FRAME_MAX>::new();
             for i in 0..MAX_DETECTIONS {
-                if !self.bools[rf.det_valid + 2 * i] {
+                if !self.values.bools[rf.det_valid + 2 * i] {
                     continue;
                 }
-                let d = &self.reals[rf.det + 4 * i..rf.det + 4 * i + 4];
+                let d = &self.values.reals[rf.det + 4 * i..rf.det + 4 * i + 4];
                 detections.push(Detection {
                     azimuth: d[0],
                     depression: d[1],
-                    rate: self.bools[rf.det_valid + 2 * i + 1].then_some([d[2], d[3]]),
+                    rate: self.values.bools[rf.det_valid + 2 * i + 1].then_some([d[2], d[3]]),
                 });
             }
             core.on_frame(&Frame {
-                t_capture: self.reals[rf.t_capture],
+                t_capture: self.values.reals[rf.t_capture],
                 seq: counter as u64,
                 detections,
             });
         }
-        let autonomy = self.bools[rf.autonomy];
+        let autonomy = self.values.bools[rf.autonomy];
         if autonomy != self.last_autonomy {
             self.last_autonomy = autonomy;
             core.on_operator(if autonomy {
@@ -198,13 +186,19 @@ impl Model {
                 OperatorCommand::DisableAutonomy
             });
         }
-        let reset = self.bools[rf.reset];
+        let reset = self.values.bools[rf.reset];
         if reset && !self.last_reset {
             core.on_operator(OperatorCommand::ResetEstimator);
         }
         self.last_reset = reset;
-        let v3 = |i: usize| Vector3::new(self.reals[i], self.reals[i + 1], self.reals[i + 2]);
-        let q = &self.reals[rf.quat..rf.quat + 4];
+        let v3 = |i: usize| {
+            Vector3::new(
+                self.values.reals[i],
+                self.values.reals[i + 1],
+                self.values.reals[i + 2],
+            )
+        };
+        let q = &self.values.reals[rf.quat..rf.quat + 4];
         let sample = ImuSample {
             t,
             specific_force: v3(rf.force),
@@ -221,23 +215,28 @@ impl Model {
         if core.on_imu(&sample).is_err() {
             self.imu_rejected += 1;
         }
+        core.on_autopilot(&AutopilotStatus {
+            t,
+            landed: self.values.bools[rf.landed],
+        });
         let tick = core.tick(t);
         let valid = tick.estimate.is_some();
-        self.bools[rf.estimate_valid] = valid;
+        self.values.bools[rf.estimate_valid] = valid;
         let n = STATE_NAMES.len();
         match &tick.estimate {
             Some(e) => {
-                self.reals[rf.estimate..rf.estimate + n].copy_from_slice(e.x.as_slice());
-                self.reals[rf.sigma..rf.sigma + n].copy_from_slice(e.sigma().as_slice());
+                self.values.reals[rf.estimate..rf.estimate + n].copy_from_slice(e.x.as_slice());
+                self.values.reals[rf.sigma..rf.sigma + n].copy_from_slice(e.sigma().as_slice());
             }
             None => {
-                self.reals[rf.estimate..rf.estimate + n].fill(f64::NAN);
-                self.reals[rf.sigma..rf.sigma + n].fill(f64::NAN);
+                self.values.reals[rf.estimate..rf.estimate + n].fill(f64::NAN);
+                self.values.reals[rf.sigma..rf.sigma + n].fill(f64::NAN);
             }
         }
         let c = &tick.command;
-        self.reals[rf.command..rf.command + 4].copy_from_slice(&[c.thrust, c.roll, c.pitch, c.yaw]);
-        self.ints[rf.mode] = match c.mode {
+        self.values.reals[rf.command..rf.command + 4]
+            .copy_from_slice(&[c.thrust, c.roll, c.pitch, c.yaw]);
+        self.values.ints[rf.mode] = match c.mode {
             CommandMode::Hold => 0,
             CommandMode::Attitude => 1,
             CommandMode::Idle => 2,
@@ -251,16 +250,16 @@ impl Model {
             }
             a
         });
-        self.reals[rf.setpoint..rf.setpoint + 9].copy_from_slice(&sp);
+        self.values.reals[rf.setpoint..rf.setpoint + 9].copy_from_slice(&sp);
         if let Some(f) = core.estimator.last_fusion() {
-            self.reals[rf.nis] = f.nis;
+            self.values.reals[rf.nis] = f.nis;
         }
-        self.ints[rf.phase] = phase_index(tick.phase);
+        self.values.ints[rf.phase] = phase_index(tick.phase);
         Ok(())
     }
 
     /// The flight phase output (see the `phase` variable).
     pub fn phase(&self) -> i32 {
-        self.ints[self.refs.phase]
+        self.values.ints[self.refs.phase]
     }
 }

@@ -3,26 +3,26 @@
 
 use std::ffi::c_void;
 
-use crate::model::Model;
+use crate::kind::AnyModel;
 
 #[derive(Clone, Debug)]
 pub struct Session<S: Copy> {
-    pub model: Model,
-    pub initial: Model,
+    pub model: AnyModel,
+    pub initial: AnyModel,
     pub time: f64,
     pub state: S,
 }
 
 /// What one communication step did.
 pub struct Stepped {
-    /// The phase output before and after the step.
-    pub phase: (i32, i32),
+    /// What to log of the step (a phase change, the touchdown).
+    pub event: Option<String>,
     /// The step started away from the FMU's time (the host skipped or repeated time).
     pub time_mismatch: Option<f64>,
 }
 
 impl<S: Copy> Session<S> {
-    pub fn new(model: Model, state: S) -> Self {
+    pub fn new(model: AnyModel, state: S) -> Self {
         Session {
             initial: model.clone(),
             model,
@@ -44,11 +44,10 @@ impl<S: Copy> Session<S> {
             return Err(format!("bad step t={t} h={h}"));
         }
         let time_mismatch = ((t - self.time).abs() > 1e-9 * (1.0 + t.abs())).then_some(self.time);
-        let before = self.model.phase();
-        self.model.step(t)?;
+        let event = self.model.step(t, h)?;
         self.time = t + h;
         Ok(Stepped {
-            phase: (before, self.model.phase()),
+            event,
             time_mismatch,
         })
     }

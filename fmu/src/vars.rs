@@ -1,6 +1,7 @@
-//! The one table of the FMU's variables: names (a public contract, documented in
+//! The one table of each FMU's variables: names (a public contract, documented in
 //! `fmu/README.md`), value references, causality and start values. `modelDescription.xml` is
-//! generated from it ([`crate::xml`]) and the model reads and writes through it.
+//! generated from it ([`crate::xml`]) and the model reads and writes through it. This module
+//! holds the flight FMU's table; the world FMUs' are in [`crate::world`].
 
 use deckland_models::flight::FlightConfig;
 
@@ -30,6 +31,14 @@ pub struct Var {
     pub description: String,
 }
 
+/// A model's variable values, one array per kind, indexed by value reference.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Values {
+    pub reals: Vec<f64>,
+    pub ints: Vec<i32>,
+    pub bools: Vec<bool>,
+}
+
 /// Most detections per frame.
 pub const MAX_DETECTIONS: usize = 8;
 /// Most markers in the layout.
@@ -45,7 +54,23 @@ pub struct Table {
 }
 
 impl Table {
-    fn add(&mut self, name: &str, kind: Kind, causality: Causality, start: Option<f64>, d: &str) {
+    /// An empty table.
+    pub fn empty() -> Self {
+        Table {
+            vars: Vec::new(),
+            counts: [0; 3],
+        }
+    }
+
+    /// Appends a variable; its value reference is the next of its kind.
+    pub fn add(
+        &mut self,
+        name: &str,
+        kind: Kind,
+        causality: Causality,
+        start: Option<f64>,
+        d: &str,
+    ) {
         let i = kind as usize;
         let vr = self.counts[i];
         self.counts[i] += 1;
@@ -72,13 +97,29 @@ impl Table {
             .vr
     }
 
+    /// The value arrays with every variable at its start value (0 without one).
+    pub fn values(&self) -> Values {
+        let mut v = Values {
+            reals: vec![0.0; self.count(Kind::Real)],
+            ints: vec![0; self.count(Kind::Integer)],
+            bools: vec![false; self.count(Kind::Boolean)],
+        };
+        for var in &self.vars {
+            let s = var.start.unwrap_or(0.0);
+            match var.kind {
+                Kind::Real => v.reals[var.vr as usize] = s,
+                Kind::Integer => v.ints[var.vr as usize] = s as i32,
+                Kind::Boolean => v.bools[var.vr as usize] = s != 0.0,
+            }
+        }
+        v
+    }
+
+    /// The flight FMU's table.
     pub fn new(cfg: &FlightConfig) -> Self {
         use Causality::*;
         use Kind::*;
-        let mut t = Table {
-            vars: Vec::new(),
-            counts: [0; 3],
-        };
+        let mut t = Table::empty();
         // Inputs.
         for a in ["x", "y", "z"] {
             t.add(
@@ -180,6 +221,13 @@ impl Table {
             Input,
             Some(0.0),
             "operator: reset the estimator (rising edge)",
+        );
+        t.add(
+            "autopilot.landed",
+            Boolean,
+            Input,
+            Some(0.0),
+            "the autopilot reports the vehicle landed (ends the touchdown)",
         );
         // Outputs.
         for n in STATE_NAMES {

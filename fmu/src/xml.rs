@@ -1,14 +1,13 @@
-//! `modelDescription.xml` (FMI 2.0 co-simulation), generated from the variable table.
+//! `modelDescription.xml` (FMI 2.0 and 3.0 co-simulation) of each FMU, generated from its
+//! variable table.
 
 use std::fmt::Write;
 
-use deckland_models::flight::FlightConfig;
-
+use crate::kind::FmuKind;
 use crate::vars::{Causality, Kind, Table};
 
-pub const MODEL_IDENTIFIER: &str = "deckland";
-/// Changes whenever the variable table changes.
-pub const GUID: &str = "{6d656b6c-6431-4b7f-9a55-deck1and0002}";
+/// The flight FMU's GUID; changes whenever its variable table changes.
+pub const GUID: &str = "{6d656b6c-6431-4b7f-9a55-deck1and0003}";
 
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
@@ -45,18 +44,24 @@ fn attributes(v: &crate::vars::Var) -> (&'static str, &'static str, Option<&'sta
     }
 }
 
-pub fn model_description(cfg: &FlightConfig) -> String {
-    let t = Table::new(cfg);
+/// The FMI 2.0 `modelDescription.xml` of `kind` with table `t`.
+pub fn model_description(kind: FmuKind, t: &Table) -> String {
+    let (name, guid, id, what) = (
+        kind.model_name(),
+        kind.guid(),
+        kind.identifier(),
+        esc(kind.description()),
+    );
     let mut x = String::new();
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         x,
-        r#"<fmiModelDescription fmiVersion="2.0" modelName="deckland" guid="{GUID}" description="Deck estimator (12-state UKF), tau guidance and control for landing a multirotor on a moving deck" generationTool="deckland-fmu {}" variableNamingConvention="structured" numberOfEventIndicators="0">"#,
+        r#"<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{guid}" description="{what}" generationTool="deckland-fmu {}" variableNamingConvention="structured" numberOfEventIndicators="0">"#,
         env!("CARGO_PKG_VERSION")
     );
     let _ = writeln!(
         x,
-        r#"  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>"#
+        r#"  <CoSimulation modelIdentifier="{id}" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true" canGetAndSetFMUstate="true" canSerializeFMUstate="false" providesDirectionalDerivative="false"/>"#
     );
     log_categories_and_experiment(&mut x);
     let _ = writeln!(x, "  <ModelVariables>");
@@ -106,19 +111,24 @@ pub fn model_description(cfg: &FlightConfig) -> String {
 
 /// `modelDescription.xml` of the FMI 3.0 co-simulation artifact (value references as
 /// [`crate::fmi3::vr3`] maps them; `time` is the independent variable, 0).
-pub fn model_description_fmi3(cfg: &FlightConfig) -> String {
+pub fn model_description_fmi3(kind: FmuKind, t: &Table) -> String {
     use crate::fmi3::vr3;
-    let t = Table::new(cfg);
+    let (name, guid, id, what) = (
+        kind.model_name(),
+        kind.guid(),
+        kind.identifier(),
+        esc(kind.description()),
+    );
     let mut x = String::new();
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         x,
-        r#"<fmiModelDescription fmiVersion="3.0" modelName="deckland" instantiationToken="{GUID}" description="Deck estimator (12-state UKF), tau guidance and control for landing a multirotor on a moving deck" generationTool="deckland-fmu {}" variableNamingConvention="structured">"#,
+        r#"<fmiModelDescription fmiVersion="3.0" modelName="{name}" instantiationToken="{guid}" description="{what}" generationTool="deckland-fmu {}" variableNamingConvention="structured">"#,
         env!("CARGO_PKG_VERSION")
     );
     let _ = writeln!(
         x,
-        r#"  <CoSimulation modelIdentifier="{MODEL_IDENTIFIER}" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUState="true" canSerializeFMUState="false" providesDirectionalDerivatives="false" providesAdjointDerivatives="false" canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" providesIntermediateUpdate="false"/>"#
+        r#"  <CoSimulation modelIdentifier="{id}" canHandleVariableCommunicationStepSize="true" canGetAndSetFMUState="true" canSerializeFMUState="false" providesDirectionalDerivatives="false" providesAdjointDerivatives="false" canReturnEarlyAfterIntermediateUpdate="false" hasEventMode="false" providesIntermediateUpdate="false"/>"#
     );
     log_categories_and_experiment(&mut x);
     let _ = writeln!(x, "  <ModelVariables>");

@@ -1,29 +1,34 @@
 //! The packaged FMU in fmpy (the ci/ venv): validation, two instances, call order, a forced
 //! panic, the state calls and reset (tests/py/fmu_checks.py).
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::{Mutex, OnceLock};
 
-use deckland_models::flight::FlightConfig;
+use common::scenario;
+use deckland_fmu::kind::FmuKind;
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// Packs the FMI 2.0 FMU from the cdylib cargo built beside this test (`target/release`), once
-/// for all the tests of this process.
-fn package(cfg: &FlightConfig) -> PathBuf {
-    static FMU: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    FMU.get_or_init(|| package_once(cfg, false)).clone()
+/// The package of `kind` (FMI 3.0 if `fmi3`), staged by `deckland_fmu::package` from the
+/// cdylib cargo built beside this test (`target/release`) and zipped, once per process.
+fn package(kind: FmuKind, fmi3: bool) -> PathBuf {
+    type Packaged = Vec<((FmuKind, bool), PathBuf)>;
+    static FMUS: OnceLock<Mutex<Packaged>> = OnceLock::new();
+    let mut done = FMUS.get_or_init(Default::default).lock().unwrap();
+    if let Some((_, p)) = done.iter().find(|(k, _)| *k == (kind, fmi3)) {
+        return p.clone();
+    }
+    let p = package_once(kind, fmi3);
+    done.push(((kind, fmi3), p.clone()));
+    p
 }
 
-/// The FMI 3.0 artifact of the same library.
-fn package3(cfg: &FlightConfig) -> PathBuf {
-    static FMU: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    FMU.get_or_init(|| package_once(cfg, true)).clone()
-}
-
-fn package_once(cfg: &FlightConfig, fmi3: bool) -> PathBuf {
+fn package_once(kind: FmuKind, fmi3: bool) -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let release = exe.parent().unwrap().parent().unwrap();
     let so = release.join("libdeckland_fmu.so");
@@ -32,33 +37,19 @@ fn package_once(cfg: &FlightConfig, fmi3: bool) -> PathBuf {
         "{} missing: `cargo build --release -p deckland-fmu` first (ci/test does)",
         so.display()
     );
-    let (platform, xml) = if fmi3 {
-        (
-            "x86_64-linux",
-            deckland_fmu::xml::model_description_fmi3(cfg),
-        )
-    } else {
-        ("linux64", deckland_fmu::xml::model_description(cfg))
+    let work = std::env::temp_dir().join(format!("deckland-fmu-{}", std::process::id()));
+    std::fs::create_dir_all(&work).unwrap();
+    let name = deckland_fmu::package::file_name(kind, fmi3);
+    let sc = scenario();
+    let resource = work.join(format!("{name}.{}", kind.resource_file()));
+    let text = match kind {
+        FmuKind::Flight => toml::to_string(&sc.flight_config()).unwrap(),
+        _ => toml::to_string(&sc).unwrap(),
     };
-    let stage = std::env::temp_dir().join(format!(
-        "deckland-fmu-stage-{platform}-{}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&stage);
-    std::fs::create_dir_all(stage.join("binaries").join(platform)).unwrap();
-    std::fs::create_dir_all(stage.join("resources")).unwrap();
-    std::fs::copy(
-        &so,
-        stage.join("binaries").join(platform).join("deckland.so"),
-    )
-    .unwrap();
-    std::fs::write(
-        stage.join("resources/flight.toml"),
-        toml::to_string(cfg).unwrap(),
-    )
-    .unwrap();
-    std::fs::write(stage.join("modelDescription.xml"), xml).unwrap();
-    let fmu = stage.with_extension("fmu");
+    std::fs::write(&resource, text).unwrap();
+    let stage = work.join(format!("stage-{name}"));
+    deckland_fmu::package::stage(kind, fmi3, &resource, &so, None, &stage).unwrap();
+    let fmu = work.join(&name);
     let py = "import os,sys,zipfile\nstage,out=sys.argv[1],sys.argv[2]\nwith zipfile.ZipFile(out,'w') as z:\n  for r,_,fs in os.walk(stage):\n    for f in fs:\n      p=os.path.join(r,f); z.write(p, os.path.relpath(p, stage))\n";
     let ok = Command::new("python3")
         .args(["-c", py])
@@ -70,26 +61,9 @@ fn package_once(cfg: &FlightConfig, fmi3: bool) -> PathBuf {
     fmu
 }
 
-fn flight_config() -> FlightConfig {
-    // The FMU's own default: the resources file ci/fmu writes comes from the same loader;
-    // here any valid configuration does, the paper layout's.
-    let text = include_str!("../../config/paper-base.toml");
-    let t: toml::Table = text.parse().unwrap();
-    let mut f = toml::Table::new();
-    f.insert("vehicle_mass".into(), t["vehicle"]["mass"].clone());
-    f.insert("markers".into(), t["markers"].clone());
-    f.insert("mount".into(), t["camera"]["mount"].clone());
-    for k in ["estimator", "guidance", "control", "phases"] {
-        f.insert(k.into(), t[k].clone());
-    }
-    toml::Value::Table(f)
-        .try_into()
-        .expect("flight configuration")
-}
-
 #[test]
 fn fmpy_validates_and_drives_the_fmu() {
-    let fmu = package(&flight_config());
+    let fmu = package(FmuKind::Flight, false);
     let python = repo().join(".venv/bin/python");
     assert!(
         python.exists(),
@@ -122,16 +96,19 @@ fn fmpy_validates_and_drives_the_fmu() {
 }
 
 /// `fmpy validate` and `fmutool -input X.fmu -check` (fmu-manipulation-toolbox, an
-/// independent checker) find no problem in either artifact.
+/// independent checker) find no problem in any artifact: flight, ship and vehicle, FMI 2.0 and
+/// 3.0.
 #[test]
-fn fmutool_and_fmpy_find_no_problem_in_either_artifact() {
-    let cfg = flight_config();
+fn fmutool_and_fmpy_find_no_problem_in_any_artifact() {
     let tool = repo().join(".venv/bin/fmutool");
     assert!(
         tool.exists(),
         "run ci/deps (the README's test command does)"
     );
-    for (fmu, version) in [(package(&cfg), "2.0"), (package3(&cfg), "3.0")] {
+    let all = FmuKind::ALL
+        .into_iter()
+        .flat_map(|k| [(package(k, false), "2.0"), (package(k, true), "3.0")]);
+    for (fmu, version) in all {
         let o = Command::new(&tool)
             .arg("-input")
             .arg(&fmu)
@@ -143,7 +120,7 @@ fn fmutool_and_fmpy_find_no_problem_in_either_artifact() {
             String::from_utf8_lossy(&o.stdout),
             String::from_utf8_lossy(&o.stderr)
         );
-        assert!(o.status.success(), "{text}");
+        assert!(o.status.success(), "{}: {text}", fmu.display());
         assert!(
             text.contains(&format!("compliant with FMI-{version}")),
             "{text}"
@@ -166,7 +143,6 @@ fn fmutool_and_fmpy_find_no_problem_in_either_artifact() {
 /// touchdown as the FMI 2.0 artifact to the last digit.
 #[test]
 fn fmi3_artifact_lands_the_same_in_fmpy() {
-    let cfg = flight_config();
     let python = repo().join(".venv/bin/python");
     let run = |fmu: PathBuf| -> serde_json::Value {
         let o = Command::new(&python)
@@ -183,7 +159,10 @@ fn fmi3_artifact_lands_the_same_in_fmpy() {
         );
         serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
     };
-    let (v2, v3) = (run(package(&cfg)), run(package3(&cfg)));
+    let (v2, v3) = (
+        run(package(FmuKind::Flight, false)),
+        run(package(FmuKind::Flight, true)),
+    );
     println!("FMI 3.0: {v3}");
     assert_eq!(v3["safe"], true, "{v3}");
     assert_eq!(v2, v3);
@@ -194,7 +173,7 @@ fn fmi3_artifact_lands_the_same_in_fmpy() {
 /// the moving deck, for several seeds.
 #[test]
 fn fmpy_cosimulation_with_python_ship_and_vehicle_lands_safe() {
-    let fmu = package(&flight_config());
+    let fmu = package(FmuKind::Flight, false);
     let python = repo().join(".venv/bin/python");
     for seed in 1..=3 {
         let o = Command::new(&python)
@@ -213,5 +192,43 @@ fn fmpy_cosimulation_with_python_ship_and_vehicle_lands_safe() {
         println!("seed {seed}: {v}");
         assert_eq!(v["outcome"], "landed", "seed {seed}: {v}");
         assert_eq!(v["safe"], true, "seed {seed}: {v}");
+    }
+}
+
+/// The all-FMU chain: ship FMU → vehicle FMU → deckland FMU, wired by name in `fmucontainer`
+/// (fmu-manipulation-toolbox's own C importer) and simulated in fmpy (tests/py/fmu_chain.py):
+/// every run lands, safe, and the flight core ends landed, for three ship phases and seeds, with
+/// the touchdown of the same models stepped natively the same way.
+#[test]
+fn all_fmu_chain_in_fmucontainer_lands() {
+    let python = repo().join(".venv/bin/python");
+    let dir = std::env::temp_dir().join(format!("deckland-chain-{}", std::process::id()));
+    let o = Command::new(&python)
+        .arg(repo().join("tests/py/fmu_chain.py"))
+        .arg(&dir)
+        .arg(package(FmuKind::Ship, false))
+        .arg(package(FmuKind::Vehicle, false))
+        .arg(package(FmuKind::Flight, false))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    println!("{v}");
+    // 18 deck + 10 IMU/attitude + 1 + 32 + 1 + 16 detection ports + autonomy + landed
+    // + 5 command ports.
+    assert_eq!(v["links"], 85, "ports the container linked by name");
+    for r in v["runs"].as_array().unwrap() {
+        assert_eq!(r["outcome"], "landed", "{r}");
+        assert_eq!(r["safe"], true, "{r}");
+        assert_eq!(r["final_phase"], 4, "the flight core ends landed: {r}");
+        assert!(
+            r["approach_rms_position_error"].as_f64().unwrap() < 0.05,
+            "{r}"
+        );
     }
 }

@@ -1,33 +1,36 @@
-//! Writes the FMU's `modelDescription.xml` (FMI 2.0, or 3.0 with `--fmi3`) for the flight
-//! configuration in `FLIGHT_TOML` (which `ci/fmu` also packs as `resources/flight.toml`).
+//! Stages one FMU package (see `deckland_fmu::package`); `ci/fmu` zips it.
 //!
-//! Usage: `deckland-fmu-files [--fmi3] FLIGHT_TOML OUT_XML`
+//! Usage: `deckland-fmu-files [--fmi3] flight|ship|vehicle RESOURCE LIBRARY STAGE_DIR [README]`
+//! where RESOURCE is `deckland flight-config` output (flight) or `deckland scenario-config`
+//! output (ship, vehicle).
+
+use std::path::Path;
+
+use deckland_fmu::kind::FmuKind;
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
     let fmi3 = args.iter().any(|a| a == "--fmi3");
     args.retain(|a| a != "--fmi3");
-    if args.len() != 3 {
-        eprintln!("usage: deckland-fmu-files [--fmi3] FLIGHT_TOML OUT_XML");
+    let usage = "usage: deckland-fmu-files [--fmi3] flight|ship|vehicle RESOURCE LIBRARY STAGE_DIR [README]";
+    if !(4..=5).contains(&args.len()) {
+        eprintln!("{usage}");
         std::process::exit(2);
     }
-    let dir = std::path::Path::new(&args[1])
-        .parent()
-        .unwrap_or(std::path::Path::new("."));
-    let cfg = match deckland_fmu::fmi2::load_config(dir) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("{e}");
-            std::process::exit(1);
-        }
+    let Some(kind) = FmuKind::from_name(&args[0]) else {
+        eprintln!("unknown FMU `{}`\n{usage}", args[0]);
+        std::process::exit(2);
     };
-    let xml = if fmi3 {
-        deckland_fmu::xml::model_description_fmi3(&cfg)
-    } else {
-        deckland_fmu::xml::model_description(&cfg)
-    };
-    if let Err(e) = std::fs::write(&args[2], xml) {
-        eprintln!("{}: {e}", args[2]);
+    let readme = args.get(4).map(Path::new);
+    if let Err(e) = deckland_fmu::package::stage(
+        kind,
+        fmi3,
+        Path::new(&args[1]),
+        Path::new(&args[2]),
+        readme,
+        Path::new(&args[3]),
+    ) {
+        eprintln!("{e}");
         std::process::exit(1);
     }
 }

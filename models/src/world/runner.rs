@@ -30,8 +30,9 @@ use super::render::RenderedCamera;
 use super::scenario::{CameraModel, Scenario};
 use super::vehicle::{AutopilotInput, Vehicle, VehicleState, Wind};
 
-/// Seeds of the independent random streams of one run.
-fn stream_seed(seed: u64, stream: u64) -> u64 {
+/// Seeds of the independent random streams of one run: 1 deck, 2 start, 3 wind, 4 IMU,
+/// 5 camera, 6 sensor faults, 7 rendering.
+pub fn stream_seed(seed: u64, stream: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
         .wrapping_add(stream.wrapping_mul(0xD1B5_4A32_D192_ED03))
         ^ stream
@@ -107,24 +108,15 @@ impl World {
         } else {
             0.0
         };
-        let d0 = deck.state(deck_t0);
-        let deck_yaw = d0.euler().z;
         let mut offset = Vector3::from(s.position);
         for i in 0..3 {
             offset[i] += s.position_sigma[i] * rng.sample::<f64, _>(StandardNormal);
         }
-        let yaw = deck_yaw
-            + (s.yaw_deg + s.yaw_sigma_deg * rng.sample::<f64, _>(StandardNormal)).to_radians();
-        // Mean deck pose: the oscillation-free heading and the position at t = 0.
-        let hold_origin = d0.position + rz(deck_yaw) * offset;
-        let hold_velocity = deck.mean_velocity();
-        let initial = VehicleState {
-            position: hold_origin,
-            velocity: hold_velocity,
-            attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-            omega: Vector3::zeros(),
-            thrust: sc.vehicle.mass * crate::flight::frames::G0,
-        };
+        let yaw_offset =
+            (s.yaw_deg + s.yaw_sigma_deg * rng.sample::<f64, _>(StandardNormal)).to_radians();
+        let initial = start_state(sc, &deck, deck_t0, &offset, yaw_offset);
+        let (hold_origin, hold_velocity) = (initial.position, initial.velocity);
+        let yaw = deck.state(deck_t0).euler().z + yaw_offset;
         let vehicle = Vehicle::new(sc.vehicle.clone(), initial);
         Ok(World {
             deck,
@@ -165,6 +157,71 @@ impl World {
             CommandMode::Idle => AutopilotInput::Idle,
         }
     }
+}
+
+/// The vehicle at rest in hover at `offset` from the deck (deck-heading axes) at deck time
+/// `deck_t`, heading `yaw_offset` from the deck's, moving with the deck's mean motion.
+pub fn start_state(
+    sc: &Scenario,
+    deck: &DeckMotion,
+    deck_t: f64,
+    offset: &Vector3<f64>,
+    yaw_offset: f64,
+) -> VehicleState {
+    let d0 = deck.state(deck_t);
+    let deck_yaw = d0.euler().z;
+    VehicleState {
+        // Mean deck pose: the oscillation-free heading and the position at t = 0.
+        position: d0.position + rz(deck_yaw) * offset,
+        velocity: deck.mean_velocity(),
+        attitude: UnitQuaternion::from_euler_angles(0.0, 0.0, deck_yaw + yaw_offset),
+        omega: Vector3::zeros(),
+        thrust: sc.vehicle.mass * crate::flight::frames::G0,
+    }
+}
+
+/// Contact: the bottom of the landing gear meets the deck plane (on the deck, or half a metre
+/// below its plane outside it). The touchdown, and whether it landed or crashed.
+pub fn contact(
+    sc: &Scenario,
+    vs: &VehicleState,
+    deck: &DeckState,
+    t: f64,
+) -> Option<(Touchdown, Outcome)> {
+    let r_ih = quat_to_r(&vs.attitude);
+    let gear = vs.position + r_ih * Vector3::new(0.0, 0.0, sc.vehicle.gear_height);
+    let gear_d = deck.r_id.transpose() * (gear - deck.position);
+    if gear_d.z < 0.0 {
+        return None;
+    }
+    let on_deck = gear_d.x.abs() <= sc.deck_half_size[0] && gear_d.y.abs() <= sc.deck_half_size[1];
+    if !(on_deck || gear_d.z > 0.5) {
+        return None;
+    }
+    let target_td = Vector3::from(sc.guidance.touchdown_point);
+    let v_rel = deck.r_id.transpose() * (vs.velocity - deck.point_velocity(&gear_d));
+    let cg_d = deck.r_id.transpose() * (vs.position - deck.position) - target_td;
+    let z_h: Vector3<f64> = r_ih.column(2).into();
+    let z_d: Vector3<f64> = deck.r_id.column(2).into();
+    let td = Touchdown {
+        t,
+        rel_velocity: v_rel.into(),
+        miss: cg_d.xy().norm(),
+        tilt: z_h.dot(&z_d).clamp(-1.0, 1.0).acos(),
+        on_deck,
+    };
+    let c = &sc.criteria;
+    let crashed = !td.on_deck
+        || td.rel_velocity[2].abs() > c.crash_vertical_speed
+        || td.tilt > c.crash_tilt_deg.to_radians();
+    Some((
+        td,
+        if crashed {
+            Outcome::Crashed
+        } else {
+            Outcome::Landed
+        },
+    ))
 }
 
 /// The touchdown as the contact model saw it.
@@ -382,38 +439,10 @@ impl WorldSim {
         self.t = t;
         let deck = self.world.deck_state(t);
         let vs = *self.world.vehicle.state();
-        // Contact: the bottom of the landing gear meets the deck plane.
-        let r_ih = quat_to_r(&vs.attitude);
-        let gear = vs.position + r_ih * Vector3::new(0.0, 0.0, sc.vehicle.gear_height);
-        let gear_d = deck.r_id.transpose() * (gear - deck.position);
-        if gear_d.z >= 0.0 {
-            let on_deck =
-                gear_d.x.abs() <= sc.deck_half_size[0] && gear_d.y.abs() <= sc.deck_half_size[1];
-            if on_deck || gear_d.z > 0.5 {
-                let target_td = Vector3::from(sc.guidance.touchdown_point);
-                let v_rel = deck.r_id.transpose() * (vs.velocity - deck.point_velocity(&gear_d));
-                let cg_d = deck.r_id.transpose() * (vs.position - deck.position) - target_td;
-                let z_h: Vector3<f64> = r_ih.column(2).into();
-                let z_d: Vector3<f64> = deck.r_id.column(2).into();
-                let td = Touchdown {
-                    t,
-                    rel_velocity: v_rel.into(),
-                    miss: cg_d.xy().norm(),
-                    tilt: z_h.dot(&z_d).clamp(-1.0, 1.0).acos(),
-                    on_deck,
-                };
-                self.touchdown = Some(td);
-                let c = &sc.criteria;
-                let crashed = !td.on_deck
-                    || td.rel_velocity[2].abs() > c.crash_vertical_speed
-                    || td.tilt > c.crash_tilt_deg.to_radians();
-                self.ended = Some(if crashed {
-                    Outcome::Crashed
-                } else {
-                    Outcome::Landed
-                });
-                return None;
-            }
+        if let Some((td, outcome)) = contact(sc, &vs, &deck, t) {
+            self.touchdown = Some(td);
+            self.ended = Some(outcome);
+            return None;
         }
         let mut imu = self.k.is_multiple_of(self.imu_every).then(|| {
             self.world
@@ -654,15 +683,8 @@ impl FlightRecorder {
                 attitude: attitude_error(&e.euler(), &truth.fixed_rows::<3>(3).into_owned()),
             });
         }
-        let safe = outcome == Outcome::Landed
-            && touchdown.is_some_and(|td| {
-                let c = &self.criteria;
-                let v = td.rel_velocity;
-                v[2].abs() <= c.max_vertical_speed
-                    && (v[0] * v[0] + v[1] * v[1]).sqrt() <= c.max_horizontal_speed
-                    && td.miss <= c.max_miss
-                    && td.tilt <= c.max_tilt_deg.to_radians()
-            });
+        let safe =
+            outcome == Outcome::Landed && touchdown.is_some_and(|td| self.criteria.is_safe(&td));
         let summary = Summary {
             scenario: self.name.clone(),
             seed,

@@ -134,6 +134,17 @@ pub struct Criteria {
     pub crash_tilt_deg: f64,
 }
 
+impl Criteria {
+    /// A touchdown within the safe limits (the outcome must also be a landing).
+    pub fn is_safe(&self, td: &super::runner::Touchdown) -> bool {
+        let v = td.rel_velocity;
+        v[2].abs() <= self.max_vertical_speed
+            && (v[0] * v[0] + v[1] * v[1]).sqrt() <= self.max_horizontal_speed
+            && td.miss <= self.max_miss
+            && td.tilt <= self.max_tilt_deg.to_radians()
+    }
+}
+
 impl Scenario {
     /// The flight side's configuration: what the vehicle knows about itself and the deck.
     pub fn flight_config(&self) -> FlightConfig {

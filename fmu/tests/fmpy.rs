@@ -232,3 +232,31 @@ fn all_fmu_chain_in_fmucontainer_lands() {
         );
     }
 }
+
+/// The world FMUs' FMI 3.0 artifacts in fmpy give the FMI 2.0 ones' outputs exactly
+/// (tests/py/fmu_world3.py): the ship's deck, and the vehicle holding over it with its IMU,
+/// camera and truth.
+#[test]
+fn world_fmi3_artifacts_equal_their_fmi2_ones_in_fmpy() {
+    let o = Command::new(repo().join(".venv/bin/python"))
+        .arg(repo().join("tests/py/fmu_world3.py"))
+        .arg(package(FmuKind::Ship, false))
+        .arg(package(FmuKind::Ship, true))
+        .arg(package(FmuKind::Vehicle, false))
+        .arg(package(FmuKind::Vehicle, true))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    println!("{v}");
+    for m in ["ship", "vehicle"] {
+        assert_eq!(v[m]["samples"], 1001, "{v}");
+        assert_eq!(v[m]["max_diff"], 0.0, "{v}");
+        assert_eq!(v[m]["moved"], true, "{v}");
+    }
+}

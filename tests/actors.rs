@@ -187,15 +187,18 @@ fn random_fault_campaign_has_no_unsafe_outcome() {
     use deckland_models::world::runner::Outcome;
     let sc = scenario("paper-moving");
     let faults = FaultChoice::parse("random").unwrap();
-    let c = campaign::run(
-        &sc,
-        &SupervisionConfig::default(),
-        &faults,
-        0..240,
-        7,
-        None,
-        false,
-    )
+    let c = campaign::run(&campaign::CampaignSpec {
+        scenario: &sc,
+        supervision: &SupervisionConfig::default(),
+        faults: &faults,
+        seed: 7,
+        first: 0,
+        runs: 240,
+        shard: None,
+        jobs: None,
+        runner: deckland::sim::Runner::Actors,
+        progress: false,
+    })
     .unwrap();
     println!("{}", campaign::human(&c));
     assert_eq!(c.runs, 240);

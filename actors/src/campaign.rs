@@ -1,17 +1,23 @@
-//! `deckland campaign`: many landings through the actor application, each with its own seed and
-//! (optionally) a random fault plan, in parallel across cores; `campaign.json` sums them up.
+//! `deckland campaign`: many landings, each with its own seed (start state, deck-motion phase,
+//! sensor noise, gusts and the per-run mean wind of the scenario's spreads) and optionally a
+//! random fault plan, in parallel across cores. `campaign.json` sums them up and `runs.csv`
+//! lists them. A campaign splits into shards (`--shard I/N`: contiguous blocks of its runs), for
+//! the array jobs of a cluster scheduler; `deckland campaign merge` joins the shards' outputs
+//! into what the whole campaign would have written.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use anyhow::{Context, bail};
 use deckland_models::world::faults::{FaultPlan, RandomFaultConfig, random_plan};
-use deckland_models::world::runner::{Outcome, RunOptions};
+use deckland_models::world::runner::Outcome;
 use deckland_models::world::scenario::Scenario;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::app::supervision::SupervisionConfig;
 use crate::app::{ActorRunOptions, run_actors};
+use crate::sim::Runner;
 
 /// Which faults each run gets.
 #[allow(clippy::large_enum_variant)]
@@ -38,11 +44,72 @@ impl FaultChoice {
             FaultChoice::Plan(p) => p.clone(),
         }
     }
+
+    /// How `campaign.json` names the choice.
+    fn label(&self) -> String {
+        match self {
+            FaultChoice::None => "none".into(),
+            FaultChoice::Random(_) => "random".into(),
+            FaultChoice::Plan(p) => format!("plan of {} faults", p.faults.len()),
+        }
+    }
+}
+
+/// Shard `index` of `count` (1-based): a contiguous block of the campaign's runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: u64,
+    pub count: u64,
+}
+
+impl Shard {
+    /// `I/N` with 1 ≤ I ≤ N.
+    pub fn parse(arg: &str) -> anyhow::Result<Self> {
+        let (i, n) = arg
+            .split_once('/')
+            .with_context(|| format!("--shard {arg}: expected I/N, e.g. 3/16"))?;
+        let (index, count): (u64, u64) = (
+            i.trim()
+                .parse()
+                .with_context(|| format!("--shard {arg}: I"))?,
+            n.trim()
+                .parse()
+                .with_context(|| format!("--shard {arg}: N"))?,
+        );
+        if count == 0 || index == 0 || index > count {
+            bail!("--shard {arg}: need 1 <= I <= N");
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// This shard's runs of the runs `first..first + runs`.
+    pub fn range(&self, first: u64, runs: u64) -> std::ops::Range<u64> {
+        let at = |k: u64| first + (runs as u128 * k as u128 / self.count as u128) as u64;
+        at(self.index - 1)..at(self.index)
+    }
+}
+
+/// What a campaign is: everything but its runs. Shards of one campaign share it.
+#[derive(Clone, Debug)]
+pub struct CampaignSpec<'a> {
+    pub scenario: &'a Scenario,
+    pub supervision: &'a SupervisionConfig,
+    pub faults: &'a FaultChoice,
+    /// Run `i` flies seed `seed·100000 + i`.
+    pub seed: u64,
+    pub first: u64,
+    pub runs: u64,
+    pub shard: Option<Shard>,
+    pub jobs: Option<usize>,
+    pub runner: Runner,
+    pub progress: bool,
 }
 
 /// One run of a campaign.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunLine {
+    pub index: u64,
     pub seed: u64,
     pub outcome: Outcome,
     pub safe: bool,
@@ -50,12 +117,39 @@ pub struct RunLine {
     pub restarts: u64,
     pub lost_messages: u64,
     pub time_to_touchdown: Option<f64>,
+    /// At contact, relative to the deck: vertical and horizontal speed (m/s), miss (m), tilt
+    /// (deg).
+    pub vertical_speed: Option<f64>,
+    pub horizontal_speed: Option<f64>,
+    pub miss: Option<f64>,
+    pub tilt_deg: Option<f64>,
+    /// Estimate error at touchdown (m, rad) and RMS over the flight.
+    pub error_at_touchdown_position: Option<f64>,
+    pub error_at_touchdown_attitude: Option<f64>,
+    pub estimate_rms_position: Option<f64>,
+    pub estimate_rms_attitude: Option<f64>,
+    /// Failure to the next message handled, for each restart, virtual s.
+    pub restart_latencies_s: Vec<f64>,
 }
 
 /// `campaign.json`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Campaign {
     pub scenario: String,
+    /// SHA-256 of the scenario as flown (TOML): shards merge only with the same.
+    pub scenario_sha256: String,
+    pub campaign_seed: u64,
+    pub faults: String,
+    pub runner: String,
+    pub camera: String,
+    /// The whole campaign's runs `first..first + total_runs`.
+    pub first: u64,
+    pub total_runs: u64,
+    /// `I/N` when this is one shard.
+    pub shard: Option<String>,
+    /// The runs here: `[start, end)`.
+    pub indices: [u64; 2],
     pub runs: u64,
     pub landed: u64,
     pub aborted: u64,
@@ -64,11 +158,18 @@ pub struct Campaign {
     /// Touchdowns outside the safe criteria, and crashes.
     #[serde(rename = "unsafe")]
     pub unsafe_runs: u64,
+    /// Safe landings over runs.
+    pub success_rate: f64,
+    pub vertical_speed_mean: Option<f64>,
+    pub vertical_speed_max: Option<f64>,
+    pub miss_mean: Option<f64>,
+    pub miss_p95: Option<f64>,
     pub restarts: u64,
     /// 99th percentile of the restart latency (failure to the next message handled), virtual s.
     pub restart_latency_p99_s: f64,
     pub restart_latency_p50_s: f64,
     pub lost_messages: u64,
+    /// Wall time of the runs (summed over shards when merged), s.
     pub wall_s: f64,
     pub per_run: Vec<RunLine>,
 }
@@ -82,20 +183,155 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
     v[i]
 }
 
-/// Flies the campaign.
-pub fn run(
-    sc: &Scenario,
-    sup: &SupervisionConfig,
-    faults: &FaultChoice,
-    indices: std::ops::Range<u64>,
-    seed: u64,
-    jobs: Option<usize>,
-    progress: bool,
-) -> anyhow::Result<Campaign> {
-    let runs = indices.end.saturating_sub(indices.start);
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The metadata of a campaign's outputs, before the runs.
+fn header(spec: &CampaignSpec) -> anyhow::Result<Campaign> {
+    let sc = spec.scenario;
+    let toml = toml::to_string(sc).context("scenario")?;
+    let range = spec.shard.map_or(spec.first..spec.first + spec.runs, |s| {
+        s.range(spec.first, spec.runs)
+    });
+    Ok(Campaign {
+        scenario: sc.name.clone(),
+        scenario_sha256: hex(&crate::links::codec::sha256(toml.as_bytes())),
+        campaign_seed: spec.seed,
+        faults: spec.faults.label(),
+        runner: crate::sim::tag(&spec.runner),
+        camera: crate::sim::tag(&sc.sim.camera),
+        first: spec.first,
+        total_runs: spec.runs,
+        shard: spec.shard.map(|s| format!("{}/{}", s.index, s.count)),
+        indices: [range.start, range.end],
+        runs: 0,
+        landed: 0,
+        aborted: 0,
+        crashed: 0,
+        timeout: 0,
+        unsafe_runs: 0,
+        success_rate: 0.0,
+        vertical_speed_mean: None,
+        vertical_speed_max: None,
+        miss_mean: None,
+        miss_p95: None,
+        restarts: 0,
+        restart_latency_p99_s: 0.0,
+        restart_latency_p50_s: 0.0,
+        lost_messages: 0,
+        wall_s: 0.0,
+        per_run: Vec::new(),
+    })
+}
+
+/// Fills the sums of `c` from its runs (sorted by index).
+fn summarize(c: &mut Campaign) {
+    c.per_run.sort_by_key(|r| r.index);
+    let p = &c.per_run;
+    let count = |o: Outcome| p.iter().filter(|r| r.outcome == o).count() as u64;
+    c.runs = p.len() as u64;
+    c.landed = count(Outcome::Landed);
+    c.aborted = count(Outcome::Aborted);
+    c.crashed = count(Outcome::Crashed);
+    c.timeout = count(Outcome::Timeout);
+    c.unsafe_runs = p
+        .iter()
+        .filter(|r| r.outcome == Outcome::Crashed || (r.outcome == Outcome::Landed && !r.safe))
+        .count() as u64;
+    let safe = p.iter().filter(|r| r.safe).count();
+    c.success_rate = if p.is_empty() {
+        0.0
+    } else {
+        safe as f64 / p.len() as f64
+    };
+    let vz: Vec<f64> = p
+        .iter()
+        .filter_map(|r| r.vertical_speed.map(f64::abs))
+        .collect();
+    let mut miss: Vec<f64> = p.iter().filter_map(|r| r.miss).collect();
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    c.vertical_speed_mean = mean(&vz);
+    c.vertical_speed_max = vz.iter().copied().reduce(f64::max);
+    c.miss_mean = mean(&miss);
+    c.miss_p95 = (!miss.is_empty()).then(|| percentile(&mut miss, 0.95));
+    c.restarts = p.iter().map(|r| r.restarts).sum();
+    let mut lat: Vec<f64> = p
+        .iter()
+        .flat_map(|r| r.restart_latencies_s.iter().copied())
+        .collect();
+    c.restart_latency_p99_s = percentile(&mut lat, 0.99);
+    c.restart_latency_p50_s = percentile(&mut lat, 0.5);
+    c.lost_messages = p.iter().map(|r| r.lost_messages).sum();
+}
+
+/// Flies one run of the campaign.
+fn fly_one(spec: &CampaignSpec, index: u64) -> anyhow::Result<RunLine> {
+    let seed = spec.seed * 100_000 + index;
+    let plan = spec.faults.plan(seed);
+    let (summary, restarts, lost, latencies) = match spec.runner {
+        Runner::Lockstep => {
+            if plan.faults.iter().any(|f| f.target.is_actor()) {
+                bail!("actor faults need `--runner actors`");
+            }
+            let opts = deckland_models::world::runner::RunOptions {
+                seed,
+                record: false,
+                keep_commands: false,
+            };
+            let r = crate::sensing::lockstep(spec.scenario, opts, &plan)?.run();
+            (r.summary, 0, 0, Vec::new())
+        }
+        Runner::Actors | Runner::Realtime => {
+            let o = ActorRunOptions {
+                run: deckland_models::world::runner::RunOptions {
+                    seed,
+                    record: false,
+                    keep_commands: false,
+                },
+                faults: plan.clone(),
+                supervision: spec.supervision.clone(),
+                realtime: spec.runner == Runner::Realtime,
+            };
+            let r = run_actors(spec.scenario, &o)?;
+            (
+                r.result.summary,
+                r.restarts,
+                r.lost_messages,
+                r.restart_latencies,
+            )
+        }
+    };
+    let td = summary.touchdown;
+    let v = td.map(|t| t.rel_velocity);
+    Ok(RunLine {
+        index,
+        seed,
+        outcome: summary.outcome,
+        safe: summary.safe,
+        faults: plan.faults.len(),
+        restarts,
+        lost_messages: lost,
+        time_to_touchdown: summary.time_to_touchdown,
+        vertical_speed: v.map(|v| v[2]),
+        horizontal_speed: v.map(|v| v[0].hypot(v[1])),
+        miss: td.map(|t| t.miss),
+        tilt_deg: td.map(|t| t.tilt.to_degrees()),
+        error_at_touchdown_position: summary.error_at_touchdown.map(|e| e.position),
+        error_at_touchdown_attitude: summary.error_at_touchdown.map(|e| e.attitude),
+        estimate_rms_position: summary.estimate_rms.map(|e| e.position),
+        estimate_rms_attitude: summary.estimate_rms.map(|e| e.attitude),
+        restart_latencies_s: latencies,
+    })
+}
+
+/// Flies the campaign (or its shard).
+pub fn run(spec: &CampaignSpec) -> anyhow::Result<Campaign> {
+    let mut c = header(spec)?;
+    let range = c.indices[0]..c.indices[1];
     let started = std::time::Instant::now();
-    let bar = progress.then(|| {
-        let b = indicatif::ProgressBar::new(runs);
+    let bar = spec.progress.then(|| {
+        let b = indicatif::ProgressBar::new(range.end - range.start);
         b.set_style(
             indicatif::ProgressStyle::with_template(
                 "{bar:40} {pos}/{len} runs, {elapsed} ({eta} left)",
@@ -105,99 +341,192 @@ pub fn run(
         b
     });
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
+        .num_threads(spec.jobs.unwrap_or(0))
         .build()
         .context("thread pool")?;
-    let results: Vec<anyhow::Result<(RunLine, Vec<f64>)>> = pool.install(|| {
-        indices
+    let results: Vec<anyhow::Result<RunLine>> = pool.install(|| {
+        range
             .into_par_iter()
             .map(|i| {
-                let s = seed * 100_000 + i;
-                let plan = faults.plan(s);
-                let o = ActorRunOptions {
-                    run: RunOptions {
-                        seed: s,
-                        record: false,
-                        keep_commands: false,
-                    },
-                    faults: plan.clone(),
-                    supervision: sup.clone(),
-                    realtime: false,
-                };
-                let r = run_actors(sc, &o).with_context(|| format!("run {i} (seed {s})"))?;
+                let r = fly_one(spec, i)
+                    .with_context(|| format!("run {i} (seed {})", spec.seed * 100_000 + i));
                 if let Some(b) = &bar {
                     b.inc(1);
                 }
-                let sm = &r.result.summary;
-                Ok((
-                    RunLine {
-                        seed: s,
-                        outcome: sm.outcome,
-                        safe: sm.safe,
-                        faults: plan.faults.len(),
-                        restarts: r.restarts,
-                        lost_messages: r.lost_messages,
-                        time_to_touchdown: sm.time_to_touchdown,
-                    },
-                    r.restart_latencies,
-                ))
+                r
             })
             .collect()
     });
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    let mut per_run = Vec::new();
-    let mut latencies = Vec::new();
-    for r in results {
-        let (line, lat) = r?;
-        per_run.push(line);
-        latencies.extend(lat);
-    }
-    let count = |o: Outcome| per_run.iter().filter(|r| r.outcome == o).count() as u64;
-    Ok(Campaign {
-        scenario: sc.name.clone(),
-        runs,
-        landed: count(Outcome::Landed),
-        aborted: count(Outcome::Aborted),
-        crashed: count(Outcome::Crashed),
-        timeout: count(Outcome::Timeout),
-        unsafe_runs: per_run
-            .iter()
-            .filter(|r| r.outcome == Outcome::Crashed || (r.outcome == Outcome::Landed && !r.safe))
-            .count() as u64,
-        restarts: per_run.iter().map(|r| r.restarts).sum(),
-        restart_latency_p99_s: percentile(&mut latencies, 0.99),
-        restart_latency_p50_s: percentile(&mut latencies, 0.5),
-        lost_messages: per_run.iter().map(|r| r.lost_messages).sum(),
-        wall_s: started.elapsed().as_secs_f64(),
-        per_run,
-    })
+    c.per_run = results.into_iter().collect::<anyhow::Result<_>>()?;
+    c.wall_s = started.elapsed().as_secs_f64();
+    summarize(&mut c);
+    Ok(c)
 }
 
-/// Writes `DIR/campaign.json`.
+/// The header of `runs.csv`.
+pub const CSV_HEADER: &str = "index,seed,outcome,safe,faults,restarts,lost_messages,time_to_touchdown_s,vertical_speed_mps,horizontal_speed_mps,miss_m,tilt_deg,error_at_touchdown_position_m,error_at_touchdown_attitude_rad,estimate_rms_position_m,estimate_rms_attitude_rad";
+
+fn csv_line(r: &RunLine) -> String {
+    let o = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x}"));
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        r.index,
+        r.seed,
+        crate::sim::tag(&r.outcome),
+        r.safe,
+        r.faults,
+        r.restarts,
+        r.lost_messages,
+        o(r.time_to_touchdown),
+        o(r.vertical_speed),
+        o(r.horizontal_speed),
+        o(r.miss),
+        o(r.tilt_deg),
+        o(r.error_at_touchdown_position),
+        o(r.error_at_touchdown_attitude),
+        o(r.estimate_rms_position),
+        o(r.estimate_rms_attitude)
+    )
+}
+
+/// Writes `DIR/campaign.json` and `DIR/runs.csv`; the path of the first.
 pub fn write(dir: &Path, c: &Campaign) -> anyhow::Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let path = dir.join("campaign.json");
     std::fs::write(&path, serde_json::to_string_pretty(c)? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
+    let csv = dir.join("runs.csv");
+    let mut w = std::io::BufWriter::new(
+        std::fs::File::create(&csv).with_context(|| format!("cannot write {}", csv.display()))?,
+    );
+    writeln!(w, "{CSV_HEADER}")?;
+    for r in &c.per_run {
+        writeln!(w, "{}", csv_line(r))?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", csv.display()))?;
     Ok(path)
+}
+
+/// Reads `DIR/campaign.json`.
+pub fn read(dir: &Path) -> anyhow::Result<Campaign> {
+    let path = dir.join("campaign.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not a campaign.json", path.display()))
+}
+
+/// Joins the outputs of shards (or any disjoint parts) of one campaign into what the whole
+/// campaign writes. Parts of different campaigns, overlapping parts and missing runs are errors
+/// that name the directories.
+pub fn merge(dirs: &[PathBuf]) -> anyhow::Result<Campaign> {
+    let Some(first_dir) = dirs.first() else {
+        bail!("campaign merge: no directories given");
+    };
+    let parts: Vec<Campaign> = dirs
+        .iter()
+        .map(|d| read(d))
+        .collect::<anyhow::Result<_>>()?;
+    let base = &parts[0];
+    for (p, d) in parts.iter().zip(dirs).skip(1) {
+        let same = |a: &str, b: &str, what: &str| -> anyhow::Result<()> {
+            if a != b {
+                bail!(
+                    "{} and {}: different campaigns ({what}: `{a}` vs `{b}`)",
+                    first_dir.display(),
+                    d.display()
+                );
+            }
+            Ok(())
+        };
+        same(&base.scenario_sha256, &p.scenario_sha256, "scenario")?;
+        same(&base.faults, &p.faults, "faults")?;
+        same(&base.runner, &p.runner, "runner")?;
+        same(&base.camera, &p.camera, "camera")?;
+        same(
+            &base.campaign_seed.to_string(),
+            &p.campaign_seed.to_string(),
+            "seed",
+        )?;
+        same(
+            &format!("{}+{}", base.first, base.total_runs),
+            &format!("{}+{}", p.first, p.total_runs),
+            "runs",
+        )?;
+    }
+    let mut c = Campaign {
+        shard: None,
+        indices: [base.first, base.first + base.total_runs],
+        wall_s: parts.iter().map(|p| p.wall_s).sum(),
+        per_run: parts.iter().flat_map(|p| p.per_run.clone()).collect(),
+        ..base.clone()
+    };
+    c.per_run.sort_by_key(|r| r.index);
+    for w in c.per_run.windows(2) {
+        if w[0].index == w[1].index {
+            bail!(
+                "campaign merge: run {} appears twice (overlapping shards)",
+                w[0].index
+            );
+        }
+    }
+    let have: Vec<u64> = c.per_run.iter().map(|r| r.index).collect();
+    let missing: Vec<u64> = (c.indices[0]..c.indices[1])
+        .filter(|i| have.binary_search(i).is_err())
+        .collect();
+    if !missing.is_empty() {
+        bail!(
+            "campaign merge: {} of {} runs missing (first: {:?}): a shard is missing",
+            missing.len(),
+            c.total_runs,
+            &missing[..missing.len().min(5)]
+        );
+    }
+    summarize(&mut c);
+    Ok(c)
 }
 
 pub fn human(c: &Campaign) -> String {
     format!(
-        "{} runs of {}: {} landed, {} aborted, {} crashed, {} timed out; {} unsafe; {} restarts (latency p50 {:.4} s, p99 {:.4} s); {} messages lost; {:.1} s",
+        "{} runs of {}{}: {} landed, {} aborted, {} crashed, {} timed out; {} unsafe ({:.1} % safe); {} restarts (latency p50 {:.4} s, p99 {:.4} s); {} messages lost; {:.1} s",
         c.runs,
         c.scenario,
+        c.shard
+            .as_ref()
+            .map_or(String::new(), |s| format!(" (shard {s})")),
         c.landed,
         c.aborted,
         c.crashed,
         c.timeout,
         c.unsafe_runs,
+        100.0 * c.success_rate,
         c.restarts,
         c.restart_latency_p50_s,
         c.restart_latency_p99_s,
         c.lost_messages,
         c.wall_s
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_runs() {
+        for (runs, n) in [(10, 3), (7, 7), (3, 5), (1000, 16)] {
+            let mut all = Vec::new();
+            for i in 1..=n {
+                all.extend(Shard { index: i, count: n }.range(5, runs));
+            }
+            assert_eq!(all, (5..5 + runs).collect::<Vec<_>>());
+        }
+        assert!(Shard::parse("0/3").is_err());
+        assert!(Shard::parse("4/3").is_err());
+        assert!(Shard::parse("3").is_err());
+        assert_eq!(Shard::parse("2/3").unwrap(), Shard { index: 2, count: 3 });
+    }
 }

@@ -192,7 +192,10 @@ pub struct DetectArgs {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct CampaignArgs {
+    #[command(subcommand)]
+    pub command: Option<CampaignCommand>,
     /// Built-in scenario name or path to a TOML scenario file.
     #[arg(long, default_value = DEFAULT_SCENARIO)]
     pub scenario: String,
@@ -214,6 +217,14 @@ pub struct CampaignArgs {
     /// Index of the first run (runs `first..first+runs`), to repeat or split a campaign.
     #[arg(long, default_value_t = 0)]
     pub first: u64,
+    /// Fly only shard I of N (1-based; a contiguous block of the runs), e.g. a cluster array
+    /// job's index; `deckland campaign merge` joins the shards' directories.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// The actor application in virtual time (fault plans can target actors), or the lockstep
+    /// loop (sensor faults only; faster).
+    #[arg(long, value_enum, default_value = "actors")]
+    pub runner: crate::sim::Runner,
     /// Simulated camera: geometric pixel centroids (fast), or rendered images through the
     /// OpenCV pipeline.
     #[arg(long, default_value = "geometric", value_parser = parse_camera)]
@@ -237,6 +248,20 @@ pub fn init_tracing(format: LogFormat) {
 }
 
 /// Runs one parsed command line.
+#[derive(Debug, clap::Subcommand)]
+pub enum CampaignCommand {
+    /// Join the outputs (campaign.json, runs.csv) of a campaign's shards into the whole
+    /// campaign's.
+    Merge {
+        /// The shards' output directories.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory (created if missing).
+        #[arg(long, default_value = "out/campaign")]
+        out: PathBuf,
+    },
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Sim(args) => run_sim(&args),
@@ -244,18 +269,33 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sitl(args) => run_sitl(&args),
         Command::Fly(args) => run_fly(&args),
         Command::Campaign(args) => {
+            if let Some(CampaignCommand::Merge { dirs, out }) = &args.command {
+                let c = crate::campaign::merge(dirs)?;
+                let path = crate::campaign::write(out, &c)?;
+                println!("{}", crate::campaign::human(&c));
+                println!("wrote {}", path.display());
+                return Ok(());
+            }
             let mut loaded = config::load(&args.scenario)?;
             loaded.scenario.sim.camera = args.camera;
             let faults = crate::campaign::FaultChoice::parse(&args.faults)?;
-            let c = crate::campaign::run(
-                &loaded.scenario,
-                &loaded.supervision,
-                &faults,
-                args.first..args.first + args.runs,
-                args.seed,
-                args.jobs,
-                true,
-            )?;
+            let shard = args
+                .shard
+                .as_deref()
+                .map(crate::campaign::Shard::parse)
+                .transpose()?;
+            let c = crate::campaign::run(&crate::campaign::CampaignSpec {
+                scenario: &loaded.scenario,
+                supervision: &loaded.supervision,
+                faults: &faults,
+                seed: args.seed,
+                first: args.first,
+                runs: args.runs,
+                shard,
+                jobs: args.jobs,
+                runner: args.runner,
+                progress: true,
+            })?;
             let path = crate::campaign::write(&args.out, &c)?;
             println!("{}", crate::campaign::human(&c));
             println!("wrote {}", path.display());

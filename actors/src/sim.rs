@@ -29,7 +29,8 @@ pub struct Written {
 }
 
 /// Which runner flies the scenario.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Runner {
     /// The actix application in virtual time.
     Actors,

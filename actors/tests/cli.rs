@@ -229,3 +229,99 @@ fn detect_reports_the_lights_of_an_image_and_annotates_it() {
         text(&o)
     );
 }
+
+/// A campaign split into shards (`--shard I/N`, as cluster array jobs run it) and merged
+/// (`deckland campaign merge`) writes what the whole campaign writes: the same campaign.json
+/// but for the wall time, and the same runs.csv. Parts of another campaign, overlaps and missing
+/// shards are refused with the reason.
+#[test]
+fn campaign_shards_merged_equal_the_whole_campaign() {
+    let base = tmp("campaign-shards");
+    let dir = |n: &str| base.join(n).to_string_lossy().into_owned();
+    let fly = |out: &str, extra: &[&str]| {
+        let mut args = vec![
+            "campaign",
+            "--scenario",
+            "paper-moving",
+            "--runner",
+            "lockstep",
+            "--runs",
+            "7",
+            "--seed",
+            "3",
+            "--jobs",
+            "2",
+            "--out",
+            out,
+        ];
+        args.extend_from_slice(extra);
+        let o = deckland(&args);
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    fly(&dir("whole"), &[]);
+    for i in 1..=3 {
+        fly(&dir(&format!("s{i}")), &["--shard", &format!("{i}/3")]);
+    }
+    let o = deckland(&[
+        "campaign",
+        "merge",
+        &dir("s2"),
+        &dir("s1"),
+        &dir("s3"),
+        "--out",
+        &dir("merged"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let json = |n: &str| -> serde_json::Value {
+        let mut v: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(base.join(n).join("campaign.json")).unwrap(),
+        )
+        .unwrap();
+        v.as_object_mut().unwrap().remove("wall_s");
+        v
+    };
+    let whole = json("whole");
+    assert_eq!(whole["runs"], 7);
+    assert_eq!(json("merged"), whole);
+    assert_eq!(json("s2")["shard"], "2/3");
+    assert_eq!(json("s2")["indices"], serde_json::json!([2, 4]));
+    let csv = |n: &str| std::fs::read_to_string(base.join(n).join("runs.csv")).unwrap();
+    assert_eq!(csv("merged"), csv("whole"));
+    assert_eq!(csv("whole").lines().count(), 8);
+    // A missing shard, an overlap, another campaign.
+    let o = deckland(&[
+        "campaign",
+        "merge",
+        &dir("s1"),
+        &dir("s3"),
+        "--out",
+        &dir("bad"),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("a shard is missing"), "{}", text(&o));
+    let o = deckland(&[
+        "campaign",
+        "merge",
+        &dir("s1"),
+        &dir("whole"),
+        "--out",
+        &dir("bad"),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("appears twice"), "{}", text(&o));
+    fly(
+        &dir("other"),
+        &["--shard", "1/3", "--first", "0", "--camera", "rendered"],
+    );
+    let o = deckland(&[
+        "campaign",
+        "merge",
+        &dir("other"),
+        &dir("s2"),
+        &dir("s3"),
+        "--out",
+        &dir("bad"),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("different campaigns"), "{}", text(&o));
+}

@@ -382,12 +382,18 @@ pub struct WindConfig {
     pub gust_sigma: f64,
     /// Correlation time of the gusts, s.
     pub gust_tau: f64,
+    /// Per-run spread of the mean wind: each run's seed adds a normal draw of this standard
+    /// deviation to the north and east mean, m/s (campaigns randomise the wind by it).
+    pub mean_sigma: f64,
 }
 
 impl WindConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check_finite("wind.mean", &self.mean)?;
-        check_non_negative(&[("wind.gust_sigma", self.gust_sigma)])?;
+        check_non_negative(&[
+            ("wind.gust_sigma", self.gust_sigma),
+            ("wind.mean_sigma", self.mean_sigma),
+        ])?;
         if self.gust_sigma > 0.0 {
             check_positive("wind.gust_tau", self.gust_tau)?;
         }
@@ -414,8 +420,16 @@ impl Wind {
         } else {
             Vector3::zeros()
         };
+        let mut mean = Vector3::from(cfg.mean);
+        if cfg.mean_sigma > 0.0 {
+            // Its own stream, so that the gusts of a run do not depend on the spread.
+            let mut m = ChaCha8Rng::seed_from_u64(seed ^ 0x6d65_616e_5769_6e64);
+            let d = normal3(&mut m) * cfg.mean_sigma;
+            mean.x += d.x;
+            mean.y += d.y;
+        }
         Wind {
-            mean: Vector3::from(cfg.mean),
+            mean,
             sigma: cfg.gust_sigma,
             tau: cfg.gust_tau,
             gust,
@@ -658,11 +672,45 @@ mod tests {
     }
 
     #[test]
+    fn the_mean_wind_spreads_per_seed_horizontally_with_its_sigma() {
+        let cfg = WindConfig {
+            mean: [3.0, -1.0, 0.5],
+            mean_sigma: 2.0,
+            ..Default::default()
+        };
+        cfg.validate().unwrap();
+        let n = 20_000;
+        let means: Vec<Vector3<f64>> = (0..n).map(|s| Wind::new(&cfg, s).current()).collect();
+        let avg = means.iter().sum::<Vector3<f64>>() / n as f64;
+        let sd = |i: usize| {
+            (means.iter().map(|m| (m[i] - avg[i]).powi(2)).sum::<f64>() / n as f64).sqrt()
+        };
+        assert!((avg - Vector3::from(cfg.mean)).xy().norm() < 0.05, "{avg}");
+        assert_eq!(avg.z, 0.5, "vertical mean untouched");
+        assert!((sd(0) / 2.0 - 1.0).abs() < 0.03 && (sd(1) / 2.0 - 1.0).abs() < 0.03);
+        // No spread: the configured mean, whatever the seed.
+        let still = WindConfig {
+            mean_sigma: 0.0,
+            ..cfg.clone()
+        };
+        assert_eq!(Wind::new(&still, 5).current(), Vector3::from(still.mean));
+        assert!(
+            WindConfig {
+                mean_sigma: -1.0,
+                ..cfg
+            }
+            .validate()
+            .is_err()
+        );
+    }
+
+    #[test]
     fn gusts_have_their_sigma_and_correlation_time() {
         let cfg = WindConfig {
             mean: [1.0, 2.0, 0.0],
             gust_sigma: 1.5,
             gust_tau: 2.0,
+            mean_sigma: 0.0,
         };
         cfg.validate().unwrap();
         let mut w = Wind::new(&cfg, 9);

@@ -530,3 +530,171 @@ mod tests {
         assert_eq!(Shard::parse("2/3").unwrap(), Shard { index: 2, count: 3 });
     }
 }
+
+/// The axes of an envelope sweep: each cell scales the deck motion's amplitudes and periods
+/// ([`DeckMotionConfig::scaled`](deckland_models::world::deck::DeckMotionConfig::scaled)) and
+/// sets the mean wind (m/s, from the south: the air moves north; the scenario's gusts and
+/// per-run spread stay).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepAxes {
+    pub amplitudes: Vec<f64>,
+    pub periods: Vec<f64>,
+    pub winds: Vec<f64>,
+}
+
+/// One cell of the sweep: its runs summed up.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepCell {
+    pub amplitude: f64,
+    pub period: f64,
+    pub wind: f64,
+    pub runs: u64,
+    pub landed: u64,
+    pub aborted: u64,
+    pub crashed: u64,
+    pub timeout: u64,
+    #[serde(rename = "unsafe")]
+    pub unsafe_runs: u64,
+    pub success_rate: f64,
+    pub vertical_speed_mean: Option<f64>,
+    pub vertical_speed_max: Option<f64>,
+    pub miss_mean: Option<f64>,
+    pub miss_p95: Option<f64>,
+}
+
+/// `sweep.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sweep {
+    pub scenario: String,
+    pub campaign_seed: u64,
+    pub runs_per_cell: u64,
+    pub axes: SweepAxes,
+    pub wall_s: f64,
+    pub cells: Vec<SweepCell>,
+}
+
+/// Flies `spec`'s runs in every cell of `axes` (cells one after another, the runs of a cell in
+/// parallel); every cell flies the same seeds.
+pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
+    if spec.shard.is_some() {
+        bail!("--sweep flies whole campaigns per cell: leave out --shard");
+    }
+    for (name, v) in [
+        ("--amplitudes", &axes.amplitudes),
+        ("--periods", &axes.periods),
+        ("--winds", &axes.winds),
+    ] {
+        if v.is_empty() || v.iter().any(|x| !x.is_finite()) {
+            bail!("{name}: give one or more finite values");
+        }
+    }
+    if axes.amplitudes.iter().any(|a| *a < 0.0) || axes.periods.iter().any(|p| *p <= 0.0) {
+        bail!("--amplitudes must be >= 0 and --periods > 0");
+    }
+    let started = std::time::Instant::now();
+    let n = (axes.amplitudes.len() * axes.periods.len() * axes.winds.len()) as u64;
+    let bar = spec.progress.then(|| {
+        let b = indicatif::ProgressBar::new(n * spec.runs);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} runs, {elapsed} ({eta} left) {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b
+    });
+    let mut cells = Vec::new();
+    for &amplitude in &axes.amplitudes {
+        for &period in &axes.periods {
+            for &wind in &axes.winds {
+                let mut sc = spec.scenario.clone();
+                sc.deck = sc.deck.scaled(amplitude, period);
+                sc.wind.mean = [wind, 0.0, 0.0];
+                if let Some(b) = &bar {
+                    b.set_message(format!(
+                        "amplitude ×{amplitude}, period ×{period}, wind {wind} m/s"
+                    ));
+                }
+                let c = run(&CampaignSpec {
+                    scenario: &sc,
+                    progress: false,
+                    ..spec.clone()
+                })
+                .with_context(|| {
+                    format!("cell amplitude ×{amplitude}, period ×{period}, wind {wind} m/s")
+                })?;
+                if let Some(b) = &bar {
+                    b.inc(spec.runs);
+                }
+                cells.push(SweepCell {
+                    amplitude,
+                    period,
+                    wind,
+                    runs: c.runs,
+                    landed: c.landed,
+                    aborted: c.aborted,
+                    crashed: c.crashed,
+                    timeout: c.timeout,
+                    unsafe_runs: c.unsafe_runs,
+                    success_rate: c.success_rate,
+                    vertical_speed_mean: c.vertical_speed_mean,
+                    vertical_speed_max: c.vertical_speed_max,
+                    miss_mean: c.miss_mean,
+                    miss_p95: c.miss_p95,
+                });
+            }
+        }
+    }
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    Ok(Sweep {
+        scenario: spec.scenario.name.clone(),
+        campaign_seed: spec.seed,
+        runs_per_cell: spec.runs,
+        axes: axes.clone(),
+        wall_s: started.elapsed().as_secs_f64(),
+        cells,
+    })
+}
+
+/// The sweep as a Markdown table, a row per cell.
+pub fn sweep_table(s: &Sweep) -> String {
+    let o = |v: Option<f64>, k: f64| v.map_or("–".into(), |x| format!("{:.3}", x * k));
+    let mut t = format!(
+        "Envelope of `{}`: {} runs per cell (campaign seed {}).\n\n\
+         | amplitude × | period × | wind m/s | safe | landed | aborted | crashed | timeout | mean \\|v_z\\| m/s | max \\|v_z\\| m/s | mean miss cm | p95 miss cm |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        s.scenario, s.runs_per_cell, s.campaign_seed
+    );
+    for c in &s.cells {
+        t += &format!(
+            "| {} | {} | {} | {:.0} % | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            c.amplitude,
+            c.period,
+            c.wind,
+            100.0 * c.success_rate,
+            c.landed,
+            c.aborted,
+            c.crashed,
+            c.timeout,
+            o(c.vertical_speed_mean, 1.0),
+            o(c.vertical_speed_max, 1.0),
+            o(c.miss_mean, 100.0),
+            o(c.miss_p95, 100.0)
+        );
+    }
+    t
+}
+
+/// Writes `DIR/sweep.json` and `DIR/sweep.md`; the path of the first.
+pub fn write_sweep(dir: &Path, s: &Sweep) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let path = dir.join("sweep.json");
+    std::fs::write(&path, serde_json::to_string_pretty(s)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let md = dir.join("sweep.md");
+    std::fs::write(&md, sweep_table(s))
+        .with_context(|| format!("cannot write {}", md.display()))?;
+    Ok(path)
+}

@@ -225,6 +225,19 @@ pub struct CampaignArgs {
     /// loop (sensor faults only; faster).
     #[arg(long, value_enum, default_value = "actors")]
     pub runner: crate::sim::Runner,
+    /// An envelope sweep: the campaign's runs in every cell of deck-motion amplitude × period ×
+    /// mean wind; writes sweep.json and sweep.md (a table per cell).
+    #[arg(long)]
+    pub sweep: bool,
+    /// Sweep: deck-motion amplitude factors.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    pub amplitudes: Vec<f64>,
+    /// Sweep: deck-motion period factors.
+    #[arg(long, value_delimiter = ',', default_value = "1")]
+    pub periods: Vec<f64>,
+    /// Sweep: mean wind speeds, m/s (the air moving north).
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    pub winds: Vec<f64>,
     /// Simulated camera: geometric pixel centroids (fast), or rendered images through the
     /// OpenCV pipeline.
     #[arg(long, default_value = "geometric", value_parser = parse_camera)]
@@ -284,7 +297,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 .as_deref()
                 .map(crate::campaign::Shard::parse)
                 .transpose()?;
-            let c = crate::campaign::run(&crate::campaign::CampaignSpec {
+            let spec = crate::campaign::CampaignSpec {
                 scenario: &loaded.scenario,
                 supervision: &loaded.supervision,
                 faults: &faults,
@@ -295,7 +308,20 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs: args.jobs,
                 runner: args.runner,
                 progress: true,
-            })?;
+            };
+            if args.sweep {
+                let axes = crate::campaign::SweepAxes {
+                    amplitudes: args.amplitudes.clone(),
+                    periods: args.periods.clone(),
+                    winds: args.winds.clone(),
+                };
+                let s = crate::campaign::sweep(&spec, &axes)?;
+                let path = crate::campaign::write_sweep(&args.out, &s)?;
+                print!("{}", crate::campaign::sweep_table(&s));
+                println!("wrote {} ({:.1} s)", path.display(), s.wall_s);
+                return Ok(());
+            }
+            let c = crate::campaign::run(&spec)?;
             let path = crate::campaign::write(&args.out, &c)?;
             println!("{}", crate::campaign::human(&c));
             println!("wrote {}", path.display());

@@ -325,3 +325,56 @@ fn campaign_shards_merged_equal_the_whole_campaign() {
     assert!(!o.status.success());
     assert!(text(&o).contains("different campaigns"), "{}", text(&o));
 }
+
+/// `campaign --sweep` flies every cell of amplitude × period × wind and writes the table.
+#[test]
+fn campaign_sweep_writes_a_row_per_cell() {
+    let out = tmp("sweep");
+    let o = deckland(&[
+        "campaign",
+        "--scenario",
+        "paper-moving",
+        "--runner",
+        "lockstep",
+        "--runs",
+        "2",
+        "--sweep",
+        "--amplitudes",
+        "0,1",
+        "--periods",
+        "1",
+        "--winds",
+        "0,0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let cells = v["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 4);
+    assert_eq!(cells[0]["amplitude"], 0.0);
+    assert_eq!(cells[1]["wind"], 0.5);
+    assert!(cells.iter().all(|c| c["runs"] == 2));
+    // Without deck motion or wind the landings are the calm ones: safe.
+    assert_eq!(cells[0]["success_rate"], 1.0, "{}", cells[0]);
+    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+    assert_eq!(
+        md.lines()
+            .filter(|l| l.starts_with("| 0 |") || l.starts_with("| 1 |"))
+            .count(),
+        4
+    );
+    let o = deckland(&[
+        "campaign",
+        "--sweep",
+        "--periods",
+        "0",
+        "--runs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("--periods > 0"), "{}", text(&o));
+}

@@ -130,6 +130,37 @@ pub enum DeckMotionConfig {
 }
 
 impl DeckMotionConfig {
+    /// The motion with every amplitude times `amplitude` and every period times `period` (the
+    /// Stewart platform's sinusoids; the irregular sea's significant wave height and peak
+    /// period). A still deck has neither and is returned as it is.
+    pub fn scaled(&self, amplitude: f64, period: f64) -> Self {
+        let mut m = self.clone();
+        match &mut m {
+            DeckMotionConfig::Stationary(_) => {}
+            DeckMotionConfig::Stewart(s) => {
+                for (d, o) in [&mut s.surge, &mut s.sway, &mut s.heave]
+                    .into_iter()
+                    .enumerate()
+                {
+                    o.amplitude *= amplitude;
+                    o.period = Some(o.period.unwrap_or(STEWART_DEFAULT_PERIODS[d]) * period);
+                }
+                for (d, o) in [&mut s.roll, &mut s.pitch, &mut s.yaw]
+                    .into_iter()
+                    .enumerate()
+                {
+                    o.amplitude_deg *= amplitude;
+                    o.period = Some(o.period.unwrap_or(STEWART_DEFAULT_PERIODS[3 + d]) * period);
+                }
+            }
+            DeckMotionConfig::IrregularSea(c) => {
+                c.hs *= amplitude;
+                c.tp *= period;
+            }
+        }
+        m
+    }
+
     /// A still deck at `position` (NED) with heading `yaw_deg`.
     pub fn stationary(position: [f64; 3], yaw_deg: f64) -> Self {
         DeckMotionConfig::Stationary(StationaryDeckConfig { position, yaw_deg })
@@ -1097,5 +1128,30 @@ mod tests {
         c.wave_direction_deg = 90.0;
         let r = c.component_response(w).2;
         assert!(r[3].norm() > 1e-3 && r[4].norm() < 1e-12);
+    }
+
+    /// A Stewart platform with its amplitudes ×a and periods ×p moves as the original does,
+    /// `a` times as far and `p` times slower: state(p·t) of the scaled = a·state(t) of the
+    /// original, about the mean pose.
+    #[test]
+    fn scaled_motion_is_the_original_stretched() {
+        let cfg = DeckMotionConfig::Stewart(StewartConfig::paper_like([0.0, 0.0, 0.0]));
+        let (a, p) = (1.7, 2.5);
+        let m0 = DeckMotion::new(&cfg, 1).unwrap();
+        let m1 = DeckMotion::new(&cfg.scaled(a, p), 1).unwrap();
+        for k in 0..50 {
+            let t = 0.37 * k as f64;
+            let (s0, s1) = (m0.state(t), m1.state(p * t));
+            assert!((s1.position - a * s0.position).norm() < 1e-12);
+            assert!((s1.velocity - a / p * s0.velocity).norm() < 1e-12);
+        }
+        let still = DeckMotionConfig::stationary([1.0, 2.0, 3.0], 10.0);
+        assert_eq!(still.scaled(3.0, 2.0), still);
+        let sea = DeckMotionConfig::IrregularSea(IrregularSeaConfig::sea_state_4());
+        let DeckMotionConfig::IrregularSea(s) = sea.scaled(2.0, 0.5) else {
+            unreachable!()
+        };
+        assert_eq!(s.hs, 2.0 * IrregularSeaConfig::sea_state_4().hs);
+        assert_eq!(s.tp, 0.5 * IrregularSeaConfig::sea_state_4().tp);
     }
 }

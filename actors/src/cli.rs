@@ -389,10 +389,12 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
     print!("{}", sim::human_summary(&result.summary));
     println!(
-        "wrote {} and {} ({} rows)",
+        "wrote {}, {} ({} rows) and {} ({} messages)",
         written.summary.display(),
         written.timeseries.display(),
-        written.rows
+        written.rows,
+        written.log.display(),
+        written.log_messages
     );
     Ok(())
 }

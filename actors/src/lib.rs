@@ -5,6 +5,7 @@ pub mod app;
 pub mod campaign;
 pub mod cli;
 pub mod config;
+pub mod flightlog;
 pub mod links;
 pub mod sensing;
 pub mod sim;

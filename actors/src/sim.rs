@@ -26,6 +26,9 @@ pub struct Written {
     pub summary: PathBuf,
     pub timeseries: PathBuf,
     pub rows: usize,
+    /// The MCAP flight log and its message count.
+    pub log: PathBuf,
+    pub log_messages: u64,
 }
 
 /// Which runner flies the scenario.
@@ -113,10 +116,14 @@ pub fn write_outputs(dir: &Path, result: &RunResult) -> anyhow::Result<Written> 
     write_csv(&mut w, &result.series)
         .and_then(|()| w.flush())
         .with_context(|| format!("cannot write {}", timeseries.display()))?;
+    let log = dir.join("flight.mcap");
+    let log_messages = crate::flightlog::write(&log, result)?;
     Ok(Written {
         summary,
         timeseries,
         rows: result.series.len(),
+        log,
+        log_messages,
     })
 }
 

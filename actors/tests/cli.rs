@@ -378,3 +378,47 @@ fn campaign_sweep_writes_a_row_per_cell() {
     assert!(!o.status.success());
     assert!(text(&o).contains("--periods > 0"), "{}", text(&o));
 }
+
+/// `deckland sim` writes an MCAP flight log that the independent Python `mcap` package reads
+/// back: every channel present, every message JSON with its schema's required fields, one
+/// message per recorded tick on the per-tick channels.
+#[test]
+fn sim_flight_log_reads_back_in_python_mcap() {
+    let out = tmp("mcap");
+    let o = deckland(&[
+        "sim",
+        "--runner",
+        "lockstep",
+        "--scenario",
+        "paper-moving",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+    assert!(
+        python.exists(),
+        "run ci/deps (the README's test command does)"
+    );
+    let r = Command::new(python)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/py/mcap_read.py"))
+        .arg(out.join("flight.mcap"))
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", text(&r));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&r.stdout).lines().last().unwrap()).unwrap();
+    assert_eq!(v["problems"], serde_json::json!([]), "{v}");
+    let rows = std::fs::read_to_string(out.join("timeseries.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    for (topic, _) in deckland::flightlog::CHANNELS {
+        let c = v["topics"][topic]["count"].as_u64().unwrap_or(0);
+        assert!(c > 0, "{topic} missing: {v}");
+        if ["/truth", "/command", "/vehicle", "/deck"].contains(&topic) {
+            assert_eq!(c as usize, rows, "{topic}");
+        }
+    }
+}

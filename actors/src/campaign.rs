@@ -16,7 +16,6 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::app::supervision::SupervisionConfig;
-use crate::app::{ActorRunOptions, run_actors};
 use crate::sim::Runner;
 
 /// Which faults each run gets.
@@ -269,39 +268,13 @@ fn summarize(c: &mut Campaign) {
 fn fly_one(spec: &CampaignSpec, index: u64) -> anyhow::Result<RunLine> {
     let seed = spec.seed * 100_000 + index;
     let plan = spec.faults.plan(seed);
-    let (summary, restarts, lost, latencies) = match spec.runner {
-        Runner::Lockstep => {
-            if plan.faults.iter().any(|f| f.target.is_actor()) {
-                bail!("actor faults need `--runner actors`");
-            }
-            let opts = deckland_models::world::runner::RunOptions {
-                seed,
-                record: false,
-                keep_commands: false,
-            };
-            let r = crate::sensing::lockstep(spec.scenario, opts, &plan)?.run();
-            (r.summary, 0, 0, Vec::new())
-        }
-        Runner::Actors | Runner::Realtime => {
-            let o = ActorRunOptions {
-                run: deckland_models::world::runner::RunOptions {
-                    seed,
-                    record: false,
-                    keep_commands: false,
-                },
-                faults: plan.clone(),
-                supervision: spec.supervision.clone(),
-                realtime: spec.runner == Runner::Realtime,
-            };
-            let r = run_actors(spec.scenario, &o)?;
-            (
-                r.result.summary,
-                r.restarts,
-                r.lost_messages,
-                r.restart_latencies,
-            )
-        }
+    let opts = deckland_models::world::runner::RunOptions {
+        seed,
+        record: false,
+        keep_commands: false,
     };
+    let flown = crate::sim::fly_runner(spec.scenario, opts, spec.runner, &plan, spec.supervision)?;
+    let summary = flown.result.summary;
     let td = summary.touchdown;
     let v = td.map(|t| t.rel_velocity);
     Ok(RunLine {
@@ -310,8 +283,8 @@ fn fly_one(spec: &CampaignSpec, index: u64) -> anyhow::Result<RunLine> {
         outcome: summary.outcome,
         safe: summary.safe,
         faults: plan.faults.len(),
-        restarts,
-        lost_messages: lost,
+        restarts: flown.restarts,
+        lost_messages: flown.lost_messages,
         time_to_touchdown: summary.time_to_touchdown,
         vertical_speed: v.map(|v| v[2]),
         horizontal_speed: v.map(|v| v[0].hypot(v[1])),
@@ -321,7 +294,7 @@ fn fly_one(spec: &CampaignSpec, index: u64) -> anyhow::Result<RunLine> {
         error_at_touchdown_attitude: summary.error_at_touchdown.map(|e| e.attitude),
         estimate_rms_position: summary.estimate_rms.map(|e| e.position),
         estimate_rms_attitude: summary.estimate_rms.map(|e| e.attitude),
-        restart_latencies_s: latencies,
+        restart_latencies_s: flown.restart_latencies,
     })
 }
 

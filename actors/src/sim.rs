@@ -67,14 +67,40 @@ pub fn fly_with(
         record: true,
         keep_commands: false,
     };
+    Ok(fly_runner(scenario, opts, runner, faults, supervision)?.result)
+}
+
+/// A flight and what supervision did in it (none on the lockstep loop).
+pub struct Flown {
+    pub result: RunResult,
+    pub restarts: u64,
+    pub lost_messages: u64,
+    /// Clock seconds from each failure to the failed actor's next handled message.
+    pub restart_latencies: Vec<f64>,
+}
+
+/// Flies one landing with `opts` through `runner`, with a fault plan.
+pub fn fly_runner(
+    scenario: &Scenario,
+    opts: RunOptions,
+    runner: Runner,
+    faults: &FaultPlan,
+    supervision: &SupervisionConfig,
+) -> anyhow::Result<Flown> {
     match runner {
         Runner::Lockstep => {
             if faults.faults.iter().any(|f| f.target.is_actor()) {
                 anyhow::bail!("actor faults need `--runner actors`");
             }
-            Ok(crate::sensing::lockstep(scenario, opts, faults)
+            let result = crate::sensing::lockstep(scenario, opts, faults)
                 .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?
-                .run())
+                .run();
+            Ok(Flown {
+                result,
+                restarts: 0,
+                lost_messages: 0,
+                restart_latencies: Vec::new(),
+            })
         }
         Runner::Actors | Runner::Realtime => {
             let o = ActorRunOptions {
@@ -83,9 +109,14 @@ pub fn fly_with(
                 supervision: supervision.clone(),
                 realtime: runner == Runner::Realtime,
             };
-            Ok(run_actors(scenario, &o)
-                .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?
-                .result)
+            let r = run_actors(scenario, &o)
+                .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?;
+            Ok(Flown {
+                result: r.result,
+                restarts: r.restarts,
+                lost_messages: r.lost_messages,
+                restart_latencies: r.restart_latencies,
+            })
         }
     }
 }

@@ -14,6 +14,27 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// Runs `tests/py/SCRIPT` in the ci/ venv with `args`; the JSON of its last stdout line.
+fn py_json(script: &str, args: &[&std::ffi::OsStr]) -> serde_json::Value {
+    let python = repo().join(".venv/bin/python");
+    assert!(
+        python.exists(),
+        "run ci/deps (the README's test command does)"
+    );
+    let o = Command::new(python)
+        .arg(repo().join("tests/py").join(script))
+        .args(args)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{script} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
+}
+
 /// The package of `kind` (FMI 3.0 if `fmi3`), staged by `deckland_fmu::package` from the
 /// cdylib cargo built beside this test (`target/release`) and zipped, once per process.
 fn package(kind: FmuKind, fmi3: bool) -> PathBuf {
@@ -64,23 +85,7 @@ fn package_once(kind: FmuKind, fmi3: bool) -> PathBuf {
 #[test]
 fn fmpy_validates_and_drives_the_fmu() {
     let fmu = package(FmuKind::Flight, false);
-    let python = repo().join(".venv/bin/python");
-    assert!(
-        python.exists(),
-        "run ci/deps (the README's test command does)"
-    );
-    let o = Command::new(python)
-        .arg(repo().join("tests/py/fmu_checks.py"))
-        .arg(&fmu)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        o.status.success(),
-        "fmpy checks failed:\n{stdout}\n{stderr}"
-    );
-    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let v = py_json("fmu_checks.py", &[fmu.as_os_str()]);
     println!("{v}");
     assert_eq!(
         v["validate"],
@@ -143,22 +148,7 @@ fn fmutool_and_fmpy_find_no_problem_in_any_artifact() {
 /// touchdown as the FMI 2.0 artifact to the last digit.
 #[test]
 fn fmi3_artifact_lands_the_same_in_fmpy() {
-    let python = repo().join(".venv/bin/python");
-    let run = |fmu: PathBuf| -> serde_json::Value {
-        let o = Command::new(&python)
-            .arg(repo().join("tests/py/fmu_cosim.py"))
-            .arg(&fmu)
-            .arg("1")
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&o.stdout);
-        assert!(
-            o.status.success(),
-            "{stdout}\n{}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        serde_json::from_str(stdout.lines().last().unwrap()).unwrap()
-    };
+    let run = |fmu: PathBuf| py_json("fmu_cosim.py", &[fmu.as_os_str(), "1".as_ref()]);
     let (v2, v3) = (
         run(package(FmuKind::Flight, false)),
         run(package(FmuKind::Flight, true)),
@@ -174,21 +164,11 @@ fn fmi3_artifact_lands_the_same_in_fmpy() {
 #[test]
 fn fmpy_cosimulation_with_python_ship_and_vehicle_lands_safe() {
     let fmu = package(FmuKind::Flight, false);
-    let python = repo().join(".venv/bin/python");
     for seed in 1..=3 {
-        let o = Command::new(&python)
-            .arg(repo().join("tests/py/fmu_cosim.py"))
-            .arg(&fmu)
-            .arg(seed.to_string())
-            .output()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&o.stdout);
-        assert!(
-            o.status.success(),
-            "{stdout}\n{}",
-            String::from_utf8_lossy(&o.stderr)
+        let v = py_json(
+            "fmu_cosim.py",
+            &[fmu.as_os_str(), seed.to_string().as_ref()],
         );
-        let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
         println!("seed {seed}: {v}");
         assert_eq!(v["outcome"], "landed", "seed {seed}: {v}");
         assert_eq!(v["safe"], true, "seed {seed}: {v}");
@@ -201,23 +181,21 @@ fn fmpy_cosimulation_with_python_ship_and_vehicle_lands_safe() {
 /// the touchdown of the same models stepped natively the same way.
 #[test]
 fn all_fmu_chain_in_fmucontainer_lands() {
-    let python = repo().join(".venv/bin/python");
     let dir = std::env::temp_dir().join(format!("deckland-chain-{}", std::process::id()));
-    let o = Command::new(&python)
-        .arg(repo().join("tests/py/fmu_chain.py"))
-        .arg(&dir)
-        .arg(package(FmuKind::Ship, false))
-        .arg(package(FmuKind::Vehicle, false))
-        .arg(package(FmuKind::Flight, false))
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
+    let (ship, vehicle, flight) = (
+        package(FmuKind::Ship, false),
+        package(FmuKind::Vehicle, false),
+        package(FmuKind::Flight, false),
     );
-    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let v = py_json(
+        "fmu_chain.py",
+        &[
+            dir.as_os_str(),
+            ship.as_os_str(),
+            vehicle.as_os_str(),
+            flight.as_os_str(),
+        ],
+    );
     println!("{v}");
     // 18 deck + 10 IMU/attitude + 1 + 32 + 1 + 16 detection ports + autonomy + landed
     // + 5 command ports.
@@ -238,21 +216,13 @@ fn all_fmu_chain_in_fmucontainer_lands() {
 /// camera and truth.
 #[test]
 fn world_fmi3_artifacts_equal_their_fmi2_ones_in_fmpy() {
-    let o = Command::new(repo().join(".venv/bin/python"))
-        .arg(repo().join("tests/py/fmu_world3.py"))
-        .arg(package(FmuKind::Ship, false))
-        .arg(package(FmuKind::Ship, true))
-        .arg(package(FmuKind::Vehicle, false))
-        .arg(package(FmuKind::Vehicle, true))
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        o.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let fmus = [
+        package(FmuKind::Ship, false),
+        package(FmuKind::Ship, true),
+        package(FmuKind::Vehicle, false),
+        package(FmuKind::Vehicle, true),
+    ];
+    let v = py_json("fmu_world3.py", &fmus.each_ref().map(|p| p.as_os_str()));
     println!("{v}");
     for m in ["ship", "vehicle"] {
         assert_eq!(v[m]["samples"], 1001, "{v}");

@@ -208,6 +208,20 @@ fn all_fmu_chain_in_fmucontainer_lands() {
             r["approach_rms_position_error"].as_f64().unwrap() < 0.05,
             "{r}"
         );
+        let native = common::jacobi_chain(
+            r["seed"].as_i64().unwrap() as i32,
+            r["time_offset"].as_f64().unwrap(),
+            25.0,
+        );
+        for (key, x) in [
+            ("touchdown_t", native.touchdown_t),
+            ("vertical_speed", native.vertical_speed),
+            ("horizontal_speed", native.horizontal_speed),
+            ("miss", native.miss),
+        ] {
+            let c = r[key].as_f64().unwrap();
+            assert!((c - x).abs() <= 1e-9, "{key}: container {c}, native {x}");
+        }
     }
 }
 

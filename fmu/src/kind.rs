@@ -65,14 +65,6 @@ impl FmuKind {
         }
     }
 
-    pub fn model_name(self) -> &'static str {
-        match self {
-            FmuKind::Flight => "deckland",
-            FmuKind::Ship => "deckland_ship",
-            FmuKind::Vehicle => "deckland_vehicle",
-        }
-    }
-
     pub fn description(self) -> &'static str {
         match self {
             FmuKind::Flight => {

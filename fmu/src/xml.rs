@@ -46,17 +46,12 @@ fn attributes(v: &crate::vars::Var) -> (&'static str, &'static str, Option<&'sta
 
 /// The FMI 2.0 `modelDescription.xml` of `kind` with table `t`.
 pub fn model_description(kind: FmuKind, t: &Table) -> String {
-    let (name, guid, id, what) = (
-        kind.model_name(),
-        kind.guid(),
-        kind.identifier(),
-        esc(kind.description()),
-    );
+    let (guid, id, what) = (kind.guid(), kind.identifier(), esc(kind.description()));
     let mut x = String::new();
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         x,
-        r#"<fmiModelDescription fmiVersion="2.0" modelName="{name}" guid="{guid}" description="{what}" generationTool="deckland-fmu {}" variableNamingConvention="structured" numberOfEventIndicators="0">"#,
+        r#"<fmiModelDescription fmiVersion="2.0" modelName="{id}" guid="{guid}" description="{what}" generationTool="deckland-fmu {}" variableNamingConvention="structured" numberOfEventIndicators="0">"#,
         env!("CARGO_PKG_VERSION")
     );
     let _ = writeln!(
@@ -113,17 +108,12 @@ pub fn model_description(kind: FmuKind, t: &Table) -> String {
 /// [`crate::fmi3::vr3`] maps them; `time` is the independent variable, 0).
 pub fn model_description_fmi3(kind: FmuKind, t: &Table) -> String {
     use crate::fmi3::vr3;
-    let (name, guid, id, what) = (
-        kind.model_name(),
-        kind.guid(),
-        kind.identifier(),
-        esc(kind.description()),
-    );
+    let (guid, id, what) = (kind.guid(), kind.identifier(), esc(kind.description()));
     let mut x = String::new();
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         x,
-        r#"<fmiModelDescription fmiVersion="3.0" modelName="{name}" instantiationToken="{guid}" description="{what}" generationTool="deckland-fmu {}" variableNamingConvention="structured">"#,
+        r#"<fmiModelDescription fmiVersion="3.0" modelName="{id}" instantiationToken="{guid}" description="{what}" generationTool="deckland-fmu {}" variableNamingConvention="structured">"#,
         env!("CARGO_PKG_VERSION")
     );
     let _ = writeln!(

@@ -5,7 +5,12 @@
 
 use actix::prelude::*;
 use deckland_models::flight::control::Controller;
-use deckland_models::flight::core::{EstimatorOutput, control_step, guidance_step};
+use deckland_models::flight::core::{
+    EstimatorOutput, control_step, guidance_step, operator_step,
+};
+use deckland_models::flight::trace::{
+    EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput,
+};
 use deckland_models::flight::estimator::DeckEstimator;
 use deckland_models::flight::phases::Guidance;
 use deckland_models::flight::types::{CommandMode, Frame, ImuSample, OperatorCommand};
@@ -113,7 +118,8 @@ macro_rules! restartable {
 pub enum EstimatorInput {
     Imu(ImuSample),
     Frame(Frame, Option<f64>),
-    Reset,
+    /// A reset stamped with its request's time.
+    Reset(f64),
 }
 
 impl EstimatorInput {
@@ -121,7 +127,7 @@ impl EstimatorInput {
         match self {
             EstimatorInput::Imu(s) => s.t,
             EstimatorInput::Frame(f, _) => f.t_capture,
-            EstimatorInput::Reset => f64::NEG_INFINITY,
+            EstimatorInput::Reset(_) => f64::NEG_INFINITY,
         }
     }
 }
@@ -137,6 +143,8 @@ pub struct EstimatorActor {
     retry: Option<EstimatorInput>,
     frame_arrival: Option<f64>,
     pub guidance: Option<Recipient<EstimateMsg>>,
+    /// Each input handled goes to the flight log.
+    pub trace: Option<Recipient<TraceMsg>>,
 }
 
 impl EstimatorActor {
@@ -149,6 +157,7 @@ impl EstimatorActor {
             retry: None,
             frame_arrival: None,
             guidance: None,
+            trace: None,
         }
     }
 
@@ -173,7 +182,7 @@ impl EstimatorActor {
                 }
                 None
             }
-            EstimatorInput::Reset => {
+            EstimatorInput::Reset(_) => {
                 self.est.reset();
                 None
             }
@@ -191,11 +200,18 @@ impl EstimatorActor {
         }) {
             Ok(out) => {
                 self.child.handled();
+                if let Some(tr) = &self.trace {
+                    tr.do_send(TraceMsg::Estimator(match &i {
+                        EstimatorInput::Imu(s) => EstimatorEvent::Imu(*s),
+                        EstimatorInput::Frame(f, _) => EstimatorEvent::Frame(f.clone()),
+                        EstimatorInput::Reset(t) => EstimatorEvent::Reset { t: *t },
+                    }));
+                }
                 if let (Some(o), Some(g)) = (out, &self.guidance) {
                     g.do_send(o);
                     self.child.counters.sent += 1;
                 }
-                if self.est.stats().frames_fused != fused || matches!(i, EstimatorInput::Reset) {
+                if self.est.stats().frames_fused != fused || matches!(i, EstimatorInput::Reset(_)) {
                     self.checkpoint = self.est.clone();
                     self.replay.clear();
                 }
@@ -247,7 +263,7 @@ impl Handler<FrameMsg> for EstimatorActor {
 impl Handler<ResetEstimatorMsg> for EstimatorActor {
     type Result = ();
     fn handle(&mut self, m: ResetEstimatorMsg, ctx: &mut Context<Self>) {
-        let msg = EstimatorInput::Reset;
+        let msg = EstimatorInput::Reset(m.t);
         gated!(self, ctx, msg, m.t, process)
     }
 }
@@ -256,7 +272,7 @@ impl Handler<OperatorMsg> for EstimatorActor {
     type Result = ();
     fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {
         if m.command == OperatorCommand::ResetEstimator {
-            let msg = EstimatorInput::Reset;
+            let msg = EstimatorInput::Reset(m.t);
             gated!(self, ctx, msg, m.t, process)
         }
     }
@@ -287,6 +303,8 @@ pub struct GuidanceActor {
     pub estimator: Option<Recipient<ResetEstimatorMsg>>,
     /// The autopilot's landed state (EXTENDED_SYS_STATE on a real link).
     landed: bool,
+    /// Each input handled goes to the flight log.
+    pub trace: Option<Recipient<TraceMsg>>,
 }
 
 impl GuidanceActor {
@@ -302,6 +320,7 @@ impl GuidanceActor {
             control: None,
             estimator: None,
             landed: false,
+            trace: None,
         }
     }
 
@@ -326,15 +345,7 @@ impl GuidanceActor {
                 ))
             }
             GuidanceInput::Operator(o) => {
-                match o.command {
-                    OperatorCommand::EnableAutonomy => self.g.set_autonomy(true),
-                    OperatorCommand::DisableAutonomy => self.g.set_autonomy(false),
-                    OperatorCommand::Abort => self.g.request_abort(),
-                    OperatorCommand::ResetEstimator => {
-                        self.g.nis.clear();
-                        self.last_fusion_seen = None;
-                    }
-                }
+                operator_step(&mut self.g, &mut self.last_fusion_seen, o.command);
                 None
             }
             GuidanceInput::Escalate(_) => {
@@ -359,6 +370,16 @@ impl GuidanceActor {
         }) {
             Ok(out) => {
                 self.child.handled();
+                if let Some(tr) = &self.trace {
+                    tr.do_send(TraceMsg::Guidance(match &i {
+                        GuidanceInput::Estimate(_) => GuidanceEvent::Estimate { t },
+                        GuidanceInput::Operator(o) => GuidanceEvent::Operator {
+                            t,
+                            command: o.command,
+                        },
+                        GuidanceInput::Escalate(_) => GuidanceEvent::Escalate { t },
+                    }));
+                }
                 if let Some((msg, reset)) = out {
                     for ev in &msg.events {
                         {
@@ -411,6 +432,9 @@ impl Handler<AutopilotStatusMsg> for GuidanceActor {
     fn handle(&mut self, m: AutopilotStatusMsg, _: &mut Context<Self>) {
         if m.0.t.is_finite() {
             self.landed = m.0.landed;
+        }
+        if let Some(tr) = &self.trace {
+            tr.do_send(TraceMsg::Guidance(GuidanceEvent::Autopilot(m.0)));
         }
     }
 }
@@ -823,6 +847,11 @@ pub struct FlightLogActor {
     pub telemetry: Option<Recipient<TickLogMsg>>,
     pub result: std::rc::Rc<std::cell::RefCell<Option<(RunResult, FlightStats)>>>,
     seed: u64,
+    /// Every input and tick output (when recording), kept past the world's end so that the
+    /// ticks still in flight then are not cut off.
+    trace: FlightTrace,
+    phase_events: Vec<deckland_models::flight::phases::PhaseEvent>,
+    record: bool,
 }
 
 impl FlightLogActor {
@@ -839,6 +868,9 @@ impl FlightLogActor {
             telemetry: None,
             result: Default::default(),
             seed: opts.seed,
+            trace: FlightTrace::default(),
+            phase_events: Vec::new(),
+            record: opts.record,
         }
     }
 
@@ -918,6 +950,17 @@ impl Handler<TickLogMsg> for FlightLogActor {
         if let Some(t) = &self.telemetry {
             t.do_send(m.clone());
         }
+        if self.record {
+            let e = m.guidance.est.out.estimate;
+            self.trace.ticks.push(TickOutput {
+                t: m.guidance.t,
+                phase: m.guidance.g.phase,
+                command: m.command,
+                estimate: e.map(|e| e.x),
+                sigma: e.map(|e| e.sigma()),
+            });
+            self.phase_events.extend_from_slice(&m.guidance.events);
+        }
         let t = m.guidance.t;
         let msg = LogInput::Tick(m);
         gated!(self, ctx, msg, t, process)
@@ -962,5 +1005,27 @@ impl Handler<WorldEndMsg> for FlightLogActor {
             lost_messages: 0,
         };
         *self.result.borrow_mut() = Some((rec.finish(&m.0, self.seed, stats), stats));
+    }
+}
+
+impl Handler<TraceMsg> for FlightLogActor {
+    type Result = ();
+    fn handle(&mut self, m: TraceMsg, _: &mut Context<Self>) {
+        if self.record {
+            match m {
+                TraceMsg::Estimator(e) => self.trace.estimator.push(e),
+                TraceMsg::Guidance(g) => self.trace.guidance.push(g),
+            }
+        }
+    }
+}
+
+impl Handler<TakeTrace> for FlightLogActor {
+    type Result = MessageResult<TakeTrace>;
+    fn handle(&mut self, _: TakeTrace, _: &mut Context<Self>) -> Self::Result {
+        MessageResult((
+            std::mem::take(&mut self.trace),
+            std::mem::take(&mut self.phase_events),
+        ))
     }
 }

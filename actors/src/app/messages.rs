@@ -187,3 +187,19 @@ pub struct TakeVisionStats;
 #[derive(Message, Clone, Copy, Debug)]
 #[rtype(result = "()")]
 pub struct AutopilotStatusMsg(pub deckland_models::flight::types::AutopilotStatus);
+
+/// An input the estimator or guidance has handled (→ flight log, for replay).
+#[allow(clippy::large_enum_variant)]
+#[derive(Message, Clone, Debug)]
+#[rtype(result = "()")]
+pub enum TraceMsg {
+    Estimator(deckland_models::flight::trace::EstimatorEvent),
+    Guidance(deckland_models::flight::trace::GuidanceEvent),
+}
+
+/// Takes the flight log's trace and phase events (at the end of a run).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(
+    result = "(deckland_models::flight::trace::FlightTrace, Vec<deckland_models::flight::phases::PhaseEvent>)"
+)]
+pub struct TakeTrace;

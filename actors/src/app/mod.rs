@@ -219,11 +219,13 @@ pub fn start_flight(
     let guidance = Supervisor::start({
         let mut a = GuidanceActor::new(child("guidance"), core.guidance.clone());
         a.control = Some(control.clone().recipient());
+        a.trace = Some(log.clone().recipient());
         move |_| a
     });
     let estimator = Supervisor::start({
         let mut a = EstimatorActor::new(child("estimator"), core.estimator.clone());
         a.guidance = Some(guidance.clone().recipient());
+        a.trace = Some(log.clone().recipient());
         move |_| a
     });
     let est_reset: Recipient<ResetEstimatorMsg> = estimator.clone().recipient();
@@ -393,6 +395,7 @@ async fn fly(
         .borrow_mut()
         .take()
         .context("the flight log did not finish")?;
+    result.trace = log.send(TakeTrace).await?.0;
     let lost = lost_messages(&counters);
     result.summary.vision = vision.send(TakeVisionStats).await?;
     result.summary.restarts = restarts;

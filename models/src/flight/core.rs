@@ -151,6 +151,23 @@ pub fn guidance_step(
     (g, rel, events)
 }
 
+/// Guidance's part of an operator command (the estimator's part of a reset is its own input).
+pub fn operator_step(
+    guidance: &mut Guidance,
+    last_fusion_seen: &mut Option<f64>,
+    c: OperatorCommand,
+) {
+    match c {
+        OperatorCommand::EnableAutonomy => guidance.set_autonomy(true),
+        OperatorCommand::DisableAutonomy => guidance.set_autonomy(false),
+        OperatorCommand::ResetEstimator => {
+            guidance.nis.clear();
+            *last_fusion_seen = None;
+        }
+        OperatorCommand::Abort => guidance.request_abort(),
+    }
+}
+
 /// One tick's results.
 #[derive(Clone, Debug)]
 pub struct Tick {
@@ -162,6 +179,8 @@ pub struct Tick {
     pub rel: Option<RelativeKinematics>,
     pub control: Option<ControlOutput>,
     pub events: ArrayVec<PhaseEvent, 4>,
+    /// Guidance reset the estimator after this tick.
+    pub reset_estimator: bool,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -215,16 +234,10 @@ impl FlightCore {
 
     pub fn on_operator(&mut self, c: OperatorCommand) {
         self.stats.operator_commands += 1;
-        match c {
-            OperatorCommand::EnableAutonomy => self.guidance.set_autonomy(true),
-            OperatorCommand::DisableAutonomy => self.guidance.set_autonomy(false),
-            OperatorCommand::ResetEstimator => {
-                self.estimator.reset();
-                self.guidance.nis.clear();
-                self.last_fusion_seen = None;
-            }
-            OperatorCommand::Abort => self.guidance.request_abort(),
+        if c == OperatorCommand::ResetEstimator {
+            self.estimator.reset();
         }
+        operator_step(&mut self.guidance, &mut self.last_fusion_seen, c);
     }
 
     pub fn on_autopilot(&mut self, s: &AutopilotStatus) {
@@ -259,6 +272,7 @@ impl FlightCore {
             rel,
             control,
             events,
+            reset_estimator: g.reset_estimator,
         }
     }
 }

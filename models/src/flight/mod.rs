@@ -11,6 +11,7 @@ pub mod frames;
 pub mod guidance;
 pub mod phases;
 pub mod pose;
+pub mod trace;
 pub mod types;
 pub mod ukf;
 pub mod vision;

@@ -18,6 +18,7 @@ use crate::flight::types::{
     ATT, AutopilotStatus, Command, CommandMode, DeckEstimate, ImuSample, NX, OperatorCommand,
     Setpoint, StateVector,
 };
+use crate::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use crate::flight::ukf::UkfStats;
 use crate::flight::vision::{CameraFrame, ImageFrame, LightDetector, Vision, VisionStats};
 use crate::flight::{FlightConfig, FlightCore};
@@ -303,6 +304,8 @@ pub struct RunResult {
     pub summary: Summary,
     pub series: Vec<Record>,
     pub commands: Vec<Command>,
+    /// The flight side's inputs and every tick's output (when recording), for replay.
+    pub trace: FlightTrace,
 }
 
 /// Options of one run.
@@ -582,6 +585,7 @@ pub struct FlightRecorder {
     last_estimate: Option<DeckEstimate>,
     last_phase: Phase,
     abort_since: Option<f64>,
+    trace: FlightTrace,
 }
 
 /// One IMU tick as the recorder sees it.
@@ -614,6 +618,28 @@ impl FlightRecorder {
             last_estimate: None,
             last_phase: Phase::Idle,
             abort_since: None,
+            trace: FlightTrace::default(),
+        }
+    }
+
+    /// Traces an input the estimator has handled (when recording).
+    pub fn trace_estimator(&mut self, e: EstimatorEvent) {
+        if self.record {
+            self.trace.estimator.push(e);
+        }
+    }
+
+    /// Traces an input guidance has handled (when recording).
+    pub fn trace_guidance(&mut self, e: GuidanceEvent) {
+        if self.record {
+            self.trace.guidance.push(e);
+        }
+    }
+
+    /// Traces a tick's output (when recording).
+    pub fn trace_tick(&mut self, o: TickOutput) {
+        if self.record {
+            self.trace.ticks.push(o);
         }
     }
 
@@ -716,6 +742,7 @@ impl FlightRecorder {
             summary,
             series: self.series,
             commands: self.commands,
+            trace: self.trace,
         }
     }
 }
@@ -804,6 +831,7 @@ impl Lockstep {
         };
         let mut command = None;
         if let Some(imu) = &start.imu {
+            self.recorder.trace_estimator(EstimatorEvent::Imu(*imu));
             if self.core.on_imu(imu).is_err() {
                 self.imu_rejected += 1;
             }
@@ -812,6 +840,19 @@ impl Lockstep {
                 landed: false,
             });
             let tick = self.core.tick(start.t);
+            self.recorder
+                .trace_guidance(GuidanceEvent::Estimate { t: start.t });
+            if tick.reset_estimator {
+                self.recorder
+                    .trace_estimator(EstimatorEvent::Reset { t: start.t });
+            }
+            self.recorder.trace_tick(TickOutput {
+                t: start.t,
+                phase: tick.phase,
+                command: tick.command,
+                estimate: tick.estimate.map(|e| e.x),
+                sigma: tick.estimate.map(|e| e.sigma()),
+            });
             let phases = &self.sim.scenario.phases;
             let done = self.recorder.on_tick(
                 &TickRecord {
@@ -834,10 +875,17 @@ impl Lockstep {
         for f in &d.frames {
             if let Some(frame) = self.vision.process(f) {
                 self.core.on_frame(&frame);
+                self.recorder.trace_estimator(EstimatorEvent::Frame(frame));
             }
         }
         if let Some(op) = d.operator {
             self.core.on_operator(op);
+            let t = self.sim.time();
+            if op == OperatorCommand::ResetEstimator {
+                self.recorder.trace_estimator(EstimatorEvent::Reset { t });
+            }
+            self.recorder
+                .trace_guidance(GuidanceEvent::Operator { t, command: op });
         }
         true
     }

@@ -6,7 +6,7 @@ mod common;
 use common::*;
 use deckland::app::supervision::SupervisionConfig;
 use deckland::app::{ActorRunOptions, run_actors};
-use deckland_models::flight::trace::{Replay, compare};
+use deckland_models::flight::trace::{GuidanceEvent, Replay, ReplayError, compare};
 use deckland_models::world::faults::FaultPlan;
 use deckland_models::world::runner::{RunOptions, RunResult, run};
 use deckland_models::world::scenario::Scenario;
@@ -22,7 +22,11 @@ fn record(seed: u64) -> RunOptions {
 fn replays_exactly(sc: &Scenario, r: &RunResult, what: &str) {
     let tr = &r.trace;
     assert!(!tr.ticks.is_empty(), "{what}: ticks traced");
-    assert_eq!(tr.ticks.len(), r.commands.len(), "{what}: a tick per command");
+    assert_eq!(
+        tr.ticks.len(),
+        r.commands.len(),
+        "{what}: a tick per command"
+    );
     for (t, c) in tr.ticks.iter().zip(&r.commands) {
         assert_eq!(&t.command, c, "{what}: the traced command is the flown one");
     }
@@ -74,4 +78,14 @@ fn an_actor_flight_replays_bit_for_bit_through_restarts() {
         }
         replays_exactly(&sc, &r.result, what);
     }
+}
+
+#[test]
+fn an_estimate_the_estimator_never_made_stops_the_replay() {
+    let sc = scenario("paper-moving");
+    let r = Replay::new(&sc.flight_config())
+        .unwrap()
+        .run(&[], &[GuidanceEvent::Estimate { t: 1.0 }]);
+    assert!(r.ticks.is_empty());
+    assert_eq!(r.error, Some(ReplayError::NoEstimate { index: 0, t: 1.0 }));
 }

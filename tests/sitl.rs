@@ -141,6 +141,8 @@ struct Flight {
     gcs: serde_json::Value,
     proxy: ProxyStats,
     series: String,
+    /// What `deckland replay` said of fly's flight log.
+    replay: String,
 }
 
 /// How fly reaches sitl's autopilot port.
@@ -240,6 +242,8 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
         ]);
     }
     fly_args.extend(["--duration".into(), format!("{duration_s}")]);
+    let fly_log = dir.join("fly/flight.mcap");
+    fly_args.extend(["--log".into(), fly_log.to_string_lossy().into_owned()]);
     if let Some(plan) = faults {
         let p = dir.join("faults.toml");
         std::fs::write(&p, plan).unwrap();
@@ -275,6 +279,19 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
     let fly_report: serde_json::Value = serde_json::from_str(&fly_out)
         .unwrap_or_else(|e| panic!("fly report: {e}\n{fly_out}\n{fly_err}"));
     let series = std::fs::read_to_string(dir.join("sitl/timeseries.csv")).unwrap();
+    // The flight stack re-run on fly's log gives its estimates and commands bit for bit.
+    let replay = Command::new(env!("CARGO_BIN_EXE_deckland"))
+        .arg("replay")
+        .arg(&fly_log)
+        .output()
+        .unwrap();
+    let replay_out = String::from_utf8_lossy(&replay.stdout).into_owned();
+    assert!(
+        replay.status.success(),
+        "replay of {}:\n{replay_out}\n{}",
+        fly_log.display(),
+        String::from_utf8_lossy(&replay.stderr)
+    );
     Flight {
         summary,
         sitl_out,
@@ -282,6 +299,7 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
         gcs,
         proxy,
         series,
+        replay: replay_out,
     }
 }
 
@@ -328,6 +346,7 @@ fn descent_while_holding(series: &str) -> (f64, f64, usize) {
 fn fly_lands_safe_against_sitl_through_a_lossy_link() {
     let f = fly_against_sitl("lossy", None, 30.0);
     println!("{}", f.sitl_out);
+    println!("replay of fly's log: {}", f.replay);
     println!("proxy: {:?}", f.proxy);
     println!("ground station: {}", f.gcs);
     assert!(f.proxy.dropped > 0 && f.proxy.delayed > 0, "{:?}", f.proxy);

@@ -65,6 +65,20 @@ pub enum Command {
         #[arg(default_value = DEFAULT_SCENARIO)]
         scenario: String,
     },
+    /// Re-run the flight stack (estimator, guidance, control) on a flight log's IMU samples,
+    /// detections and guidance inputs, and check that it gives the logged estimates and commands
+    /// bit for bit. Exits non-zero at the first difference.
+    Replay {
+        /// A `flight.mcap` written by `deckland sim` or `deckland fly`.
+        log: PathBuf,
+        /// Replay with this scenario's flight configuration instead of the logged one (to see
+        /// what a change would have flown; differences are then expected and not an error).
+        #[arg(long)]
+        config: Option<String>,
+        /// Write the replayed ticks here (CSV: t, phase, command, estimate).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// List the built-in scenarios.
     Scenarios,
     /// Load and validate a scenario file (or a built-in name).
@@ -149,6 +163,9 @@ pub struct FlyArgs {
     /// Stop after this many seconds (default: once landed).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// The flight log (MCAP) to write.
+    #[arg(long, default_value = "out/fly/flight.mcap")]
+    pub log: PathBuf,
     /// Watchdog: hold when no command has left for this long, s [0.15]. Over a real link the
     /// IMU stream has gaps (loss, latency spikes), so it is looser than in simulation.
     #[arg(long)]
@@ -342,6 +359,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             print!("{}", toml::to_string(&loaded.scenario)?);
             Ok(())
         }
+        Command::Replay { log, config, out } => {
+            crate::replay::run(&log, config.as_deref(), out.as_deref())
+        }
         Command::Scenarios => {
             for b in config::builtins() {
                 let kind = if b.is_scenario() { "scenario" } else { "base" };
@@ -378,14 +398,27 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
         Some(p) => sim::load_faults(p)?,
         None => Default::default(),
     };
-    let result = sim::fly_with(sc, args.seed, args.runner, &faults, &loaded.supervision)?;
+    let opts = deckland_models::world::runner::RunOptions {
+        seed: args.seed,
+        record: true,
+        keep_commands: false,
+    };
+    let flown = sim::fly_runner(sc, opts, args.runner, &faults, &loaded.supervision)?;
+    let result = &flown.result;
     tracing::info!(
         wall_s = started.elapsed().as_secs_f64(),
         sim_s = result.summary.sim_time,
         outcome = %sim::tag(&result.summary.outcome),
         "run finished"
     );
-    let written = sim::write_outputs(&args.out, &result)
+    let header = crate::flightlog::LogHeader {
+        program: "sim",
+        scenario: sc.name.clone(),
+        seed: Some(args.seed),
+        runner: sim::tag(&args.runner),
+        flight: Some(sc.flight_config()),
+    };
+    let written = sim::write_outputs(&args.out, result, header, &faults, &flown.supervision)
         .with_context(|| format!("cannot write the outputs into {}", args.out.display()))?;
     print!("{}", sim::human_summary(&result.summary));
     println!(
@@ -465,7 +498,14 @@ fn run_sitl(args: &SitlArgs) -> anyhow::Result<()> {
         hover_thrust: args.hover_thrust,
     };
     let (result, stats) = crate::sitl::run_sitl(&loaded.scenario, &o)?;
-    let written = sim::write_outputs(&args.out, &result)?;
+    let header = crate::flightlog::LogHeader {
+        program: "sitl",
+        scenario: loaded.scenario.name.clone(),
+        seed: Some(args.seed),
+        runner: "sitl".into(),
+        flight: None,
+    };
+    let written = sim::write_outputs(&args.out, &result, header, &Default::default(), &[])?;
     print!("{}", sim::human_summary(&result.summary));
     println!(
         "sitl: {} setpoints, {} failsafe holds, {} hold commands, {} frames sent ({} dropped)",
@@ -525,7 +565,29 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
     let mut supervision = loaded.supervision.clone();
     supervision.command_timeout_s = on.command_timeout_s;
     supervision.estimate_timeout_s = on.estimate_timeout_s;
-    let r = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
-    println!("{}", serde_json::to_string_pretty(&r)?);
+    let flown = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
+    if let Some(dir) = args.log.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let n = crate::flightlog::write(
+        &args.log,
+        &crate::flightlog::FlightLog {
+            header: crate::flightlog::LogHeader {
+                program: "fly",
+                scenario: loaded.scenario.name.clone(),
+                seed: None,
+                runner: "onboard".into(),
+                flight: Some(loaded.scenario.flight_config()),
+            },
+            series: &[],
+            trace: &flown.trace,
+            phase_events: &flown.phase_events,
+            supervision: &flown.supervision,
+            faults: &o.faults,
+            summary: serde_json::to_value(&flown.report).ok(),
+        },
+    )?;
+    println!("{}", serde_json::to_string_pretty(&flown.report)?);
+    eprintln!("wrote {} ({n} messages)", args.log.display());
     Ok(())
 }

@@ -1,35 +1,100 @@
 //! The flight log: an MCAP file of JSON messages on channels with JSON-schema schemas, which
-//! Foxglove opens. Written from a flight's records: the truth, the estimate with its σ, the
-//! trajectory setpoint, the command, the vehicle and deck positions (one message per recorded
-//! tick on each), and the phase changes.
+//! Foxglove opens. `deckland sim`, `sitl` and `fly` write one; [`read`] takes back what
+//! `deckland replay` needs.
+//!
+//! Channels: the flight configuration (one message); the flight side's inputs in the order they
+//! were handled (`/imu`, `/detections` and `/estimator_reset` share the estimator's order `n`,
+//! `/guidance_input` has guidance's); every tick's `/estimate` (with σ) and `/command`; the
+//! recorded `/truth`, `/setpoint`, `/vehicle` and `/deck`; `/phase` changes; `/supervision`
+//! events (restarts, escalations); `/fault` (the plan injected). Numbers are JSON numbers, and
+//! non-finite ones the strings `"NaN"`, `"inf"`, `"-inf"`, so every sample survives the trip.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
 
-use anyhow::Context;
-use deckland_models::world::runner::RunResult;
+use anyhow::{Context, anyhow, bail};
+use arrayvec::ArrayVec;
+use deckland_models::flight::FlightConfig;
+use deckland_models::flight::phases::{Phase, PhaseEvent};
+use deckland_models::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
+use deckland_models::flight::types::{
+    AutopilotStatus, Command, Detection, Frame, ImuSample, NX, OperatorCommand, StateVector,
+};
+use deckland_models::world::faults::FaultPlan;
+use deckland_models::world::runner::Record;
 use mcap::records::MessageHeader;
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
 
-/// The channels of a flight log: topic, schema name, and the JSON schema's properties.
-pub const CHANNELS: [(&str, &str); 7] = [
-    ("/truth", "deckland.RelativeState"),
+use crate::sim::{STATE_NAMES, tag};
+
+/// The channels of a flight log: topic and schema name.
+pub const CHANNELS: [(&str, &str); 16] = [
+    ("/flight_config", "deckland.FlightConfig"),
+    ("/imu", "deckland.Imu"),
+    ("/detections", "deckland.Detections"),
+    ("/estimator_reset", "deckland.EstimatorReset"),
+    ("/guidance_input", "deckland.GuidanceInput"),
     ("/estimate", "deckland.Estimate"),
-    ("/setpoint", "deckland.Setpoint"),
     ("/command", "deckland.Command"),
-    ("/phase", "deckland.PhaseChange"),
+    ("/truth", "deckland.RelativeState"),
+    ("/setpoint", "deckland.Setpoint"),
     ("/vehicle", "deckland.Position"),
     ("/deck", "deckland.Position"),
+    ("/phase", "deckland.PhaseChange"),
+    ("/supervision", "deckland.SupervisionEvent"),
+    ("/fault", "deckland.Fault"),
+    ("/autopilot_command", "deckland.Command"),
+    ("/summary", "deckland.Summary"),
 ];
 
-const STATE: [&str; 12] = [
-    "x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r",
-];
+/// A supervision event: a child failed and was restarted, or its failures escalated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SupervisionEvent {
+    pub t: f64,
+    pub child: String,
+    pub reason: String,
+    pub escalate: bool,
+}
+
+/// Who wrote the log and what it flew.
+#[derive(Clone, Debug)]
+pub struct LogHeader {
+    /// `sim`, `sitl` or `fly`.
+    pub program: &'static str,
+    pub scenario: String,
+    pub seed: Option<u64>,
+    pub runner: String,
+    /// The flight side's configuration (what replay builds the components from); `None` where
+    /// no flight stack ran (sitl).
+    pub flight: Option<FlightConfig>,
+}
+
+/// What goes into a flight log.
+pub struct FlightLog<'a> {
+    pub header: LogHeader,
+    /// Recorded world rows (truth, setpoint, vehicle, deck); empty in flight.
+    pub series: &'a [Record],
+    pub trace: &'a FlightTrace,
+    pub phase_events: &'a [PhaseEvent],
+    pub supervision: &'a [SupervisionEvent],
+    pub faults: &'a FaultPlan,
+    /// The run's summary, if there is one (`summary.json`).
+    pub summary: Option<Value>,
+}
 
 fn number() -> Value {
-    json!({"type": "number"})
+    json!({"type": ["number", "string"]})
+}
+
+fn string() -> Value {
+    json!({"type": "string"})
+}
+
+fn integer() -> Value {
+    json!({"type": "integer"})
 }
 
 fn object(props: &[(&str, Value)]) -> Value {
@@ -40,11 +105,63 @@ fn object(props: &[(&str, Value)]) -> Value {
     json!({"type": "object", "properties": p, "required": props.iter().map(|(k, _)| *k).collect::<Vec<_>>()})
 }
 
+fn nullable(v: Value) -> Value {
+    json!({"anyOf": [v, {"type": "null"}]})
+}
+
 fn schema(name: &str) -> Value {
-    let state = || object(&STATE.map(|n| (n, number())));
+    let state = || object(&STATE_NAMES.map(|n| (n, number())));
     let xyz = || object(&[("x", number()), ("y", number()), ("z", number())]);
     let t = ("t", number());
+    let n = ("n", integer());
     match name {
+        "deckland.FlightConfig" => object(&[
+            t,
+            ("program", string()),
+            ("scenario", string()),
+            ("seed", nullable(integer())),
+            ("runner", string()),
+            ("flight", nullable(json!({"type": "object"}))),
+        ]),
+        "deckland.Imu" => object(&[
+            t,
+            n,
+            ("specific_force", xyz()),
+            ("gyro", xyz()),
+            (
+                "attitude",
+                object(&[
+                    ("w", number()),
+                    ("x", number()),
+                    ("y", number()),
+                    ("z", number()),
+                ]),
+            ),
+        ]),
+        "deckland.Detections" => object(&[
+            t,
+            n,
+            ("seq", integer()),
+            (
+                "detections",
+                json!({"type": "array", "items": object(&[
+                    ("azimuth", number()),
+                    ("depression", number()),
+                    ("rate", nullable(object(&[("azimuth", number()), ("depression", number())]))),
+                ])}),
+            ),
+        ]),
+        "deckland.EstimatorReset" => object(&[t, n]),
+        "deckland.GuidanceInput" => object(&[
+            t,
+            n,
+            (
+                "kind",
+                json!({"enum": ["estimate", "autopilot", "operator", "escalation"]}),
+            ),
+            ("landed", nullable(json!({"type": "boolean"}))),
+            ("command", nullable(string())),
+        ]),
         "deckland.RelativeState" => object(&[t, ("state", state())]),
         "deckland.Estimate" => object(&[t, ("state", state()), ("sigma", state())]),
         "deckland.Setpoint" => object(&[
@@ -55,104 +172,493 @@ fn schema(name: &str) -> Value {
         ]),
         "deckland.Command" => object(&[
             t,
-            ("mode", json!({"type": "string"})),
+            ("command_t", number()),
+            ("phase", nullable(string())),
+            ("mode", string()),
             ("thrust", number()),
             ("roll", number()),
             ("pitch", number()),
             ("yaw", number()),
+            ("estimate", json!({"type": "boolean"})),
         ]),
         "deckland.PhaseChange" => object(&[
             t,
-            ("from", json!({"type": "string"})),
-            ("to", json!({"type": "string"})),
-            ("reason", json!({"type": "string"})),
+            ("from", string()),
+            ("to", string()),
+            ("reason", string()),
         ]),
+        "deckland.SupervisionEvent" => object(&[
+            t,
+            ("child", string()),
+            ("action", json!({"enum": ["restart", "escalate"]})),
+            ("reason", string()),
+        ]),
+        "deckland.Fault" => object(&[
+            t,
+            ("end", number()),
+            ("target", string()),
+            ("kind", string()),
+            ("fault", json!({"type": "object"})),
+        ]),
+        "deckland.Summary" => object(&[t, ("summary", json!({"type": "object"}))]),
         _ => object(&[t, ("ned", xyz())]),
+    }
+}
+
+/// A number, or its name when it is not finite (JSON has no NaN).
+fn num(x: f64) -> Value {
+    if x.is_finite() {
+        json!(x)
+    } else if x.is_nan() {
+        json!("NaN")
+    } else if x > 0.0 {
+        json!("inf")
+    } else {
+        json!("-inf")
     }
 }
 
 fn named(v: &[f64]) -> Value {
     Value::Object(
-        STATE
+        STATE_NAMES
             .iter()
             .zip(v)
-            .map(|(k, x)| (k.to_string(), json!(x)))
+            .map(|(k, x)| (k.to_string(), num(*x)))
             .collect(),
     )
 }
 
-fn xyz(v: &nalgebra::Vector3<f64>) -> Value {
-    json!({"x": v.x, "y": v.y, "z": v.z})
+fn xyz(v: &Vector3<f64>) -> Value {
+    json!({"x": num(v.x), "y": num(v.y), "z": num(v.z)})
 }
 
-/// Writes the flight log of `result` to `path`; the number of messages.
-pub fn write(path: &Path, result: &RunResult) -> anyhow::Result<u64> {
+fn imu_json(n: usize, s: &ImuSample) -> Value {
+    let q = s.attitude.quaternion();
+    json!({"t": num(s.t), "n": n, "specific_force": xyz(&s.specific_force), "gyro": xyz(&s.gyro),
+           "attitude": {"w": num(q.w), "x": num(q.i), "y": num(q.j), "z": num(q.k)}})
+}
+
+fn frame_json(n: usize, f: &Frame) -> Value {
+    let d: Vec<Value> = f
+        .detections
+        .iter()
+        .map(|d| {
+            json!({"azimuth": num(d.azimuth), "depression": num(d.depression),
+               "rate": d.rate.map(|r| json!({"azimuth": num(r[0]), "depression": num(r[1])}))})
+        })
+        .collect();
+    json!({"t": num(f.t_capture), "n": n, "seq": f.seq, "detections": d})
+}
+
+fn operator_name(c: OperatorCommand) -> &'static str {
+    match c {
+        OperatorCommand::EnableAutonomy => "enable-autonomy",
+        OperatorCommand::DisableAutonomy => "disable-autonomy",
+        OperatorCommand::ResetEstimator => "reset-estimator",
+        OperatorCommand::Abort => "abort",
+    }
+}
+
+fn guidance_json(n: usize, g: &GuidanceEvent) -> Value {
+    let (t, kind, landed, command) = match *g {
+        GuidanceEvent::Estimate { t } => (t, "estimate", None, None),
+        GuidanceEvent::Autopilot(s) => (s.t, "autopilot", Some(s.landed), None),
+        GuidanceEvent::Operator { t, command } => {
+            (t, "operator", None, Some(operator_name(command)))
+        }
+        GuidanceEvent::Escalate { t } => (t, "escalation", None, None),
+    };
+    json!({"t": num(t), "n": n, "kind": kind, "landed": landed, "command": command})
+}
+
+/// A command at tick `t` (its own stamp is `command_t`).
+fn command_json(t: f64, c: &Command, phase: Option<Phase>, estimate: bool) -> Value {
+    json!({"t": num(t), "command_t": num(c.t), "phase": phase.map(|p| p.name()), "mode": tag(&c.mode),
+           "thrust": num(c.thrust), "roll": num(c.roll), "pitch": num(c.pitch), "yaw": num(c.yaw),
+           "estimate": estimate})
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Writes `log` to `path`; the number of messages.
+pub fn write(path: &Path, log: &FlightLog) -> anyhow::Result<u64> {
     let io = || format!("cannot write {}", path.display());
     let file = File::create(path).with_context(io)?;
     let mut w = mcap::Writer::new(BufWriter::new(file)).with_context(io)?;
     let mut ids = BTreeMap::new();
+    let mut schemas = BTreeMap::new();
     for (topic, name) in CHANNELS {
-        let s = w
-            .add_schema(name, "jsonschema", schema(name).to_string().as_bytes())
-            .with_context(io)?;
+        let s = match schemas.get(name) {
+            Some(s) => *s,
+            None => {
+                let s = w
+                    .add_schema(name, "jsonschema", schema(name).to_string().as_bytes())
+                    .with_context(io)?;
+                schemas.insert(name, s);
+                s
+            }
+        };
         let c = w
             .add_channel(s, topic, "json", &BTreeMap::new())
             .with_context(io)?;
         ids.insert(topic, c);
     }
-    let mut n = 0u64;
-    let mut put = |w: &mut mcap::Writer<BufWriter<File>>, topic: &str, t: f64, v: Value| {
-        let ns = (t.max(0.0) * 1e9).round() as u64;
-        n += 1;
+    let mut count = 0u64;
+    let mut put = |w: &mut McapWriter, topic: &str, t: f64, v: Value| {
+        let ns = if t.is_finite() {
+            (t.max(0.0) * 1e9).round() as u64
+        } else {
+            0
+        };
+        count += 1;
         w.write_to_known_channel(
             &MessageHeader {
                 channel_id: ids[topic],
-                sequence: n as u32,
+                sequence: count as u32,
                 log_time: ns,
                 publish_time: ns,
             },
             v.to_string().as_bytes(),
         )
     };
-    for r in &result.series {
+    let h = &log.header;
+    let flight = h
+        .flight
+        .as_ref()
+        .map(serde_json::to_value)
+        .transpose()
+        .context("cannot serialize the flight configuration")?;
+    put(
+        &mut w,
+        "/flight_config",
+        0.0,
+        json!({"t": 0.0, "program": h.program, "scenario": h.scenario, "seed": h.seed,
+               "runner": h.runner, "flight": flight}),
+    )
+    .with_context(io)?;
+    for f in &log.faults.faults {
+        let v = json!({"t": num(f.at), "end": num(f.end()), "target": f.target.to_string(),
+                       "kind": f.kind.name(), "fault": serde_json::to_value(f).unwrap_or(Value::Null)});
+        put(&mut w, "/fault", f.at, v).with_context(io)?;
+    }
+    for (n, e) in log.trace.estimator.iter().enumerate() {
+        let (topic, t, v) = match e {
+            EstimatorEvent::Imu(s) => ("/imu", s.t, imu_json(n, s)),
+            EstimatorEvent::Frame(f) => ("/detections", f.t_capture, frame_json(n, f)),
+            EstimatorEvent::Reset { t } => ("/estimator_reset", *t, json!({"t": num(*t), "n": n})),
+        };
+        put(&mut w, topic, t, v).with_context(io)?;
+    }
+    for (n, g) in log.trace.guidance.iter().enumerate() {
+        let v = guidance_json(n, g);
+        let t = v["t"].as_f64().unwrap_or(0.0);
+        put(&mut w, "/guidance_input", t, v).with_context(io)?;
+    }
+    for k in &log.trace.ticks {
+        if let (Some(e), Some(s)) = (&k.estimate, &k.sigma) {
+            let v =
+                json!({"t": num(k.t), "state": named(e.as_slice()), "sigma": named(s.as_slice())});
+            put(&mut w, "/estimate", k.t, v).with_context(io)?;
+        }
+        let v = command_json(k.t, &k.command, Some(k.phase), k.estimate.is_some());
+        put(&mut w, "/command", k.t, v).with_context(io)?;
+    }
+    for r in log.series {
         let t = r.t;
         put(
             &mut w,
             "/truth",
             t,
-            json!({"t": t, "state": named(r.truth.as_slice())}),
+            json!({"t": num(t), "state": named(r.truth.as_slice())}),
         )
         .with_context(io)?;
-        if let (Some(e), Some(s)) = (&r.estimate, &r.sigma) {
-            let v = json!({"t": t, "state": named(e.as_slice()), "sigma": named(s.as_slice())});
-            put(&mut w, "/estimate", t, v).with_context(io)?;
-        }
         if let Some(s) = &r.setpoint {
-            let v = json!({"t": t, "position": xyz(&s.position), "velocity": xyz(&s.velocity), "acceleration": xyz(&s.acceleration)});
+            let v = json!({"t": num(t), "position": xyz(&s.position), "velocity": xyz(&s.velocity), "acceleration": xyz(&s.acceleration)});
             put(&mut w, "/setpoint", t, v).with_context(io)?;
         }
-        let c = &r.command;
-        let v = json!({"t": t, "mode": crate::sim::tag(&c.mode), "thrust": c.thrust, "roll": c.roll, "pitch": c.pitch, "yaw": c.yaw});
-        put(&mut w, "/command", t, v).with_context(io)?;
-        put(
-            &mut w,
-            "/vehicle",
-            t,
-            json!({"t": t, "ned": xyz(&r.vehicle_position)}),
-        )
-        .with_context(io)?;
-        put(
-            &mut w,
-            "/deck",
-            t,
-            json!({"t": t, "ned": xyz(&r.deck_position)}),
-        )
-        .with_context(io)?;
+        // Without a trace (sitl: no flight stack inside), the commands the autopilot received.
+        if log.trace.ticks.is_empty() {
+            let v = command_json(t, &r.command, Some(r.phase), r.estimate.is_some());
+            put(&mut w, "/autopilot_command", t, v).with_context(io)?;
+        }
+        for (topic, p) in [
+            ("/vehicle", &r.vehicle_position),
+            ("/deck", &r.deck_position),
+        ] {
+            put(&mut w, topic, t, json!({"t": num(t), "ned": xyz(p)})).with_context(io)?;
+        }
     }
-    for e in &result.summary.phase_events {
-        let v = json!({"t": e.t, "from": crate::sim::tag(&e.from), "to": crate::sim::tag(&e.to), "reason": crate::sim::tag(&e.reason)});
+    for e in log.phase_events {
+        let v = json!({"t": num(e.t), "from": tag(&e.from), "to": tag(&e.to), "reason": tag(&e.reason)});
         put(&mut w, "/phase", e.t, v).with_context(io)?;
     }
+    for e in log.supervision {
+        let action = if e.escalate { "escalate" } else { "restart" };
+        let v = json!({"t": num(e.t), "child": e.child, "action": action, "reason": e.reason});
+        put(&mut w, "/supervision", e.t, v).with_context(io)?;
+    }
+    if let Some(s) = &log.summary {
+        let t = s["sim_time"].as_f64().unwrap_or(0.0);
+        put(&mut w, "/summary", t, json!({"t": num(t), "summary": s})).with_context(io)?;
+    }
     w.finish().with_context(io)?;
-    Ok(n)
+    Ok(count)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reading
+// ---------------------------------------------------------------------------------------------
+
+/// What replay reads back from a log.
+#[derive(Debug)]
+pub struct ReadLog {
+    pub program: String,
+    pub scenario: String,
+    pub seed: Option<u64>,
+    pub runner: String,
+    pub flight: Option<FlightConfig>,
+    pub trace: FlightTrace,
+    /// Messages per topic.
+    pub counts: BTreeMap<String, u64>,
+}
+
+fn f(v: &Value, key: &str) -> anyhow::Result<f64> {
+    let x = &v[key];
+    match x {
+        Value::Number(n) => n
+            .as_f64()
+            .ok_or_else(|| anyhow!("`{key}` = {n}: not a float")),
+        Value::String(s) => match s.as_str() {
+            "NaN" => Ok(f64::NAN),
+            "inf" => Ok(f64::INFINITY),
+            "-inf" => Ok(f64::NEG_INFINITY),
+            _ => bail!("`{key}` = {s:?}: not a number"),
+        },
+        Value::Null => bail!("`{key}` is missing"),
+        other => bail!("`{key}` = {other}: not a number"),
+    }
+}
+
+fn v3(v: &Value, key: &str) -> anyhow::Result<Vector3<f64>> {
+    let o = &v[key];
+    let g = |k| f(o, k).with_context(|| format!("`{key}`"));
+    Ok(Vector3::new(g("x")?, g("y")?, g("z")?))
+}
+
+fn index(v: &Value) -> anyhow::Result<usize> {
+    v["n"]
+        .as_u64()
+        .map(|n| n as usize)
+        .ok_or_else(|| anyhow!("`n` is missing or not an integer"))
+}
+
+fn state(v: &Value, key: &str) -> anyhow::Result<StateVector> {
+    let o = &v[key];
+    let mut s = StateVector::zeros();
+    for (i, name) in STATE_NAMES.iter().enumerate().take(NX) {
+        s[i] = f(o, name).with_context(|| format!("`{key}`"))?;
+    }
+    Ok(s)
+}
+
+fn parse_imu(v: &Value) -> anyhow::Result<ImuSample> {
+    let a = &v["attitude"];
+    let q = Quaternion::new(f(a, "w")?, f(a, "x")?, f(a, "y")?, f(a, "z")?);
+    Ok(ImuSample {
+        t: f(v, "t")?,
+        specific_force: v3(v, "specific_force")?,
+        gyro: v3(v, "gyro")?,
+        // The logged quaternion is already unit: taken as it is, bit for bit.
+        attitude: UnitQuaternion::new_unchecked(q),
+    })
+}
+
+fn parse_frame(v: &Value) -> anyhow::Result<Frame> {
+    let mut detections = ArrayVec::new();
+    for d in v["detections"]
+        .as_array()
+        .ok_or_else(|| anyhow!("`detections` is not an array"))?
+    {
+        let rate = match &d["rate"] {
+            Value::Null => None,
+            r => Some([f(r, "azimuth")?, f(r, "depression")?]),
+        };
+        detections
+            .try_push(Detection {
+                azimuth: f(d, "azimuth")?,
+                depression: f(d, "depression")?,
+                rate,
+            })
+            .map_err(|_| anyhow!("more detections than a frame holds"))?;
+    }
+    Ok(Frame {
+        t_capture: f(v, "t")?,
+        seq: v["seq"]
+            .as_u64()
+            .ok_or_else(|| anyhow!("`seq` is not an integer"))?,
+        detections,
+    })
+}
+
+fn parse_operator(s: &str) -> anyhow::Result<OperatorCommand> {
+    Ok(match s {
+        "enable-autonomy" => OperatorCommand::EnableAutonomy,
+        "disable-autonomy" => OperatorCommand::DisableAutonomy,
+        "reset-estimator" => OperatorCommand::ResetEstimator,
+        "abort" => OperatorCommand::Abort,
+        _ => bail!("unknown operator command {s:?}"),
+    })
+}
+
+fn parse_guidance(v: &Value) -> anyhow::Result<GuidanceEvent> {
+    let t = f(v, "t")?;
+    Ok(match v["kind"].as_str().unwrap_or("") {
+        "estimate" => GuidanceEvent::Estimate { t },
+        "autopilot" => GuidanceEvent::Autopilot(AutopilotStatus {
+            t,
+            landed: v["landed"]
+                .as_bool()
+                .ok_or_else(|| anyhow!("`landed` is not a boolean"))?,
+        }),
+        "operator" => GuidanceEvent::Operator {
+            t,
+            command: parse_operator(v["command"].as_str().unwrap_or(""))?,
+        },
+        "escalation" => GuidanceEvent::Escalate { t },
+        k => bail!("unknown guidance input kind {k:?}"),
+    })
+}
+
+fn parse_phase(s: &str) -> anyhow::Result<Phase> {
+    serde_json::from_value(json!(s)).map_err(|_| anyhow!("unknown phase {s:?}"))
+}
+
+fn parse_tick(
+    v: &Value,
+    estimate: Option<(StateVector, StateVector)>,
+) -> anyhow::Result<TickOutput> {
+    let mode = serde_json::from_value(v["mode"].clone())
+        .map_err(|_| anyhow!("unknown command mode {}", v["mode"]))?;
+    Ok(TickOutput {
+        t: f(v, "t")?,
+        phase: parse_phase(v["phase"].as_str().unwrap_or(""))?,
+        command: Command {
+            t: f(v, "command_t")?,
+            mode,
+            thrust: f(v, "thrust")?,
+            roll: f(v, "roll")?,
+            pitch: f(v, "pitch")?,
+            yaw: f(v, "yaw")?,
+        },
+        estimate: estimate.map(|e| e.0),
+        sigma: estimate.map(|e| e.1),
+    })
+}
+
+/// Reads a flight log back: its header, the traced inputs in their handling order, and the
+/// ticks. Errors name the file, the topic, the message and the field.
+pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    if !bytes.starts_with(b"\x89MCAP0\r\n") {
+        bail!("{}: not MCAP (no MCAP magic at the start)", path.display());
+    }
+    let stream = mcap::MessageStream::new(&bytes)
+        .with_context(|| format!("{}: not MCAP", path.display()))?;
+    let mut header = None;
+    let mut estimator: Vec<(usize, EstimatorEvent)> = Vec::new();
+    let mut guidance: Vec<(usize, GuidanceEvent)> = Vec::new();
+    let mut estimates: Vec<(f64, StateVector, StateVector)> = Vec::new();
+    let mut commands: Vec<Value> = Vec::new();
+    let mut counts = BTreeMap::new();
+    for (k, m) in stream.enumerate() {
+        let m = m.with_context(|| format!("{}: message {k}", path.display()))?;
+        let topic = m.channel.topic.clone();
+        *counts.entry(topic.clone()).or_insert(0u64) += 1;
+        let at = || format!("{}: message {k} on {topic}", path.display());
+        let v: Value = serde_json::from_slice(&m.data).with_context(at)?;
+        match topic.as_str() {
+            "/flight_config" => header = Some(v),
+            "/imu" => estimator.push((
+                index(&v).with_context(at)?,
+                EstimatorEvent::Imu(parse_imu(&v).with_context(at)?),
+            )),
+            "/detections" => estimator.push((
+                index(&v).with_context(at)?,
+                EstimatorEvent::Frame(parse_frame(&v).with_context(at)?),
+            )),
+            "/estimator_reset" => estimator.push((
+                index(&v).with_context(at)?,
+                EstimatorEvent::Reset {
+                    t: f(&v, "t").with_context(at)?,
+                },
+            )),
+            "/guidance_input" => guidance.push((
+                index(&v).with_context(at)?,
+                parse_guidance(&v).with_context(at)?,
+            )),
+            "/estimate" => estimates.push((
+                f(&v, "t").with_context(at)?,
+                state(&v, "state").with_context(at)?,
+                state(&v, "sigma").with_context(at)?,
+            )),
+            "/command" => commands.push(v),
+            _ => {}
+        }
+    }
+    let h = header.ok_or_else(|| anyhow!("{}: no /flight_config message", path.display()))?;
+    let flight = match &h["flight"] {
+        Value::Null => None,
+        v => Some(
+            serde_json::from_value::<FlightConfig>(v.clone())
+                .with_context(|| format!("{}: /flight_config: `flight`", path.display()))?,
+        ),
+    };
+    let ordered = |what: &str, ns: Vec<usize>| -> anyhow::Result<()> {
+        for (i, n) in ns.into_iter().enumerate() {
+            if n != i {
+                bail!(
+                    "{}: the {what} inputs are not numbered 0, 1, 2, …: input {i} has n = {n} \
+                     (a message is missing or repeated)",
+                    path.display()
+                );
+            }
+        }
+        Ok(())
+    };
+    estimator.sort_by_key(|e| e.0);
+    guidance.sort_by_key(|e| e.0);
+    ordered("estimator", estimator.iter().map(|e| e.0).collect())?;
+    ordered("guidance", guidance.iter().map(|e| e.0).collect())?;
+    // A tick's /estimate is written just before its /command.
+    let mut ticks = Vec::with_capacity(commands.len());
+    let mut est = estimates.into_iter().peekable();
+    for (i, c) in commands.iter().enumerate() {
+        let t = f(c, "t")?;
+        let with = c["estimate"].as_bool().unwrap_or(false);
+        let e = if with {
+            match est.next() {
+                Some((te, x, s)) if te.to_bits() == t.to_bits() => Some((x, s)),
+                _ => bail!(
+                    "{}: /command {i} (t = {t} s) flew on an estimate that is not logged",
+                    path.display()
+                ),
+            }
+        } else {
+            None
+        };
+        ticks.push(parse_tick(c, e).with_context(|| format!("{}: /command {i}", path.display()))?);
+    }
+    Ok(ReadLog {
+        program: h["program"].as_str().unwrap_or("").into(),
+        scenario: h["scenario"].as_str().unwrap_or("").into(),
+        seed: h["seed"].as_u64(),
+        runner: h["runner"].as_str().unwrap_or("").into(),
+        flight,
+        trace: FlightTrace {
+            estimator: estimator.into_iter().map(|e| e.1).collect(),
+            guidance: guidance.into_iter().map(|e| e.1).collect(),
+            ticks,
+        },
+        counts,
+    })
 }

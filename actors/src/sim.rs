@@ -14,6 +14,7 @@ use deckland_models::world::scenario::Scenario;
 
 use crate::app::supervision::SupervisionConfig;
 use crate::app::{ActorRunOptions, run_actors};
+use crate::flightlog::{FlightLog, LogHeader, SupervisionEvent};
 
 /// Names of the 12 relative states (1), in order.
 pub const STATE_NAMES: [&str; NX] = [
@@ -77,6 +78,8 @@ pub struct Flown {
     pub lost_messages: u64,
     /// Clock seconds from each failure to the failed actor's next handled message.
     pub restart_latencies: Vec<f64>,
+    /// Each failure and what supervision made of it.
+    pub supervision: Vec<SupervisionEvent>,
 }
 
 /// Flies one landing with `opts` through `runner`, with a fault plan.
@@ -100,6 +103,7 @@ pub fn fly_runner(
                 restarts: 0,
                 lost_messages: 0,
                 restart_latencies: Vec::new(),
+                supervision: Vec::new(),
             })
         }
         Runner::Actors | Runner::Realtime => {
@@ -116,6 +120,16 @@ pub fn fly_runner(
                 restarts: r.restarts,
                 lost_messages: r.lost_messages,
                 restart_latencies: r.restart_latencies,
+                supervision: r
+                    .failures
+                    .iter()
+                    .map(|f| SupervisionEvent {
+                        t: f.t,
+                        child: f.child.to_string(),
+                        reason: f.reason.clone(),
+                        escalate: f.escalate,
+                    })
+                    .collect(),
             })
         }
     }
@@ -132,8 +146,15 @@ pub fn load_faults(path: &Path) -> anyhow::Result<FaultPlan> {
     Ok(plan)
 }
 
-/// Writes `summary.json` and `timeseries.csv` into `dir` (created if missing).
-pub fn write_outputs(dir: &Path, result: &RunResult) -> anyhow::Result<Written> {
+/// Writes `summary.json`, `timeseries.csv` and the flight log `flight.mcap` into `dir` (created
+/// if missing).
+pub fn write_outputs(
+    dir: &Path,
+    result: &RunResult,
+    header: LogHeader,
+    faults: &FaultPlan,
+    supervision: &[SupervisionEvent],
+) -> anyhow::Result<Written> {
     fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let summary = dir.join("summary.json");
     let mut json =
@@ -148,7 +169,18 @@ pub fn write_outputs(dir: &Path, result: &RunResult) -> anyhow::Result<Written> 
         .and_then(|()| w.flush())
         .with_context(|| format!("cannot write {}", timeseries.display()))?;
     let log = dir.join("flight.mcap");
-    let log_messages = crate::flightlog::write(&log, result)?;
+    let log_messages = crate::flightlog::write(
+        &log,
+        &FlightLog {
+            header,
+            series: &result.series,
+            trace: &result.trace,
+            phase_events: &result.summary.phase_events,
+            supervision,
+            faults,
+            summary: serde_json::to_value(&result.summary).ok(),
+        },
+    )?;
     Ok(Written {
         summary,
         timeseries,

@@ -379,46 +379,112 @@ fn campaign_sweep_writes_a_row_per_cell() {
     assert!(text(&o).contains("--periods > 0"), "{}", text(&o));
 }
 
-/// `deckland sim` writes an MCAP flight log that the independent Python `mcap` package reads
-/// back: every channel present, every message JSON with its schema's required fields, one
-/// message per recorded tick on the per-tick channels.
-#[test]
-fn sim_flight_log_reads_back_in_python_mcap() {
-    let out = tmp("mcap");
-    let o = deckland(&[
-        "sim",
-        "--runner",
-        "lockstep",
-        "--scenario",
-        "paper-moving",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
+fn venv_python() -> PathBuf {
     let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
     assert!(
         python.exists(),
         "run ci/deps (the README's test command does)"
     );
-    let r = Command::new(python)
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/py/mcap_read.py"))
-        .arg(out.join("flight.mcap"))
+    python
+}
+
+fn py_script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../tests/py/{name}"))
+}
+
+/// `deckland sim` (the actors, with an estimator panic injected) writes an MCAP flight log that
+/// the independent Python `mcap` package reads back: every channel declared, every message JSON
+/// with its schema's required fields; one IMU sample, guidance input and command per tick; the
+/// restart and the fault on their channels. `deckland replay` then reproduces it bit for bit.
+#[test]
+fn sim_flight_log_reads_back_in_python_mcap_and_replays() {
+    let out = tmp("mcap");
+    let plan = out.join("faults.toml");
+    std::fs::write(
+        &plan,
+        "[[faults]]\nat = 6.0\ntarget = \"estimator\"\nkind = \"panic\"\n",
+    )
+    .unwrap();
+    let o = deckland(&[
+        "sim",
+        "--runner",
+        "actors",
+        "--camera",
+        "geometric",
+        "--scenario",
+        "paper-moving",
+        "--faults",
+        plan.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let log = out.join("flight.mcap");
+    let r = Command::new(venv_python())
+        .arg(py_script("mcap_read.py"))
+        .arg(&log)
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", text(&r));
     let v: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&r.stdout).lines().last().unwrap()).unwrap();
     assert_eq!(v["problems"], serde_json::json!([]), "{v}");
+    let mut topics: Vec<&str> = deckland::flightlog::CHANNELS.iter().map(|c| c.0).collect();
+    topics.sort();
+    assert_eq!(
+        v["declared"],
+        serde_json::json!(topics),
+        "declared channels"
+    );
     let rows = std::fs::read_to_string(out.join("timeseries.csv"))
         .unwrap()
         .lines()
         .count()
         - 1;
+    let count = |topic: &str| v["topics"][topic]["count"].as_u64().unwrap_or(0);
     for (topic, _) in deckland::flightlog::CHANNELS {
-        let c = v["topics"][topic]["count"].as_u64().unwrap_or(0);
-        assert!(c > 0, "{topic} missing: {v}");
-        if ["/truth", "/command", "/vehicle", "/deck"].contains(&topic) {
-            assert_eq!(c as usize, rows, "{topic}");
+        // No reset and no sitl in this flight.
+        if !["/estimator_reset", "/autopilot_command"].contains(&topic) {
+            assert!(count(topic) > 0, "{topic} empty: {v}");
         }
     }
+    for topic in ["/truth", "/vehicle", "/deck"] {
+        assert_eq!(count(topic) as usize, rows, "{topic}");
+    }
+    assert_eq!(count("/imu"), count("/command"), "a command per IMU sample");
+    assert_eq!(count("/fault"), 1);
+    assert_eq!(count("/supervision"), 1, "the estimator's restart");
+    println!("{v}");
+
+    let o = deckland(&["replay", log.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("reproduced bit for bit"), "{}", text(&o));
+    println!("{}", String::from_utf8_lossy(&o.stdout));
+
+    // One command changed by a micro-newton: replay finds that tick.
+    let bad = out.join("tampered.mcap");
+    let r = Command::new(venv_python())
+        .arg(py_script("mcap_tamper.py"))
+        .args([
+            log.to_str().unwrap(),
+            bad.to_str().unwrap(),
+            "/command",
+            "1500",
+            "thrust",
+            "1e-6",
+        ])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", text(&r));
+    let o = deckland(&["replay", bad.to_str().unwrap()]);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("tick 1500") && text(&o).contains("command differs"),
+        "{}",
+        text(&o)
+    );
+    // Not a log at all.
+    let o = deckland(&["replay", out.join("summary.json").to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("not MCAP"), "{}", text(&o));
 }

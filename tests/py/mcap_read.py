@@ -2,7 +2,7 @@
 
 Usage: mcap_read.py LOG.mcap. Decodes every message as JSON, checks it against its channel's
 JSON schema's required fields, and prints one JSON line: per topic the schema, message count and
-first/last log time, plus the total and any problems.
+first/last log time, the channels the summary declares, plus the total and any problems.
 """
 import json
 import sys
@@ -28,7 +28,10 @@ def main():
                                                   "first_ns": message.log_time})
             t["count"] += 1
             t["last_ns"] = message.log_time
-    print(json.dumps({"total": total, "topics": topics, "problems": problems[:10]}))
+        summary = reader.get_summary()
+        declared = sorted(c.topic for c in summary.channels.values()) if summary else []
+    print(json.dumps({"total": total, "topics": topics, "declared": declared,
+                      "problems": problems[:10]}))
 
 
 if __name__ == "__main__":

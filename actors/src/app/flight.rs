@@ -5,14 +5,10 @@
 
 use actix::prelude::*;
 use deckland_models::flight::control::Controller;
-use deckland_models::flight::core::{
-    EstimatorOutput, control_step, guidance_step, operator_step,
-};
-use deckland_models::flight::trace::{
-    EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput,
-};
+use deckland_models::flight::core::{EstimatorOutput, control_step, guidance_step, operator_step};
 use deckland_models::flight::estimator::DeckEstimator;
 use deckland_models::flight::phases::Guidance;
+use deckland_models::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use deckland_models::flight::types::{CommandMode, Frame, ImuSample, OperatorCommand};
 use deckland_models::flight::vision::{Vision, VisionState, VisionStats};
 use deckland_models::world::runner::{

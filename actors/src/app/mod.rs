@@ -126,7 +126,7 @@ impl Handler<TakeWorld> for WorldActor {
 
 #[derive(Message)]
 #[rtype(result = "(u64, u64, Vec<ChildFailed>)")]
-struct TakeSupervisor;
+pub(crate) struct TakeSupervisor;
 
 impl Handler<TakeSupervisor> for FlightSupervisor {
     type Result = MessageResult<TakeSupervisor>;

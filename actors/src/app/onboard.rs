@@ -399,12 +399,21 @@ where
         })
 }
 
+/// What a flight of the onboard application leaves: its report and what the flight log takes.
+pub struct OnboardFlight {
+    pub report: OnboardReport,
+    /// The flight side's inputs and ticks, for the log and replay.
+    pub trace: deckland_models::flight::trace::FlightTrace,
+    pub phase_events: Vec<deckland_models::flight::phases::PhaseEvent>,
+    pub supervision: Vec<crate::flightlog::SupervisionEvent>,
+}
+
 /// Flies the onboard application until landed (or `duration`).
 pub fn run_onboard(
     sc: &Scenario,
     supervision: &SupervisionConfig,
     o: &OnboardOptions,
-) -> anyhow::Result<OnboardReport> {
+) -> anyhow::Result<OnboardFlight> {
     install_quiet_panic_hook();
     supervision.validate().map_err(anyhow::Error::msg)?;
     o.faults.validate().context("fault plan")?;
@@ -438,7 +447,9 @@ pub fn run_onboard(
         let clock = Clock::start(0.0);
         let run = RunOptions {
             seed: 0,
-            record: false,
+            // Traces the flight side's inputs and ticks for the log (there is no truth to
+            // record in flight).
+            record: true,
             keep_commands: false,
         };
         let faults = (!o.faults.faults.is_empty()).then(|| {
@@ -454,6 +465,7 @@ pub fn run_onboard(
             gcs,
             watchdog,
             guidance,
+            supervisor,
             ..
         } = start_flight(&sc, &run, &supervision, core, vision, faults, clock);
         let report: Shared<OnboardReport> = Arc::default();
@@ -578,12 +590,27 @@ pub fn run_onboard(
         }
         stop.store(true, Ordering::Relaxed);
         actix::clock::sleep(Duration::from_millis(100)).await;
+        let (trace, phase_events) = log.send(super::messages::TakeTrace).await?;
+        let (_, _, failures) = supervisor.send(super::TakeSupervisor).await?;
         System::current().stop();
         let mut r = report.lock().expect("report").clone();
         let mut l = std::mem::take(&mut *latencies.lock().expect("latencies"));
         r.imu_latency_p50_s = percentile(&mut l, 0.5);
         r.imu_latency_p99_s = percentile(&mut l, 0.99);
-        Ok(r)
+        Ok(OnboardFlight {
+            report: r,
+            trace,
+            phase_events,
+            supervision: failures
+                .into_iter()
+                .map(|f| crate::flightlog::SupervisionEvent {
+                    t: f.t,
+                    child: f.child.to_string(),
+                    reason: f.reason,
+                    escalate: f.escalate,
+                })
+                .collect(),
+        })
     })
 }
 

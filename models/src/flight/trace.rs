@@ -26,18 +26,27 @@ pub enum EstimatorEvent {
     Imu(ImuSample),
     Frame(Frame),
     /// A reset (by guidance or the operator), handled at `t`.
-    Reset { t: f64 },
+    Reset {
+        t: f64,
+    },
 }
 
 /// An input guidance handled.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum GuidanceEvent {
     /// The estimator's output after the IMU sample stamped `t` (one guidance and control tick).
-    Estimate { t: f64 },
+    Estimate {
+        t: f64,
+    },
     Autopilot(AutopilotStatus),
-    Operator { t: f64, command: OperatorCommand },
+    Operator {
+        t: f64,
+        command: OperatorCommand,
+    },
     /// Supervision escalated (a child exceeded its restart intensity).
-    Escalate { t: f64 },
+    Escalate {
+        t: f64,
+    },
 }
 
 /// What one tick put out.
@@ -229,4 +238,64 @@ pub fn compare(logged: &[TickOutput], replayed: &[TickOutput]) -> Result<(), Mis
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::flight::types::CommandMode;
+
+    fn tick(t: f64, thrust: f64, x0: f64) -> TickOutput {
+        let mut x = StateVector::zeros();
+        x[0] = x0;
+        TickOutput {
+            t,
+            phase: Phase::Approach,
+            command: Command {
+                t,
+                mode: CommandMode::Attitude,
+                thrust,
+                roll: 0.0,
+                pitch: 0.0,
+                yaw: 0.0,
+            },
+            estimate: Some(x),
+            sigma: Some(x),
+        }
+    }
+
+    #[test]
+    fn compare_is_bit_for_bit() {
+        let a = [tick(0.0, 10.0, 1.0), tick(0.005, f64::NAN, 2.0)];
+        assert_eq!(compare(&a, &a), Ok(()), "NaN equals NaN");
+        let mut b = a;
+        b[1].command.thrust = f64::NAN;
+        assert_eq!(compare(&a, &b), Ok(()));
+        b[0].command.thrust = f64::from_bits(10.0f64.to_bits() + 1);
+        assert!(matches!(
+            compare(&a, &b),
+            Err(Mismatch::Tick {
+                index: 0,
+                what: "command",
+                ..
+            })
+        ));
+        let mut c = a;
+        c[1].estimate.as_mut().unwrap()[0] = 2.0 + f64::EPSILON * 2.0;
+        assert!(matches!(
+            compare(&a, &c),
+            Err(Mismatch::Tick {
+                index: 1,
+                what: "estimate",
+                ..
+            })
+        ));
+        assert!(matches!(
+            compare(&a, &a[..1]),
+            Err(Mismatch::Count {
+                logged: 2,
+                replayed: 1
+            })
+        ));
+    }
 }

@@ -14,11 +14,11 @@ use crate::flight::camera::BearingTracker;
 use crate::flight::estimator::EstimatorStats;
 use crate::flight::frames::{quat_to_r, r_to_euler, rz, wrap_pi};
 use crate::flight::phases::{Phase, PhaseEvent};
+use crate::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use crate::flight::types::{
     ATT, AutopilotStatus, Command, CommandMode, DeckEstimate, ImuSample, NX, OperatorCommand,
     Setpoint, StateVector,
 };
-use crate::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use crate::flight::ukf::UkfStats;
 use crate::flight::vision::{CameraFrame, ImageFrame, LightDetector, Vision, VisionStats};
 use crate::flight::{FlightConfig, FlightCore};

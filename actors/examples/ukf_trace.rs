@@ -79,9 +79,7 @@ fn rows<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Vec
 
 fn main() {
     let mut args = std::env::args().skip(1);
-    let out = args
-        .next()
-        .expect("usage: ukf_trace OUT.json [STEPS]");
+    let out = args.next().expect("usage: ukf_trace OUT.json [STEPS]");
     let steps: usize = args.next().map_or(420, |s| s.parse().expect("STEPS"));
     let sc = load_scenario("paper-moving").expect("built-in scenario");
     let cfg = &sc.estimator;
@@ -136,13 +134,27 @@ fn main() {
         .expect("predict");
         let z = if (k + 1) % UPDATE_EVERY == 0 {
             let mut z = SVector::<f64, MZ>::zeros();
-            predict_markers(&truth, &u1.omega, &markers, &mount.s_c, &mount.r_ch, z.as_mut_slice());
+            predict_markers(
+                &truth,
+                &u1.omega,
+                &markers,
+                &mount.s_c,
+                &mount.r_ch,
+                z.as_mut_slice(),
+            );
             for i in 0..m {
                 z[i] += r[i].sqrt() * gauss(&mut rng);
             }
             let inn = f
                 .predict_measurement(m, |x, out: &mut SVector<f64, MZ>| {
-                    predict_markers(x, &u1.omega, &markers, &mount.s_c, &mount.r_ch, out.as_mut_slice())
+                    predict_markers(
+                        x,
+                        &u1.omega,
+                        &markers,
+                        &mount.s_c,
+                        &mount.r_ch,
+                        out.as_mut_slice(),
+                    )
                 })
                 .expect("measurement prediction");
             f.correct(&inn, &z, &r).expect("correct");

@@ -349,7 +349,7 @@ def timing():
     params = {"alpha": 0.5, "beta": 2.0, "kappa": 0.0}
     # The bench's noise: q/dt = 0.01/0.005 on all 6, R = 4e-6 (bearings), 6e-3 (rates).
     q_density = [0.01] * 6
-    out = {"numpy": np.__version__, "filterpy": __import__("filterpy").__version__}
+    out = {"numpy": np.__version__, "filterpy_version": __import__("filterpy").__version__}
     reps = int(os.environ.get("DECKLAND_BENCH_UKF_REPS", "300"))
     for mode in ("filterpy", "augmented"):
         flt = DeckUkf(params, markers, s_c, r_ch, 2e-3, math.sqrt(6e-3), q_density, x, p, mode)

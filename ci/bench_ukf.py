@@ -186,7 +186,7 @@ def residual_x(a, b):
     return d
 
 
-def make_x_mean(n_angles_dim):
+def make_x_mean():
     """Mean relative to the central point, so that angles average across ±π (as ukf.rs)."""
 
     def x_mean(sigmas, wm):
@@ -224,7 +224,7 @@ class DeckUkf:
         pts = MerweScaledSigmaPoints(NX, a, b, k, sqrt_method=permuted_cholesky(ROTATION_FIRST), subtract=residual_x)
         self.ukf = UnscentedKalmanFilter(
             dim_x=NX, dim_z=self.m, dt=None, hx=None, fx=None, points=pts,
-            x_mean_fn=make_x_mean(NX), residual_x=residual_x,
+            x_mean_fn=make_x_mean(), residual_x=residual_x,
         )
         self.ukf.x = np.array(x0, float)
         self.ukf.P = np.array(p0, float)
@@ -232,7 +232,7 @@ class DeckUkf:
         if mode == "augmented":
             order = ROTATION_FIRST + list(range(NX, NX + NW))
             self.aug = MerweScaledSigmaPoints(NX + NW, a, b, k, sqrt_method=permuted_cholesky(order))
-            self.aug_mean = make_x_mean(NX)
+            self.aug_mean = make_x_mean()
 
     def predict(self, u0, u1, r_hi, dt):
         step = Step(u0, u1, r_hi, dt)
@@ -290,7 +290,7 @@ def check(path):
     tp = toml_params(root)
     same = (
         tp["ukf"] == tr["ukf"]
-        and np.allclose(tp["q_density"], tr["q_density"], rtol=0, atol=0)
+        and np.array_equal(tp["q_density"], tr["q_density"])
         and tp["sigma_bearing"] == tr["sigma_bearing"]
         and tp["sigma_bearing_rate"] == tr["sigma_bearing_rate"]
         and np.array_equal(tp["markers"], tr["markers"])

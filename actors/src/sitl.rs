@@ -27,6 +27,7 @@ use nalgebra::{Quaternion, UnitQuaternion};
 
 use deckland_models::flight::frames::G0;
 use deckland_models::flight::phases::Phase;
+use deckland_models::flight::trace::EstimatorEvent;
 use deckland_models::flight::types::{Command, CommandMode};
 use deckland_models::flight::vision::CameraFrame;
 use deckland_models::world::runner::{
@@ -183,6 +184,8 @@ pub fn run_sitl(scenario: &Scenario, o: &SitlOptions) -> anyhow::Result<(RunResu
         }
         if let Some(s) = &start.imu {
             imu_count += 1;
+            // The flight log's /imu: what the simulated autopilot sent.
+            recorder.trace_estimator(EstimatorEvent::Imu(*s));
             let imu = MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
                 time_usec: ap_us(s.t),
                 xacc: s.specific_force.x as f32,

@@ -359,6 +359,7 @@ async fn fly(
         })));
     }
     done_rx.await.context("the world ended without reporting")?;
+    watchdog.do_send(world::DisarmWatchdog);
     // Let every queue drain.
     actix::clock::sleep(std::time::Duration::from_millis(if o.realtime {
         100

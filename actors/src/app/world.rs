@@ -191,6 +191,8 @@ pub struct Watchdog {
     pub holds: u64,
     pub first_hold_after_escalation: Option<f64>,
     escalated_at: Option<f64>,
+    /// The simulated flight is over (the world stopped at contact): nothing left to guard.
+    disarmed: bool,
 }
 
 impl Watchdog {
@@ -207,10 +209,14 @@ impl Watchdog {
             holds: 0,
             first_hold_after_escalation: None,
             escalated_at: None,
+            disarmed: false,
         }
     }
 
     fn check(&mut self) {
+        if self.disarmed {
+            return;
+        }
         let now = self.clock.now();
         let stale = now - self.last_command_t > self.cfg.command_timeout_s || self.stale_estimate;
         if self.escalated || stale {
@@ -272,6 +278,19 @@ impl Handler<HeartbeatMsg> for Watchdog {
                 .estimate_t
                 .is_some_and(|te| tc - te > self.cfg.estimate_timeout_s);
         }
+    }
+}
+
+/// The simulated world has ended the flight: the watchdog stops guarding (its sensor stream
+/// has stopped, so it would otherwise command a hold after the end).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "()")]
+pub struct DisarmWatchdog;
+
+impl Handler<DisarmWatchdog> for Watchdog {
+    type Result = ();
+    fn handle(&mut self, _: DisarmWatchdog, _: &mut Context<Self>) {
+        self.disarmed = true;
     }
 }
 

@@ -198,6 +198,7 @@ fn random_fault_campaign_has_no_unsafe_outcome() {
         jobs: None,
         runner: deckland::sim::Runner::Actors,
         progress: false,
+        series: None,
     })
     .unwrap();
     println!("{}", campaign::human(&c));

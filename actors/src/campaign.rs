@@ -3,7 +3,9 @@
 //! random fault plan, in parallel across cores. `campaign.json` sums them up and `runs.csv`
 //! lists them. A campaign splits into shards (`--shard I/N`: contiguous blocks of its runs), for
 //! the array jobs of a cluster scheduler; `deckland campaign merge` joins the shards' outputs
-//! into what the whole campaign would have written.
+//! into what the whole campaign would have written. With `--series` every run is recorded and
+//! its time series, thinned to [`SERIES_RATE_HZ`], goes to `series/run-NNNNNN.csv` (the columns
+//! of `timeseries.csv`), for `deckland report`; `merge` copies the shards' series over.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -102,6 +104,62 @@ pub struct CampaignSpec<'a> {
     pub jobs: Option<usize>,
     pub runner: Runner,
     pub progress: bool,
+    /// Record every run and write its thinned time series into this directory
+    /// (`run-NNNNNN.csv`); `None` flies unrecorded (fast).
+    pub series: Option<&'a Path>,
+}
+
+/// The rate the per-run series of `campaign --series` are thinned to, Hz.
+pub const SERIES_RATE_HZ: f64 = 10.0;
+
+/// The file name of run `index`'s series in a campaign's `series/` directory.
+pub fn series_file(index: u64) -> String {
+    format!("run-{index:06}.csv")
+}
+
+/// The records kept when thinning to `rate_hz`: the first, every one at least `1/rate_hz`
+/// after the last kept, and the last (the touchdown).
+pub fn thin(series: &[deckland_models::world::runner::Record], rate_hz: f64) -> Vec<usize> {
+    let dt = 1.0 / rate_hz;
+    let mut kept: Vec<usize> = Vec::new();
+    let mut last = f64::NEG_INFINITY;
+    for (i, r) in series.iter().enumerate() {
+        // A little slack so that a 50 Hz series keeps every fifth row.
+        if r.t >= last + dt - 1e-6 {
+            kept.push(i);
+            last = r.t;
+        }
+    }
+    if let Some(end) = series.len().checked_sub(1)
+        && kept.last() != Some(&end)
+    {
+        kept.push(end);
+    }
+    kept
+}
+
+/// Writes run `index`'s thinned series into `dir`.
+fn write_series(
+    dir: &Path,
+    index: u64,
+    series: &[deckland_models::world::runner::Record],
+) -> anyhow::Result<()> {
+    let path = dir.join(series_file(index));
+    let mut w = std::io::BufWriter::new(
+        std::fs::File::create(&path)
+            .with_context(|| format!("cannot create {}", path.display()))?,
+    );
+    let mut body = crate::sim::csv_header().join(",");
+    body.push('\n');
+    w.write_all(body.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    for i in thin(series, SERIES_RATE_HZ) {
+        writeln!(w, "{}", crate::sim::csv_row(&series[i]))
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    w.flush()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
 }
 
 /// One run of a campaign.
@@ -168,6 +226,9 @@ pub struct Campaign {
     pub restart_latency_p99_s: f64,
     pub restart_latency_p50_s: f64,
     pub lost_messages: u64,
+    /// Whether each run's thinned time series is in `series/` (`campaign --series`).
+    #[serde(default)]
+    pub series: bool,
     /// Wall time of the runs (summed over shards when merged), s.
     pub wall_s: f64,
     pub per_run: Vec<RunLine>,
@@ -219,6 +280,7 @@ fn header(spec: &CampaignSpec) -> anyhow::Result<Campaign> {
         restart_latency_p99_s: 0.0,
         restart_latency_p50_s: 0.0,
         lost_messages: 0,
+        series: spec.series.is_some(),
         wall_s: 0.0,
         per_run: Vec::new(),
     })
@@ -270,10 +332,13 @@ fn fly_one(spec: &CampaignSpec, index: u64) -> anyhow::Result<RunLine> {
     let plan = spec.faults.plan(seed);
     let opts = deckland_models::world::runner::RunOptions {
         seed,
-        record: false,
+        record: spec.series.is_some(),
         keep_commands: false,
     };
     let flown = crate::sim::fly_runner(spec.scenario, opts, spec.runner, &plan, spec.supervision)?;
+    if let Some(dir) = spec.series {
+        write_series(dir, index, &flown.result.series)?;
+    }
     let summary = flown.result.summary;
     let td = summary.touchdown;
     let v = td.map(|t| t.rel_velocity);
@@ -302,6 +367,9 @@ fn fly_one(spec: &CampaignSpec, index: u64) -> anyhow::Result<RunLine> {
 pub fn run(spec: &CampaignSpec) -> anyhow::Result<Campaign> {
     let mut c = header(spec)?;
     let range = c.indices[0]..c.indices[1];
+    if let Some(dir) = spec.series {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
     let started = std::time::Instant::now();
     let bar = spec.progress.then(|| {
         let b = indicatif::ProgressBar::new(range.end - range.start);
@@ -420,6 +488,11 @@ pub fn merge(dirs: &[PathBuf]) -> anyhow::Result<Campaign> {
         same(&base.runner, &p.runner, "runner")?;
         same(&base.camera, &p.camera, "camera")?;
         same(
+            &base.series.to_string(),
+            &p.series.to_string(),
+            "recorded with --series",
+        )?;
+        same(
             &base.campaign_seed.to_string(),
             &p.campaign_seed.to_string(),
             "seed",
@@ -460,6 +533,38 @@ pub fn merge(dirs: &[PathBuf]) -> anyhow::Result<Campaign> {
     }
     summarize(&mut c);
     Ok(c)
+}
+
+/// Copies the shards' `series/` files into `out/series` (when the shards were flown with
+/// `--series`); the number of files copied. Every run's file must be there.
+pub fn merge_series(dirs: &[PathBuf], c: &Campaign, out: &Path) -> anyhow::Result<usize> {
+    if !c.series {
+        return Ok(0);
+    }
+    let to = out.join("series");
+    std::fs::create_dir_all(&to).with_context(|| format!("cannot create {}", to.display()))?;
+    let mut copied = 0;
+    for d in dirs {
+        let part = read(d)?;
+        let from = d.join("series");
+        for r in &part.per_run {
+            let name = series_file(r.index);
+            let src = from.join(&name);
+            let dst = to.join(&name);
+            if src == dst {
+                continue;
+            }
+            std::fs::copy(&src, &dst).with_context(|| {
+                format!(
+                    "campaign merge: cannot copy {} to {}",
+                    src.display(),
+                    dst.display()
+                )
+            })?;
+            copied += 1;
+        }
+    }
+    Ok(copied)
 }
 
 pub fn human(c: &Campaign) -> String {
@@ -551,6 +656,9 @@ pub struct Sweep {
 pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
     if spec.shard.is_some() {
         bail!("--sweep flies whole campaigns per cell: leave out --shard");
+    }
+    if spec.series.is_some() {
+        bail!("--sweep does not record series: leave out --series (fly a cell as a campaign)");
     }
     for (name, v) in [
         ("--amplitudes", &axes.amplitudes),

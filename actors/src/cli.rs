@@ -242,6 +242,10 @@ pub struct CampaignArgs {
     /// OpenCV pipeline.
     #[arg(long, default_value = "geometric", value_parser = parse_camera)]
     pub camera: CameraModel,
+    /// Record every run and write its time series, thinned to 10 Hz (the columns of
+    /// timeseries.csv), to OUT/series/run-NNNNNN.csv, for `deckland report`.
+    #[arg(long)]
+    pub series: bool,
 }
 
 /// Installs the tracing subscriber: `RUST_LOG`-style filter, text or JSON lines on stderr.
@@ -285,6 +289,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(CampaignCommand::Merge { dirs, out }) = &args.command {
                 let c = crate::campaign::merge(dirs)?;
                 let path = crate::campaign::write(out, &c)?;
+                let copied = crate::campaign::merge_series(dirs, &c, out)?;
+                if copied > 0 {
+                    println!(
+                        "copied {copied} run series to {}",
+                        out.join("series").display()
+                    );
+                }
                 println!("{}", crate::campaign::human(&c));
                 println!("wrote {}", path.display());
                 return Ok(());
@@ -292,6 +303,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let mut loaded = config::load(&args.scenario)?;
             loaded.scenario.sim.camera = args.camera;
             let faults = crate::campaign::FaultChoice::parse(&args.faults)?;
+            let series_dir = args.series.then(|| args.out.join("series"));
             let shard = args
                 .shard
                 .as_deref()
@@ -308,6 +320,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs: args.jobs,
                 runner: args.runner,
                 progress: true,
+                series: series_dir.as_deref(),
             };
             if args.sweep {
                 let axes = crate::campaign::SweepAxes {

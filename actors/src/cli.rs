@@ -37,6 +37,17 @@ pub enum Command {
     Sim(SimArgs),
     /// Fly many landings through the actors, optionally with random faults; write campaign.json.
     Campaign(CampaignArgs),
+    /// Draw the figures of a run directory (`sim`) or a campaign directory (`campaign`, with
+    /// `--series` for the per-run figures) as PNG, and write report.md embedding them with a
+    /// table of the outcomes.
+    Report {
+        /// A run directory (summary.json, timeseries.csv) or a campaign directory
+        /// (campaign.json, series/).
+        dir: PathBuf,
+        /// Output directory (created if missing) [DIR/report].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Print the random fault plan a campaign run with this seed gets (TOML, for `sim --faults`).
     FaultPlan {
         /// The run's seed (see `per_run` in campaign.json).
@@ -338,6 +349,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let path = crate::campaign::write(&args.out, &c)?;
             println!("{}", crate::campaign::human(&c));
             println!("wrote {}", path.display());
+            Ok(())
+        }
+        Command::Report { dir, out } => {
+            let out = out.unwrap_or_else(|| dir.join("report"));
+            let w = crate::report::report(&dir, &out)?;
+            for f in &w.figures {
+                println!("wrote {}", f.display());
+            }
+            println!("wrote {}", w.markdown.display());
             Ok(())
         }
         Command::FaultPlan { seed } => {

@@ -7,6 +7,7 @@ pub mod cli;
 pub mod config;
 pub mod flightlog;
 pub mod links;
+pub mod report;
 pub mod sensing;
 pub mod sim;
 pub mod sitl;

@@ -422,3 +422,256 @@ fn sim_flight_log_reads_back_in_python_mcap() {
         }
     }
 }
+
+/// Checks that `path` is a PNG that decodes, is at least `min` pixels each way and is not
+/// (nearly) one colour: a drawn figure.
+fn assert_figure(path: &Path, min: (u32, u32)) {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .unwrap_or_else(|e| panic!("{}: not a PNG: {e}", path.display()));
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader
+        .next_frame(&mut buf)
+        .unwrap_or_else(|e| panic!("{}: does not decode: {e}", path.display()));
+    assert!(
+        info.width >= min.0 && info.height >= min.1,
+        "{}: {}×{}",
+        path.display(),
+        info.width,
+        info.height
+    );
+    let px = info.color_type.samples();
+    let pixels: Vec<&[u8]> = buf[..info.buffer_size()].chunks(px).collect();
+    let background = pixels[0];
+    let drawn = pixels.iter().filter(|p| **p != background).count();
+    let colours: std::collections::HashSet<&[u8]> = pixels.iter().copied().collect();
+    assert!(
+        drawn > pixels.len() / 100 && colours.len() > 16,
+        "{}: {drawn} of {} pixels drawn, {} colours",
+        path.display(),
+        pixels.len(),
+        colours.len()
+    );
+}
+
+const RUN_FIGURES: [&str; 5] = [
+    "approach.png",
+    "error_vs_range.png",
+    "estimate.png",
+    "estimate_error.png",
+    "deck_motion.png",
+];
+
+/// `deckland report` on a `sim` directory: every figure drawn, report.md embeds each with the
+/// summary table; bad input fails with the file and the reason.
+#[test]
+fn report_renders_a_single_run() {
+    let d = tmp("report-run");
+    let run = d.join("run");
+    let o = deckland(&[
+        "sim",
+        "--scenario",
+        "paper-moving",
+        "--runner",
+        "lockstep",
+        "--camera",
+        "geometric",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = d.join("report");
+    let o = deckland(&[
+        "report",
+        run.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for f in RUN_FIGURES {
+        assert_figure(&out.join(f), (800, 500));
+        assert!(
+            md.contains(&format!("]({f})")),
+            "report.md lacks {f}:\n{md}"
+        );
+    }
+    for row in [
+        "outcome",
+        "vertical speed at contact",
+        "miss, cm",
+        "RMS position",
+    ] {
+        assert!(md.contains(row), "report.md lacks `{row}`:\n{md}");
+    }
+    // The default output directory is DIR/report.
+    let o = deckland(&["report", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(run.join("report/report.md").exists());
+
+    // A column missing, a bad number, a truncated row, not a run at all.
+    let csv = std::fs::read_to_string(run.join("timeseries.csv")).unwrap();
+    let mut lines: Vec<String> = csv.lines().map(String::from).collect();
+    let bad = |name: &str, lines: &[String]| {
+        let b = d.join(name);
+        std::fs::create_dir_all(&b).unwrap();
+        std::fs::copy(run.join("summary.json"), b.join("summary.json")).unwrap();
+        std::fs::write(b.join("timeseries.csv"), lines.join("\n")).unwrap();
+        let o = deckland(&["report", b.to_str().unwrap()]);
+        assert!(!o.status.success(), "{}", text(&o));
+        assert!(!text(&o).contains("panicked"), "{}", text(&o));
+        (text(&o), b.join("timeseries.csv").display().to_string())
+    };
+    let mut no_col = lines.clone();
+    no_col[0] = no_col[0].replacen("truth_z", "truth_zz", 1);
+    let (e, f) = bad("no-col", &no_col);
+    assert!(e.contains(&f) && e.contains("no column `truth_z`"), "{e}");
+    let mut nan = lines.clone();
+    let mut fields: Vec<&str> = lines[5].split(',').collect();
+    fields[2] = "oops";
+    nan[5] = fields.join(",");
+    let (e, f) = bad("bad-number", &nan);
+    assert!(
+        e.contains(&f) && e.contains("line 6") && e.contains("`truth_x`: `oops`"),
+        "{e}"
+    );
+    lines[7].truncate(20);
+    let (e, f) = bad("short", &lines);
+    assert!(
+        e.contains(&f) && e.contains("line 8") && e.contains("fields"),
+        "{e}"
+    );
+    let o = deckland(&["report", d.join("no-such-dir").to_str().unwrap()]);
+    assert!(
+        !o.status.success() && text(&o).contains("no such directory"),
+        "{}",
+        text(&o)
+    );
+    let o = deckland(&["report", d.to_str().unwrap()]);
+    assert!(
+        !o.status.success() && text(&o).contains("neither a run directory"),
+        "{}",
+        text(&o)
+    );
+}
+
+/// `campaign --series` writes each run's thinned series; `deckland report` on the campaign draws
+/// one line per run, the touchdowns and a representative run, also after a merge of shards.
+/// Without `--series` the report is the table and the touchdown figure, and says why.
+#[test]
+fn report_renders_a_campaign() {
+    let d = tmp("report-campaign");
+    let fly = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "campaign",
+            "--scenario",
+            "paper-moving",
+            "--runner",
+            "lockstep",
+            "--runs",
+            "6",
+            "--seed",
+            "5",
+            "--jobs",
+            "2",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = deckland(&args);
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    let c = d.join("campaign");
+    fly(&c, &["--series"]);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(c.join("campaign.json")).unwrap()).unwrap();
+    assert_eq!(v["series"], true);
+    for i in 0..6 {
+        let f = c.join(format!("series/run-{i:06}.csv"));
+        let csv = std::fs::read_to_string(&f).unwrap();
+        let mut lines = csv.lines();
+        let header = lines.next().unwrap();
+        assert_eq!(header.split(',').count(), 2 + 36 + 9 + 5 + 6, "{header}");
+        let t: Vec<f64> = lines
+            .map(|l| l.split(',').next().unwrap().parse().unwrap())
+            .collect();
+        // Thinned to 10 Hz (the last row is contact).
+        assert!(t.len() > 20, "{} rows", t.len());
+        for w in t[..t.len() - 1].windows(2) {
+            assert!((w[1] - w[0] - 0.1).abs() < 0.011, "{:?}", w);
+        }
+    }
+    let out = d.join("report");
+    let o = deckland(&[
+        "report",
+        c.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for f in RUN_FIGURES.iter().chain(&["touchdown.png"]) {
+        assert_figure(&out.join(f), (800, 500));
+        assert!(
+            md.contains(&format!("]({f})")),
+            "report.md lacks {f}:\n{md}"
+        );
+    }
+    assert!(md.contains("| 6 | 6 |") || md.contains("| 6 |"), "{md}");
+    assert!(md.contains("median RMS position error"), "{md}");
+
+    // Shards with series merge into a campaign the report reads.
+    for i in 1..=2 {
+        fly(
+            &d.join(format!("s{i}")),
+            &["--series", "--shard", &format!("{i}/2")],
+        );
+    }
+    let merged = d.join("merged");
+    let o = deckland(&[
+        "campaign",
+        "merge",
+        d.join("s1").to_str().unwrap(),
+        d.join("s2").to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    for i in 0..6 {
+        let name = format!("series/run-{i:06}.csv");
+        assert_eq!(
+            std::fs::read(merged.join(&name)).unwrap(),
+            std::fs::read(c.join(&name)).unwrap(),
+            "{name}"
+        );
+    }
+    let o = deckland(&["report", merged.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    // A series file gone: the report names it.
+    std::fs::remove_file(merged.join("series/run-000003.csv")).unwrap();
+    let o = deckland(&["report", merged.to_str().unwrap()]);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("run-000003.csv"), "{}", text(&o));
+
+    // Without --series: the table and the touchdowns, and the reason for the rest.
+    let plain = d.join("plain");
+    fly(&plain, &[]);
+    assert!(!plain.join("series").exists());
+    let o = deckland(&["report", plain.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("--series"), "{}", text(&o));
+    assert_figure(&plain.join("report/touchdown.png"), (800, 500));
+    assert!(!plain.join("report/approach.png").exists());
+    // Shards with and without series do not merge.
+    let o = deckland(&[
+        "campaign",
+        "merge",
+        d.join("s1").to_str().unwrap(),
+        plain.to_str().unwrap(),
+        "--out",
+        d.join("bad").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("recorded with --series"), "{}", text(&o));
+}

@@ -256,6 +256,9 @@ fn fonts() -> anyhow::Result<()> {
 // Panels: a small declarative layer over plotters
 
 type DynErr = Box<dyn std::error::Error>;
+/// A quantity of a series row or of a campaign's run, for a panel or a table row.
+type RowValue = fn(&Row) -> Option<f64>;
+type RunValue = fn(&RunLine) -> Option<f64>;
 
 const FONT: &str = "sans-serif";
 const GREY: RGBColor = RGBColor(140, 140, 140);
@@ -607,7 +610,7 @@ fn error_range_figure(path: &Path, runs: &[RunSeries]) -> anyhow::Result<()> {
         .filter(|v| v.is_finite())
         .fold(0.0, f64::max);
     let w = (max_range / 80.0).max(0.01);
-    let what: [(&str, &str, fn(&Row) -> Option<f64>); 3] = [
+    let what: [(&str, &str, RowValue); 3] = [
         (
             "norm of the whole error (m, rad, m/s, rad/s mixed)",
             "|estimate − truth|, mixed units",
@@ -922,7 +925,7 @@ pub fn campaign_table(c: &Campaign) -> String {
     let col = |f: fn(&RunLine) -> Option<f64>| -> Vec<f64> {
         p.iter().filter_map(f).filter(|v| v.is_finite()).collect()
     };
-    let rows: [(&str, fn(&RunLine) -> Option<f64>, f64, usize); 9] = [
+    let rows: [(&str, RunValue, f64, usize); 9] = [
         ("time to touchdown, s", |r| r.time_to_touchdown, 1.0, 2),
         (
             "vertical speed at contact, m/s",

@@ -485,8 +485,9 @@ fn figure(
     panels: &[Panel],
 ) -> anyhow::Result<()> {
     fonts()?;
-    let draw = || -> Result<(), DynErr> {
-        let root = BitMapBackend::new(path, size).into_drawing_area();
+    let mut rgb = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    let draw = |rgb: &mut [u8]| -> Result<(), DynErr> {
+        let root = BitMapBackend::with_buffer(rgb, size).into_drawing_area();
         root.fill(&WHITE)?;
         let root = root.titled(title, (FONT, 24))?;
         for (area, p) in root.split_evenly((rows, cols)).iter().zip(panels) {
@@ -495,7 +496,22 @@ fn figure(
         root.present()?;
         Ok(())
     };
-    draw().map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", path.display()))
+    draw(&mut rgb).map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", path.display()))?;
+    write_png(path, size, &rgb).with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Encodes 8-bit RGB as a PNG, compressed hard (the figures go into the repository's docs).
+fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> anyhow::Result<()> {
+    let file = std::fs::File::create(path)?;
+    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Best);
+    enc.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+    let mut writer = enc.write_header()?;
+    writer.write_image_data(rgb)?;
+    writer.finish()?;
+    Ok(())
 }
 
 fn run_color(i: usize, n: usize) -> RGBColor {
@@ -552,7 +568,7 @@ fn approach_figure(path: &Path, runs: &[RunSeries]) -> anyhow::Result<()> {
     let dot = |pts: Vec<(f64, f64)>, c: RGBColor, l: &str| Dots {
         pts,
         style: c.filled(),
-        size: 4,
+        size: if n > 100 { 2 } else { 4 },
         label: Some(l.into()),
     };
     plan.dots.push(dot(

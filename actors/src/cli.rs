@@ -37,6 +37,17 @@ pub enum Command {
     Sim(SimArgs),
     /// Fly many landings through the actors, optionally with random faults; write campaign.json.
     Campaign(CampaignArgs),
+    /// Draw the figures of a run directory (`sim`) or a campaign directory (`campaign`, with
+    /// `--series` for the per-run figures) as PNG, and write report.md embedding them with a
+    /// table of the outcomes.
+    Report {
+        /// A run directory (summary.json, timeseries.csv) or a campaign directory
+        /// (campaign.json, series/).
+        dir: PathBuf,
+        /// Output directory (created if missing) [DIR/report].
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Print the random fault plan a campaign run with this seed gets (TOML, for `sim --faults`).
     FaultPlan {
         /// The run's seed (see `per_run` in campaign.json).
@@ -259,6 +270,10 @@ pub struct CampaignArgs {
     /// OpenCV pipeline.
     #[arg(long, default_value = "geometric", value_parser = parse_camera)]
     pub camera: CameraModel,
+    /// Record every run and write its time series, thinned to 10 Hz (the columns of
+    /// timeseries.csv), to OUT/series/run-NNNNNN.csv, for `deckland report`.
+    #[arg(long)]
+    pub series: bool,
 }
 
 /// Installs the tracing subscriber: `RUST_LOG`-style filter, text or JSON lines on stderr.
@@ -302,6 +317,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             if let Some(CampaignCommand::Merge { dirs, out }) = &args.command {
                 let c = crate::campaign::merge(dirs)?;
                 let path = crate::campaign::write(out, &c)?;
+                let copied = crate::campaign::merge_series(dirs, &c, out)?;
+                if copied > 0 {
+                    println!(
+                        "copied {copied} run series to {}",
+                        out.join("series").display()
+                    );
+                }
                 println!("{}", crate::campaign::human(&c));
                 println!("wrote {}", path.display());
                 return Ok(());
@@ -309,6 +331,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let mut loaded = config::load(&args.scenario)?;
             loaded.scenario.sim.camera = args.camera;
             let faults = crate::campaign::FaultChoice::parse(&args.faults)?;
+            let series_dir = args.series.then(|| args.out.join("series"));
             let shard = args
                 .shard
                 .as_deref()
@@ -325,6 +348,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 jobs: args.jobs,
                 runner: args.runner,
                 progress: true,
+                series: series_dir.as_deref(),
             };
             if args.sweep {
                 let axes = crate::campaign::SweepAxes {
@@ -342,6 +366,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let path = crate::campaign::write(&args.out, &c)?;
             println!("{}", crate::campaign::human(&c));
             println!("wrote {}", path.display());
+            Ok(())
+        }
+        Command::Report { dir, out } => {
+            let out = out.unwrap_or_else(|| dir.join("report"));
+            let w = crate::report::report(&dir, &out)?;
+            for f in &w.figures {
+                println!("wrote {}", f.display());
+            }
+            println!("wrote {}", w.markdown.display());
             Ok(())
         }
         Command::FaultPlan { seed } => {

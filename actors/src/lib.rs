@@ -8,6 +8,7 @@ pub mod config;
 pub mod flightlog;
 pub mod links;
 pub mod replay;
+pub mod report;
 pub mod sensing;
 pub mod sim;
 pub mod sitl;

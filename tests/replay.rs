@@ -19,7 +19,8 @@ fn record(seed: u64) -> RunOptions {
     }
 }
 
-fn replays_exactly(sc: &Scenario, r: &RunResult, what: &str) {
+/// Replays `r`'s trace; `lost`: ticks may be lost between guidance and the log.
+fn replays_exactly(sc: &Scenario, r: &RunResult, what: &str, lost: bool) {
     let tr = &r.trace;
     assert!(!tr.ticks.is_empty(), "{what}: ticks traced");
     assert_eq!(
@@ -34,12 +35,23 @@ fn replays_exactly(sc: &Scenario, r: &RunResult, what: &str) {
         .unwrap()
         .run(&tr.estimator, &tr.guidance);
     assert!(replay.error.is_none(), "{what}: {:?}", replay.error);
-    compare(&tr.ticks, &replay.ticks).unwrap_or_else(|e| panic!("{what}: {e}"));
+    let a = compare(&tr.ticks, &replay.ticks).unwrap_or_else(|e| panic!("{what}: {e}"));
+    assert_eq!(a.equal, tr.ticks.len());
+    if lost {
+        assert!(a.not_logged > 0, "{what}: ticks lost on the way to the log");
+    } else {
+        assert_eq!(
+            a.not_logged, 0,
+            "{what}: no tick lost on the way to the log"
+        );
+    }
     println!(
-        "{what}: {} estimator inputs, {} guidance inputs, {} ticks replayed bit for bit ({})",
+        "{what}: {} estimator inputs, {} guidance inputs, {} logged ticks replayed bit for bit, \
+         {} not logged ({})",
         tr.estimator.len(),
         tr.guidance.len(),
-        replay.ticks.len(),
+        a.equal,
+        a.not_logged,
         describe(&r.summary)
     );
 }
@@ -49,20 +61,39 @@ fn a_lockstep_flight_replays_bit_for_bit() {
     for (name, seed) in [("paper-moving", 3), ("paper-stationary", 4)] {
         let sc = scenario(name);
         let r = run(&sc, record(seed)).unwrap();
-        replays_exactly(&sc, &r, name);
+        replays_exactly(&sc, &r, name, false);
     }
+    // Non-finite IMU samples (rejected by the estimator) are inputs like any other.
+    let sc = scenario("paper-moving");
+    let faults: FaultPlan = toml::from_str(
+        "[[faults]]\nat = 6.0\ntarget = \"imu\"\nkind = \"imu-nan\"\nduration = 0.3\n",
+    )
+    .unwrap();
+    let r = deckland::sensing::lockstep(&sc, record(6), &faults)
+        .unwrap()
+        .run();
+    assert!(r.summary.imu_rejected > 0);
+    replays_exactly(&sc, &r, "NaN IMU samples", false);
 }
 
 #[test]
 fn an_actor_flight_replays_bit_for_bit_through_restarts() {
     let sc = scenario("paper-moving");
-    for (what, plan) in [
-        ("no faults", String::new()),
+    for (what, plan, lost) in [
+        ("no faults", String::new(), false),
         (
             "estimator and guidance panics",
             "[[faults]]\nat = 6.0\ntarget = \"estimator\"\nkind = \"panic\"\n\
              [[faults]]\nat = 8.0\ntarget = \"guidance\"\nkind = \"panic\"\n"
                 .to_string(),
+            false,
+        ),
+        (
+            "control dropping a fifth of its messages for 0.5 s",
+            "[[faults]]\nat = 7.0\ntarget = \"control\"\nkind = \"drop\"\nduration = 0.5\n\
+             probability = 0.2\n"
+                .to_string(),
+            true,
         ),
     ] {
         let faults: FaultPlan = toml::from_str(&plan).unwrap();
@@ -73,10 +104,10 @@ fn an_actor_flight_replays_bit_for_bit_through_restarts() {
             realtime: false,
         };
         let r = run_actors(&sc, &o).unwrap();
-        if !plan.is_empty() {
+        if plan.contains("panic") {
             assert!(r.restarts >= 2, "{what}: restarts {}", r.restarts);
         }
-        replays_exactly(&sc, &r.result, what);
+        replays_exactly(&sc, &r.result, what, lost);
     }
 }
 
@@ -85,7 +116,14 @@ fn an_estimate_the_estimator_never_made_stops_the_replay() {
     let sc = scenario("paper-moving");
     let r = Replay::new(&sc.flight_config())
         .unwrap()
-        .run(&[], &[GuidanceEvent::Estimate { t: 1.0 }]);
+        .run(&[], &[GuidanceEvent::Estimate { t: 1.0, imu: 0 }]);
     assert!(r.ticks.is_empty());
-    assert_eq!(r.error, Some(ReplayError::NoEstimate { index: 0, t: 1.0 }));
+    assert_eq!(
+        r.error,
+        Some(ReplayError::NoEstimate {
+            index: 0,
+            imu: 0,
+            t: 1.0
+        })
+    );
 }

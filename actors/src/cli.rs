@@ -598,10 +598,15 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
     let mut supervision = loaded.supervision.clone();
     supervision.command_timeout_s = on.command_timeout_s;
     supervision.estimate_timeout_s = on.estimate_timeout_s;
-    let flown = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
+    // The log's place is checked before flying, not found wanting after the flight.
     if let Some(dir) = args.log.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
+    std::fs::File::create(&args.log)
+        .with_context(|| format!("cannot write the flight log {}", args.log.display()))?;
+    let flown = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
+    // The report first: a failed log write must not lose it too.
+    println!("{}", serde_json::to_string_pretty(&flown.report)?);
     let n = crate::flightlog::write(
         &args.log,
         &crate::flightlog::FlightLog {
@@ -620,7 +625,6 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
             summary: serde_json::to_value(&flown.report).ok(),
         },
     )?;
-    println!("{}", serde_json::to_string_pretty(&flown.report)?);
     eprintln!("wrote {} ({n} messages)", args.log.display());
     Ok(())
 }

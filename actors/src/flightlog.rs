@@ -59,6 +59,17 @@ pub struct SupervisionEvent {
     pub escalate: bool,
 }
 
+impl From<&crate::app::messages::ChildFailed> for SupervisionEvent {
+    fn from(f: &crate::app::messages::ChildFailed) -> Self {
+        SupervisionEvent {
+            t: f.t,
+            child: f.child.to_string(),
+            reason: f.reason.clone(),
+            escalate: f.escalate,
+        }
+    }
+}
+
 /// Who wrote the log and what it flew.
 #[derive(Clone, Debug)]
 pub struct LogHeader {
@@ -159,6 +170,7 @@ fn schema(name: &str) -> Value {
                 "kind",
                 json!({"enum": ["estimate", "autopilot", "operator", "escalation"]}),
             ),
+            ("imu", nullable(integer())),
             ("landed", nullable(json!({"type": "boolean"}))),
             ("command", nullable(string())),
         ]),
@@ -172,6 +184,7 @@ fn schema(name: &str) -> Value {
         ]),
         "deckland.Command" => object(&[
             t,
+            ("tick", nullable(integer())),
             ("command_t", number()),
             ("phase", nullable(string())),
             ("mode", string()),
@@ -260,20 +273,26 @@ fn operator_name(c: OperatorCommand) -> &'static str {
 }
 
 fn guidance_json(n: usize, g: &GuidanceEvent) -> Value {
-    let (t, kind, landed, command) = match *g {
-        GuidanceEvent::Estimate { t } => (t, "estimate", None, None),
-        GuidanceEvent::Autopilot(s) => (s.t, "autopilot", Some(s.landed), None),
+    let (t, kind, imu, landed, command) = match *g {
+        GuidanceEvent::Estimate { t, imu } => (t, "estimate", Some(imu), None, None),
+        GuidanceEvent::Autopilot(s) => (s.t, "autopilot", None, Some(s.landed), None),
         GuidanceEvent::Operator { t, command } => {
-            (t, "operator", None, Some(operator_name(command)))
+            (t, "operator", None, None, Some(operator_name(command)))
         }
-        GuidanceEvent::Escalate { t } => (t, "escalation", None, None),
+        GuidanceEvent::Escalate { t } => (t, "escalation", None, None, None),
     };
-    json!({"t": num(t), "n": n, "kind": kind, "landed": landed, "command": command})
+    json!({"t": num(t), "n": n, "kind": kind, "imu": imu, "landed": landed, "command": command})
 }
 
-/// A command at tick `t` (its own stamp is `command_t`).
-fn command_json(t: f64, c: &Command, phase: Option<Phase>, estimate: bool) -> Value {
-    json!({"t": num(t), "command_t": num(c.t), "phase": phase.map(|p| p.name()), "mode": tag(&c.mode),
+/// A command at tick number `tick`, time `t` (its own stamp is `command_t`).
+fn command_json(
+    tick: Option<u64>,
+    t: f64,
+    c: &Command,
+    phase: Option<Phase>,
+    estimate: bool,
+) -> Value {
+    json!({"t": num(t), "tick": tick, "command_t": num(c.t), "phase": phase.map(|p| p.name()), "mode": tag(&c.mode),
            "thrust": num(c.thrust), "roll": num(c.roll), "pitch": num(c.pitch), "yaw": num(c.yaw),
            "estimate": estimate})
 }
@@ -360,7 +379,13 @@ pub fn write(path: &Path, log: &FlightLog) -> anyhow::Result<u64> {
                 json!({"t": num(k.t), "state": named(e.as_slice()), "sigma": named(s.as_slice())});
             put(&mut w, "/estimate", k.t, v).with_context(io)?;
         }
-        let v = command_json(k.t, &k.command, Some(k.phase), k.estimate.is_some());
+        let v = command_json(
+            Some(k.tick),
+            k.t,
+            &k.command,
+            Some(k.phase),
+            k.estimate.is_some(),
+        );
         put(&mut w, "/command", k.t, v).with_context(io)?;
     }
     for r in log.series {
@@ -376,9 +401,9 @@ pub fn write(path: &Path, log: &FlightLog) -> anyhow::Result<u64> {
             let v = json!({"t": num(t), "position": xyz(&s.position), "velocity": xyz(&s.velocity), "acceleration": xyz(&s.acceleration)});
             put(&mut w, "/setpoint", t, v).with_context(io)?;
         }
-        // Without a trace (sitl: no flight stack inside), the commands the autopilot received.
-        if log.trace.ticks.is_empty() {
-            let v = command_json(t, &r.command, Some(r.phase), r.estimate.is_some());
+        // Without a flight stack (sitl), the commands the simulated autopilot received.
+        if h.flight.is_none() {
+            let v = command_json(None, t, &r.command, Some(r.phase), r.estimate.is_some());
             put(&mut w, "/autopilot_command", t, v).with_context(io)?;
         }
         for (topic, p) in [
@@ -463,39 +488,46 @@ fn state(v: &Value, key: &str) -> anyhow::Result<StateVector> {
 
 fn parse_imu(v: &Value) -> anyhow::Result<ImuSample> {
     let a = &v["attitude"];
-    let q = Quaternion::new(f(a, "w")?, f(a, "x")?, f(a, "y")?, f(a, "z")?);
+    let g = |k| f(a, k).context("`attitude`");
+    let q = Quaternion::new(g("w")?, g("x")?, g("y")?, g("z")?);
+    // The logged quaternion was unit: taken as it is, bit for bit, unless it is not (an edited
+    // log); a non-finite one is the sample's own problem, which the estimator rejects.
+    if q.norm().is_finite() && (q.norm() - 1.0).abs() > 1e-9 {
+        bail!("`attitude`: |q| = {}, not a unit quaternion", q.norm());
+    }
     Ok(ImuSample {
         t: f(v, "t")?,
         specific_force: v3(v, "specific_force")?,
         gyro: v3(v, "gyro")?,
-        // The logged quaternion is already unit: taken as it is, bit for bit.
         attitude: UnitQuaternion::new_unchecked(q),
     })
 }
 
 fn parse_frame(v: &Value) -> anyhow::Result<Frame> {
     let mut detections = ArrayVec::new();
-    for d in v["detections"]
+    let list = v["detections"]
         .as_array()
-        .ok_or_else(|| anyhow!("`detections` is not an array"))?
-    {
+        .ok_or_else(|| anyhow!("`detections` is not an array"))?;
+    for (i, d) in list.iter().enumerate() {
+        let at = || format!("`detections[{i}]`");
         let rate = match &d["rate"] {
             Value::Null => None,
-            r => Some([f(r, "azimuth")?, f(r, "depression")?]),
+            r => Some([
+                f(r, "azimuth").with_context(at)?,
+                f(r, "depression").with_context(at)?,
+            ]),
         };
         detections
             .try_push(Detection {
-                azimuth: f(d, "azimuth")?,
-                depression: f(d, "depression")?,
+                azimuth: f(d, "azimuth").with_context(at)?,
+                depression: f(d, "depression").with_context(at)?,
                 rate,
             })
-            .map_err(|_| anyhow!("more detections than a frame holds"))?;
+            .map_err(|_| anyhow!("{} detections, more than a frame holds", list.len()))?;
     }
     Ok(Frame {
         t_capture: f(v, "t")?,
-        seq: v["seq"]
-            .as_u64()
-            .ok_or_else(|| anyhow!("`seq` is not an integer"))?,
+        seq: u64_field(v, "seq")?,
         detections,
     })
 }
@@ -510,10 +542,25 @@ fn parse_operator(s: &str) -> anyhow::Result<OperatorCommand> {
     })
 }
 
+fn string_field<'a>(v: &'a Value, key: &str) -> anyhow::Result<&'a str> {
+    v[key]
+        .as_str()
+        .ok_or_else(|| anyhow!("`{key}` is missing or not a string"))
+}
+
+fn u64_field(v: &Value, key: &str) -> anyhow::Result<u64> {
+    v[key]
+        .as_u64()
+        .ok_or_else(|| anyhow!("`{key}` is missing or not an integer"))
+}
+
 fn parse_guidance(v: &Value) -> anyhow::Result<GuidanceEvent> {
     let t = f(v, "t")?;
-    Ok(match v["kind"].as_str().unwrap_or("") {
-        "estimate" => GuidanceEvent::Estimate { t },
+    Ok(match string_field(v, "kind")? {
+        "estimate" => GuidanceEvent::Estimate {
+            t,
+            imu: u64_field(v, "imu")?,
+        },
         "autopilot" => GuidanceEvent::Autopilot(AutopilotStatus {
             t,
             landed: v["landed"]
@@ -522,7 +569,7 @@ fn parse_guidance(v: &Value) -> anyhow::Result<GuidanceEvent> {
         }),
         "operator" => GuidanceEvent::Operator {
             t,
-            command: parse_operator(v["command"].as_str().unwrap_or(""))?,
+            command: parse_operator(string_field(v, "command")?)?,
         },
         "escalation" => GuidanceEvent::Escalate { t },
         k => bail!("unknown guidance input kind {k:?}"),
@@ -540,8 +587,9 @@ fn parse_tick(
     let mode = serde_json::from_value(v["mode"].clone())
         .map_err(|_| anyhow!("unknown command mode {}", v["mode"]))?;
     Ok(TickOutput {
+        tick: u64_field(v, "tick")?,
         t: f(v, "t")?,
-        phase: parse_phase(v["phase"].as_str().unwrap_or(""))?,
+        phase: parse_phase(string_field(v, "phase")?)?,
         command: Command {
             t: f(v, "command_t")?,
             mode,
@@ -584,7 +632,7 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
             )),
             "/detections" => estimator.push((
                 index(&v).with_context(at)?,
-                EstimatorEvent::Frame(parse_frame(&v).with_context(at)?),
+                EstimatorEvent::Frame(Box::new(parse_frame(&v).with_context(at)?)),
             )),
             "/estimator_reset" => estimator.push((
                 index(&v).with_context(at)?,
@@ -633,8 +681,12 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
     let mut ticks = Vec::with_capacity(commands.len());
     let mut est = estimates.into_iter().peekable();
     for (i, c) in commands.iter().enumerate() {
-        let t = f(c, "t")?;
-        let with = c["estimate"].as_bool().unwrap_or(false);
+        let at = || format!("{}: /command {i}", path.display());
+        let t = f(c, "t").with_context(at)?;
+        let with = c["estimate"]
+            .as_bool()
+            .ok_or_else(|| anyhow!("`estimate` is missing or not a boolean"))
+            .with_context(at)?;
         let e = if with {
             match est.next() {
                 Some((te, x, s)) if te.to_bits() == t.to_bits() => Some((x, s)),
@@ -646,7 +698,14 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
         } else {
             None
         };
-        ticks.push(parse_tick(c, e).with_context(|| format!("{}: /command {i}", path.display()))?);
+        ticks.push(parse_tick(c, e).with_context(at)?);
+    }
+    let unused = est.count();
+    if unused > 0 {
+        bail!(
+            "{}: {unused} /estimate messages belong to no /command",
+            path.display()
+        );
     }
     Ok(ReadLog {
         program: h["program"].as_str().unwrap_or("").into(),

@@ -59,10 +59,18 @@ pub fn run(log: &Path, config: Option<&str>, out: Option<&Path>) -> anyhow::Resu
         bail!("replay stopped: {e}");
     }
     match compare(&tr.ticks, &run.ticks) {
-        Ok(()) => {
+        Ok(a) => {
             println!(
-                "{} logged ticks reproduced bit for bit: estimates, σ, phases and commands",
-                tr.ticks.len()
+                "{} logged ticks reproduced bit for bit: estimates, σ, phases and commands{}",
+                a.equal,
+                if a.not_logged > 0 {
+                    format!(
+                        " ({} replayed ticks never reached the log: lost on the way)",
+                        a.not_logged
+                    )
+                } else {
+                    String::new()
+                }
             );
             Ok(())
         }

@@ -120,16 +120,7 @@ pub fn fly_runner(
                 restarts: r.restarts,
                 lost_messages: r.lost_messages,
                 restart_latencies: r.restart_latencies,
-                supervision: r
-                    .failures
-                    .iter()
-                    .map(|f| SupervisionEvent {
-                        t: f.t,
-                        child: f.child.to_string(),
-                        reason: f.reason.clone(),
-                        escalate: f.escalate,
-                    })
-                    .collect(),
+                supervision: r.failures.iter().map(SupervisionEvent::from).collect(),
             })
         }
     }

@@ -402,7 +402,8 @@ fn sim_flight_log_reads_back_in_python_mcap_and_replays() {
     let plan = out.join("faults.toml");
     std::fs::write(
         &plan,
-        "[[faults]]\nat = 6.0\ntarget = \"estimator\"\nkind = \"panic\"\n",
+        "[[faults]]\nat = 6.0\ntarget = \"estimator\"\nkind = \"panic\"\n\
+         [[faults]]\nat = 7.0\ntarget = \"imu\"\nkind = \"imu-nan\"\nduration = 0.05\n",
     )
     .unwrap();
     let o = deckland(&[
@@ -452,7 +453,7 @@ fn sim_flight_log_reads_back_in_python_mcap_and_replays() {
         assert_eq!(count(topic) as usize, rows, "{topic}");
     }
     assert_eq!(count("/imu"), count("/command"), "a command per IMU sample");
-    assert_eq!(count("/fault"), 1);
+    assert_eq!(count("/fault"), 2);
     assert_eq!(count("/supervision"), 1, "the estimator's restart");
     println!("{v}");
 

@@ -123,7 +123,7 @@ impl EstimatorInput {
         match self {
             EstimatorInput::Imu(s) => s.t,
             EstimatorInput::Frame(f, _) => f.t_capture,
-            EstimatorInput::Reset(_) => f64::NEG_INFINITY,
+            EstimatorInput::Reset(t) => *t,
         }
     }
 }
@@ -141,6 +141,8 @@ pub struct EstimatorActor {
     pub guidance: Option<Recipient<EstimateMsg>>,
     /// Each input handled goes to the flight log.
     pub trace: Option<Recipient<TraceMsg>>,
+    /// IMU samples handled (each once, whatever restarts replayed).
+    imu_handled: u64,
 }
 
 impl EstimatorActor {
@@ -154,6 +156,7 @@ impl EstimatorActor {
             frame_arrival: None,
             guidance: None,
             trace: None,
+            imu_handled: 0,
         }
     }
 
@@ -168,6 +171,7 @@ impl EstimatorActor {
                     stats: *self.est.stats(),
                     ukf: self.est.ukf_stats(),
                     frame_arrival: self.frame_arrival.take(),
+                    imu: 0,
                 })
             }
             EstimatorInput::Frame(f, arrival) => {
@@ -199,9 +203,16 @@ impl EstimatorActor {
                 if let Some(tr) = &self.trace {
                     tr.do_send(TraceMsg::Estimator(match &i {
                         EstimatorInput::Imu(s) => EstimatorEvent::Imu(*s),
-                        EstimatorInput::Frame(f, _) => EstimatorEvent::Frame(f.clone()),
+                        EstimatorInput::Frame(f, _) => EstimatorEvent::Frame(Box::new(f.clone())),
                         EstimatorInput::Reset(t) => EstimatorEvent::Reset { t: *t },
                     }));
+                }
+                let out = out.map(|o| EstimateMsg {
+                    imu: self.imu_handled,
+                    ..o
+                });
+                if matches!(i, EstimatorInput::Imu(_)) {
+                    self.imu_handled += 1;
                 }
                 if let (Some(o), Some(g)) = (out, &self.guidance) {
                     g.do_send(o);
@@ -301,6 +312,8 @@ pub struct GuidanceActor {
     landed: bool,
     /// Each input handled goes to the flight log.
     pub trace: Option<Recipient<TraceMsg>>,
+    /// Ticks handled (each estimate once, whatever restarts retried).
+    ticks: u64,
 }
 
 impl GuidanceActor {
@@ -317,6 +330,7 @@ impl GuidanceActor {
             estimator: None,
             landed: false,
             trace: None,
+            ticks: 0,
         }
     }
 
@@ -336,6 +350,7 @@ impl GuidanceActor {
                         events: events.to_vec(),
                         retries: self.g.retries(),
                         est: *e,
+                        tick: 0,
                     },
                     g.reset_estimator,
                 ))
@@ -368,7 +383,7 @@ impl GuidanceActor {
                 self.child.handled();
                 if let Some(tr) = &self.trace {
                     tr.do_send(TraceMsg::Guidance(match &i {
-                        GuidanceInput::Estimate(_) => GuidanceEvent::Estimate { t },
+                        GuidanceInput::Estimate(e) => GuidanceEvent::Estimate { t, imu: e.imu },
                         GuidanceInput::Operator(o) => GuidanceEvent::Operator {
                             t,
                             command: o.command,
@@ -376,7 +391,9 @@ impl GuidanceActor {
                         GuidanceInput::Escalate(_) => GuidanceEvent::Escalate { t },
                     }));
                 }
-                if let Some((msg, reset)) = out {
+                if let Some((mut msg, reset)) = out {
+                    msg.tick = self.ticks;
+                    self.ticks += 1;
                     for ev in &msg.events {
                         {
                             let _p = self.phase_span.enter();
@@ -947,14 +964,13 @@ impl Handler<TickLogMsg> for FlightLogActor {
             t.do_send(m.clone());
         }
         if self.record {
-            let e = m.guidance.est.out.estimate;
-            self.trace.ticks.push(TickOutput {
-                t: m.guidance.t,
-                phase: m.guidance.g.phase,
-                command: m.command,
-                estimate: e.map(|e| e.x),
-                sigma: e.map(|e| e.sigma()),
-            });
+            self.trace.ticks.push(TickOutput::new(
+                m.guidance.tick,
+                m.guidance.t,
+                m.guidance.g.phase,
+                m.command,
+                m.guidance.est.out.estimate.as_ref(),
+            ));
             self.phase_events.extend_from_slice(&m.guidance.events);
         }
         let t = m.guidance.t;

@@ -58,6 +58,8 @@ pub struct EstimateMsg {
     pub ukf: UkfStats,
     /// Arrival (clock) of the newest frame fused since the previous output, for latency.
     pub frame_arrival: Option<f64>,
+    /// The estimator's count of IMU samples handled before this one (the flight log's order).
+    pub imu: u64,
 }
 
 /// Guidance's output (guidance → control).
@@ -70,6 +72,8 @@ pub struct GuidanceMsg {
     pub events: Vec<PhaseEvent>,
     pub retries: u32,
     pub est: EstimateMsg,
+    /// Guidance's count of ticks before this one (the flight log's order).
+    pub tick: u64,
 }
 
 /// A command (control → autopilot link → world), or the watchdog's failsafe hold.

@@ -601,15 +601,7 @@ pub fn run_onboard(
             report: r,
             trace,
             phase_events,
-            supervision: failures
-                .into_iter()
-                .map(|f| crate::flightlog::SupervisionEvent {
-                    t: f.t,
-                    child: f.child.to_string(),
-                    reason: f.reason,
-                    escalate: f.escalate,
-                })
-                .collect(),
+            supervision: failures.iter().map(Into::into).collect(),
         })
     })
 }

@@ -17,14 +17,16 @@ use super::core::{
 };
 use super::estimator::DeckEstimator;
 use super::phases::{Guidance, Phase};
-use super::types::{AutopilotStatus, Command, Frame, ImuSample, OperatorCommand, StateVector};
+use super::types::{
+    AutopilotStatus, Command, DeckEstimate, Frame, ImuSample, OperatorCommand, StateVector,
+};
 
 /// An input the estimator handled.
-#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum EstimatorEvent {
     Imu(ImuSample),
-    Frame(Frame),
+    /// Boxed: a frame's detections are 20 times the size of an IMU sample.
+    Frame(Box<Frame>),
     /// A reset (by guidance or the operator), handled at `t`.
     Reset {
         t: f64,
@@ -34,9 +36,11 @@ pub enum EstimatorEvent {
 /// An input guidance handled.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum GuidanceEvent {
-    /// The estimator's output after the IMU sample stamped `t` (one guidance and control tick).
+    /// The estimator's output after its `imu`-th IMU sample (0-based), stamped `t`: one guidance
+    /// and control tick.
     Estimate {
         t: f64,
+        imu: u64,
     },
     Autopilot(AutopilotStatus),
     Operator {
@@ -52,6 +56,8 @@ pub enum GuidanceEvent {
 /// What one tick put out.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TickOutput {
+    /// Guidance's count of ticks before this one: a tick lost on its way to the log leaves a gap.
+    pub tick: u64,
     pub t: f64,
     pub phase: Phase,
     pub command: Command,
@@ -67,22 +73,51 @@ pub struct FlightTrace {
     pub ticks: Vec<TickOutput>,
 }
 
+impl TickOutput {
+    pub fn new(
+        tick: u64,
+        t: f64,
+        phase: Phase,
+        command: Command,
+        estimate: Option<&DeckEstimate>,
+    ) -> Self {
+        TickOutput {
+            tick,
+            t,
+            phase,
+            command,
+            estimate: estimate.map(|e| e.x),
+            sigma: estimate.map(|e| e.sigma()),
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReplayError {
     #[error("flight configuration: {0}")]
     Config(#[from] FlightConfigError),
     #[error(
-        "guidance input {index} is the estimate of the IMU sample at t = {t} s, which the \
-         estimator never handled (or handled out of order)"
+        "guidance input {index} is the estimate of IMU sample {imu} (t = {t} s), which the \
+         estimator never handled"
     )]
-    NoEstimate { index: usize, t: f64 },
+    NoEstimate { index: usize, imu: u64, t: f64 },
+    #[error(
+        "guidance input {index} is the estimate of IMU sample {imu} at t = {t} s, but the \
+         estimator's sample {imu} is stamped {estimator_t} s"
+    )]
+    WrongEstimate {
+        index: usize,
+        imu: u64,
+        t: f64,
+        estimator_t: f64,
+    },
 }
 
 /// The first difference between logged and replayed ticks.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Mismatch {
-    #[error("{logged} ticks logged, {replayed} replayed")]
-    Count { logged: usize, replayed: usize },
+    #[error("logged tick {tick} (t = {t} s) was not replayed")]
+    Missing { tick: u64, t: f64 },
     #[error("tick {index} (t = {t} s): {what} differs: logged {logged}, replayed {replayed}")]
     Tick {
         index: usize,
@@ -110,50 +145,73 @@ impl Replay {
         })
     }
 
-    /// The estimator over its inputs, then guidance and control over theirs; the ticks.
-    pub fn run(mut self, estimator: &[EstimatorEvent], guidance: &[GuidanceEvent]) -> ReplayRun {
-        let mut outputs = Vec::with_capacity(estimator.len());
-        let mut imu_rejected = 0u64;
-        for e in estimator {
+    /// The estimator's output after its `imu`-th sample: it steps the estimator on to it. The
+    /// estimator's inputs do not depend on guidance's (a reset guidance asks for is an input
+    /// of its own), so one pass over each stream suffices.
+    fn estimate_after(
+        &mut self,
+        estimator: &[EstimatorEvent],
+        cursor: &mut Cursor,
+        imu: u64,
+    ) -> Option<EstimatorOutput> {
+        while cursor.imu_seen <= imu {
+            let e = estimator.get(cursor.next)?;
+            cursor.next += 1;
             match e {
                 EstimatorEvent::Imu(s) => {
                     if self.estimator.on_imu(s).is_err() {
-                        imu_rejected += 1;
+                        cursor.imu_rejected += 1;
                     }
-                    outputs.push(EstimatorOutput::of(&self.estimator, s.t));
+                    cursor.imu_seen += 1;
+                    cursor.last = Some(EstimatorOutput::of(&self.estimator, s.t));
                 }
                 EstimatorEvent::Frame(f) => self.estimator.on_frame(f),
                 EstimatorEvent::Reset { .. } => self.estimator.reset(),
             }
         }
-        let mut ticks = Vec::with_capacity(outputs.len());
-        let mut next = 0usize;
+        (cursor.imu_seen == imu + 1)
+            .then_some(cursor.last)
+            .flatten()
+    }
+
+    /// Guidance and control over guidance's inputs, the estimator stepped along as they need
+    /// its outputs; the ticks.
+    pub fn run(mut self, estimator: &[EstimatorEvent], guidance: &[GuidanceEvent]) -> ReplayRun {
+        let mut cursor = Cursor::default();
+        let mut ticks = Vec::with_capacity(guidance.len());
         let mut landed = false;
         let mut last_fusion_seen = None;
         let mut error = None;
         for (index, g) in guidance.iter().enumerate() {
             match *g {
-                GuidanceEvent::Estimate { t } => {
-                    // Skipped outputs are estimates that never reached guidance (lost messages).
-                    let Some(k) = outputs[next..].iter().position(|o| o.t == t) else {
-                        error = Some(ReplayError::NoEstimate { index, t });
+                GuidanceEvent::Estimate { t, imu } => {
+                    // An estimate that never reached guidance (a lost message) is skipped.
+                    let Some(out) = self.estimate_after(estimator, &mut cursor, imu) else {
+                        error = Some(ReplayError::NoEstimate { index, imu, t });
                         break;
                     };
-                    let out = outputs[next + k];
-                    next += k + 1;
+                    if out.t.to_bits() != t.to_bits() {
+                        error = Some(ReplayError::WrongEstimate {
+                            index,
+                            imu,
+                            t,
+                            estimator_t: out.t,
+                        });
+                        break;
+                    }
                     let (g, rel, _) =
                         guidance_step(&mut self.guidance, &mut last_fusion_seen, landed, &out);
                     if g.reset_estimator {
                         last_fusion_seen = None;
                     }
                     let (command, _) = control_step(&self.controller, t, &g, rel.as_ref());
-                    ticks.push(TickOutput {
+                    ticks.push(TickOutput::new(
+                        ticks.len() as u64,
                         t,
-                        phase: g.phase,
+                        g.phase,
                         command,
-                        estimate: out.estimate.map(|e| e.x),
-                        sigma: out.estimate.map(|e| e.sigma()),
-                    });
+                        out.estimate.as_ref(),
+                    ));
                 }
                 GuidanceEvent::Autopilot(s) => {
                     if s.t.is_finite() {
@@ -168,10 +226,19 @@ impl Replay {
         }
         ReplayRun {
             ticks,
-            imu_rejected,
+            imu_rejected: cursor.imu_rejected,
             error,
         }
     }
+}
+
+/// Where a replay is in the estimator's inputs.
+#[derive(Default)]
+struct Cursor {
+    next: usize,
+    imu_seen: u64,
+    imu_rejected: u64,
+    last: Option<EstimatorOutput>,
 }
 
 /// What a replay gave: the ticks up to the end or to the first input it could not follow.
@@ -182,20 +249,49 @@ pub struct ReplayRun {
     pub error: Option<ReplayError>,
 }
 
+/// Bits of a number, with every NaN the same (a NaN's sign and payload do not survive JSON).
+fn num_bits(x: f64) -> u64 {
+    if x.is_nan() {
+        f64::NAN.to_bits()
+    } else {
+        x.to_bits()
+    }
+}
+
 fn bits(v: &Option<StateVector>) -> Option<[u64; 12]> {
-    v.map(|v| std::array::from_fn(|i| v[i].to_bits()))
+    v.map(|v| std::array::from_fn(|i| num_bits(v[i])))
 }
 
 fn cmd_bits(c: &Command) -> ([u64; 5], super::types::CommandMode) {
     (
-        [c.t, c.thrust, c.roll, c.pitch, c.yaw].map(f64::to_bits),
+        [c.t, c.thrust, c.roll, c.pitch, c.yaw].map(num_bits),
         c.mode,
     )
 }
 
-/// Compares ticks bit for bit (so NaN equals NaN and −0 differs from 0).
-pub fn compare(logged: &[TickOutput], replayed: &[TickOutput]) -> Result<(), Mismatch> {
-    for (index, (a, b)) in logged.iter().zip(replayed).enumerate() {
+/// What [`compare`] found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Agreement {
+    /// Logged ticks, each equal to its replayed tick.
+    pub equal: usize,
+    /// Replayed ticks that never reached the log (lost between guidance and the log).
+    pub not_logged: usize,
+}
+
+/// Compares each logged tick with the replayed tick of the same number, bit for bit (every NaN
+/// equal, −0 differing from 0). Replayed ticks the log lacks are counted, not an error.
+pub fn compare(logged: &[TickOutput], replayed: &[TickOutput]) -> Result<Agreement, Mismatch> {
+    let mut j = 0usize;
+    for (index, a) in logged.iter().enumerate() {
+        while j < replayed.len() && replayed[j].tick < a.tick {
+            j += 1;
+        }
+        let Some(b) = replayed.get(j).filter(|b| b.tick == a.tick) else {
+            return Err(Mismatch::Missing {
+                tick: a.tick,
+                t: a.t,
+            });
+        };
         let diff = |what: &'static str, l: String, r: String| Mismatch::Tick {
             index,
             t: a.t,
@@ -203,7 +299,7 @@ pub fn compare(logged: &[TickOutput], replayed: &[TickOutput]) -> Result<(), Mis
             logged: l,
             replayed: r,
         };
-        if a.t.to_bits() != b.t.to_bits() {
+        if num_bits(a.t) != num_bits(b.t) {
             return Err(diff("time", a.t.to_string(), b.t.to_string()));
         }
         if a.phase != b.phase {
@@ -230,14 +326,12 @@ pub fn compare(logged: &[TickOutput], replayed: &[TickOutput]) -> Result<(), Mis
                 format!("{:?}", b.sigma.map(|v| v.as_slice().to_vec())),
             ));
         }
+        j += 1;
     }
-    if logged.len() != replayed.len() {
-        return Err(Mismatch::Count {
-            logged: logged.len(),
-            replayed: replayed.len(),
-        });
-    }
-    Ok(())
+    Ok(Agreement {
+        equal: logged.len(),
+        not_logged: replayed.len().saturating_sub(logged.len()),
+    })
 }
 
 #[cfg(test)]
@@ -245,10 +339,11 @@ mod tests {
     use super::*;
     use crate::flight::types::CommandMode;
 
-    fn tick(t: f64, thrust: f64, x0: f64) -> TickOutput {
+    fn tick(tick: u64, t: f64, thrust: f64, x0: f64) -> TickOutput {
         let mut x = StateVector::zeros();
         x[0] = x0;
         TickOutput {
+            tick,
             t,
             phase: Phase::Approach,
             command: Command {
@@ -266,11 +361,15 @@ mod tests {
 
     #[test]
     fn compare_is_bit_for_bit() {
-        let a = [tick(0.0, 10.0, 1.0), tick(0.005, f64::NAN, 2.0)];
-        assert_eq!(compare(&a, &a), Ok(()), "NaN equals NaN");
+        let a = [tick(0, 0.0, 10.0, 1.0), tick(1, 0.005, f64::NAN, 2.0)];
+        let all = Agreement {
+            equal: 2,
+            not_logged: 0,
+        };
+        assert_eq!(compare(&a, &a), Ok(all), "NaN equals NaN");
         let mut b = a;
-        b[1].command.thrust = f64::NAN;
-        assert_eq!(compare(&a, &b), Ok(()));
+        b[1].command.thrust = -f64::NAN;
+        assert_eq!(compare(&a, &b), Ok(all), "whatever its sign");
         b[0].command.thrust = f64::from_bits(10.0f64.to_bits() + 1);
         assert!(matches!(
             compare(&a, &b),
@@ -290,12 +389,23 @@ mod tests {
                 ..
             })
         ));
-        assert!(matches!(
+        assert_eq!(
             compare(&a, &a[..1]),
-            Err(Mismatch::Count {
-                logged: 2,
-                replayed: 1
+            Err(Mismatch::Missing { tick: 1, t: 0.005 })
+        );
+        // A tick lost on its way to the log: the others still line up.
+        let replayed = [
+            a[0],
+            tick(1, 0.0025, 0.0, 0.0),
+            tick(2, 0.005, f64::NAN, 2.0),
+        ];
+        let logged = [a[0], tick(2, 0.005, f64::NAN, 2.0)];
+        assert_eq!(
+            compare(&logged, &replayed),
+            Ok(Agreement {
+                equal: 2,
+                not_logged: 1
             })
-        ));
+        );
     }
 }

@@ -767,6 +767,8 @@ pub struct Lockstep {
     recorder: FlightRecorder,
     opts: RunOptions,
     imu_rejected: u64,
+    /// Ticks so far (one per IMU sample).
+    ticks: u64,
 }
 
 impl Lockstep {
@@ -796,6 +798,7 @@ impl Lockstep {
             core,
             opts,
             imu_rejected: 0,
+            ticks: 0,
         })
     }
 
@@ -832,6 +835,8 @@ impl Lockstep {
         let mut command = None;
         if let Some(imu) = &start.imu {
             self.recorder.trace_estimator(EstimatorEvent::Imu(*imu));
+            let n = self.ticks;
+            self.ticks += 1;
             if self.core.on_imu(imu).is_err() {
                 self.imu_rejected += 1;
             }
@@ -840,19 +845,20 @@ impl Lockstep {
                 landed: false,
             });
             let tick = self.core.tick(start.t);
+            // One tick per IMU sample here: the tick's number is the sample's.
             self.recorder
-                .trace_guidance(GuidanceEvent::Estimate { t: start.t });
+                .trace_guidance(GuidanceEvent::Estimate { t: start.t, imu: n });
             if tick.reset_estimator {
                 self.recorder
                     .trace_estimator(EstimatorEvent::Reset { t: start.t });
             }
-            self.recorder.trace_tick(TickOutput {
-                t: start.t,
-                phase: tick.phase,
-                command: tick.command,
-                estimate: tick.estimate.map(|e| e.x),
-                sigma: tick.estimate.map(|e| e.sigma()),
-            });
+            self.recorder.trace_tick(TickOutput::new(
+                n,
+                start.t,
+                tick.phase,
+                tick.command,
+                tick.estimate.as_ref(),
+            ));
             let phases = &self.sim.scenario.phases;
             let done = self.recorder.on_tick(
                 &TickRecord {
@@ -875,7 +881,8 @@ impl Lockstep {
         for f in &d.frames {
             if let Some(frame) = self.vision.process(f) {
                 self.core.on_frame(&frame);
-                self.recorder.trace_estimator(EstimatorEvent::Frame(frame));
+                self.recorder
+                    .trace_estimator(EstimatorEvent::Frame(Box::new(frame)));
             }
         }
         if let Some(op) = d.operator {

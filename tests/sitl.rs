@@ -292,6 +292,23 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
         fly_log.display(),
         String::from_utf8_lossy(&replay.stderr)
     );
+    // Cut off at 60 % (as when the process dies): the whole chunks before replay bit for bit.
+    let bytes = std::fs::read(&fly_log).unwrap();
+    let cut = fly_log.with_extension("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).unwrap();
+    let replay_cut = Command::new(env!("CARGO_BIN_EXE_deckland"))
+        .arg("replay")
+        .arg(&cut)
+        .output()
+        .unwrap();
+    let cut_out = String::from_utf8_lossy(&replay_cut.stdout).into_owned();
+    assert!(
+        replay_cut.status.success() && cut_out.contains("cut off"),
+        "replay of {}:\n{cut_out}\n{}",
+        cut.display(),
+        String::from_utf8_lossy(&replay_cut.stderr)
+    );
+    let replay_out = format!("{replay_out}{cut_out}");
     Flight {
         summary,
         sitl_out,

@@ -594,6 +594,7 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
             Some(p) => sim::load_faults(p)?,
             None => Default::default(),
         },
+        log: Some(args.log.clone()),
     };
     let mut supervision = loaded.supervision.clone();
     supervision.command_timeout_s = on.command_timeout_s;
@@ -602,29 +603,12 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
     if let Some(dir) = args.log.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    std::fs::File::create(&args.log)
-        .with_context(|| format!("cannot write the flight log {}", args.log.display()))?;
     let flown = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
-    // The report first: a failed log write must not lose it too.
+    // The report first: a failed log must not lose it too.
     println!("{}", serde_json::to_string_pretty(&flown.report)?);
-    let n = crate::flightlog::write(
-        &args.log,
-        &crate::flightlog::FlightLog {
-            header: crate::flightlog::LogHeader {
-                program: "fly",
-                scenario: loaded.scenario.name.clone(),
-                seed: None,
-                runner: "onboard".into(),
-                flight: Some(loaded.scenario.flight_config()),
-            },
-            series: &[],
-            trace: &flown.trace,
-            phase_events: &flown.phase_events,
-            supervision: &flown.supervision,
-            faults: &o.faults,
-            summary: serde_json::to_value(&flown.report).ok(),
-        },
-    )?;
-    eprintln!("wrote {} ({n} messages)", args.log.display());
+    if let Some(r) = flown.log {
+        let n = r.with_context(|| format!("flight log {}", args.log.display()))?;
+        eprintln!("wrote {} ({n} messages)", args.log.display());
+    }
     Ok(())
 }

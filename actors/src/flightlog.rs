@@ -299,85 +299,127 @@ fn command_json(
 
 type McapWriter = mcap::Writer<BufWriter<File>>;
 
-/// Writes `log` to `path`; the number of messages.
-pub fn write(path: &Path, log: &FlightLog) -> anyhow::Result<u64> {
-    let io = || format!("cannot write {}", path.display());
-    let file = File::create(path).with_context(io)?;
-    let mut w = mcap::Writer::new(BufWriter::new(file)).with_context(io)?;
-    let mut ids = BTreeMap::new();
-    let mut schemas = BTreeMap::new();
-    for (topic, name) in CHANNELS {
-        let s = match schemas.get(name) {
-            Some(s) => *s,
-            None => {
-                let s = w
-                    .add_schema(name, "jsonschema", schema(name).to_string().as_bytes())
-                    .with_context(io)?;
-                schemas.insert(name, s);
-                s
-            }
+/// A flight log being written: the channels declared, messages appended as they come.
+pub struct LogWriter {
+    w: McapWriter,
+    ids: BTreeMap<&'static str, u16>,
+    path: std::path::PathBuf,
+    count: u64,
+    /// Numbers of the next estimator and guidance inputs.
+    estimator_n: usize,
+    guidance_n: usize,
+    /// The header declared no flight stack (sitl): records carry the autopilot's commands.
+    no_flight: bool,
+}
+
+impl LogWriter {
+    /// Creates the file, declares every channel and writes the header and the fault plan.
+    /// `chunk_size`: uncompressed bytes per chunk (smaller loses less when the process dies).
+    pub fn create(
+        path: &Path,
+        header: &LogHeader,
+        faults: &FaultPlan,
+        chunk_size: u64,
+    ) -> anyhow::Result<Self> {
+        let io = || format!("cannot write {}", path.display());
+        let file = File::create(path).with_context(io)?;
+        let opts = mcap::WriteOptions::new().chunk_size(Some(chunk_size));
+        let mut w = opts.create(BufWriter::new(file)).with_context(io)?;
+        let mut ids = BTreeMap::new();
+        let mut schemas = BTreeMap::new();
+        for (topic, name) in CHANNELS {
+            let s = match schemas.get(name) {
+                Some(s) => *s,
+                None => {
+                    let s = w
+                        .add_schema(name, "jsonschema", schema(name).to_string().as_bytes())
+                        .with_context(io)?;
+                    schemas.insert(name, s);
+                    s
+                }
+            };
+            let c = w
+                .add_channel(s, topic, "json", &BTreeMap::new())
+                .with_context(io)?;
+            ids.insert(topic, c);
+        }
+        let mut log = LogWriter {
+            w,
+            ids,
+            path: path.to_path_buf(),
+            count: 0,
+            estimator_n: 0,
+            guidance_n: 0,
+            no_flight: header.flight.is_none(),
         };
-        let c = w
-            .add_channel(s, topic, "json", &BTreeMap::new())
-            .with_context(io)?;
-        ids.insert(topic, c);
+        let flight = header
+            .flight
+            .as_ref()
+            .map(serde_json::to_value)
+            .transpose()
+            .context("cannot serialize the flight configuration")?;
+        let h = header;
+        log.put(
+            "/flight_config",
+            0.0,
+            json!({"t": 0.0, "program": h.program, "scenario": h.scenario, "seed": h.seed,
+                   "runner": h.runner, "flight": flight}),
+        )?;
+        for f in &faults.faults {
+            let v = json!({"t": num(f.at), "end": num(f.end()), "target": f.target.to_string(),
+                           "kind": f.kind.name(), "fault": serde_json::to_value(f).unwrap_or(Value::Null)});
+            log.put("/fault", f.at, v)?;
+        }
+        Ok(log)
     }
-    let mut count = 0u64;
-    let mut put = |w: &mut McapWriter, topic: &str, t: f64, v: Value| {
+
+    fn put(&mut self, topic: &str, t: f64, v: Value) -> anyhow::Result<()> {
         let ns = if t.is_finite() {
             (t.max(0.0) * 1e9).round() as u64
         } else {
             0
         };
-        count += 1;
-        w.write_to_known_channel(
-            &MessageHeader {
-                channel_id: ids[topic],
-                sequence: count as u32,
-                log_time: ns,
-                publish_time: ns,
-            },
-            v.to_string().as_bytes(),
-        )
-    };
-    let h = &log.header;
-    let flight = h
-        .flight
-        .as_ref()
-        .map(serde_json::to_value)
-        .transpose()
-        .context("cannot serialize the flight configuration")?;
-    put(
-        &mut w,
-        "/flight_config",
-        0.0,
-        json!({"t": 0.0, "program": h.program, "scenario": h.scenario, "seed": h.seed,
-               "runner": h.runner, "flight": flight}),
-    )
-    .with_context(io)?;
-    for f in &log.faults.faults {
-        let v = json!({"t": num(f.at), "end": num(f.end()), "target": f.target.to_string(),
-                       "kind": f.kind.name(), "fault": serde_json::to_value(f).unwrap_or(Value::Null)});
-        put(&mut w, "/fault", f.at, v).with_context(io)?;
+        self.count += 1;
+        self.w
+            .write_to_known_channel(
+                &MessageHeader {
+                    channel_id: self.ids[topic],
+                    sequence: self.count as u32,
+                    log_time: ns,
+                    publish_time: ns,
+                },
+                v.to_string().as_bytes(),
+            )
+            .with_context(|| format!("cannot write {}", self.path.display()))
     }
-    for (n, e) in log.trace.estimator.iter().enumerate() {
+
+    /// The next input the estimator handled.
+    pub fn estimator(&mut self, e: &EstimatorEvent) -> anyhow::Result<()> {
+        let n = self.estimator_n;
+        self.estimator_n += 1;
         let (topic, t, v) = match e {
             EstimatorEvent::Imu(s) => ("/imu", s.t, imu_json(n, s)),
             EstimatorEvent::Frame(f) => ("/detections", f.t_capture, frame_json(n, f)),
             EstimatorEvent::Reset { t } => ("/estimator_reset", *t, json!({"t": num(*t), "n": n})),
         };
-        put(&mut w, topic, t, v).with_context(io)?;
+        self.put(topic, t, v)
     }
-    for (n, g) in log.trace.guidance.iter().enumerate() {
+
+    /// The next input guidance handled.
+    pub fn guidance(&mut self, g: &GuidanceEvent) -> anyhow::Result<()> {
+        let n = self.guidance_n;
+        self.guidance_n += 1;
         let v = guidance_json(n, g);
         let t = v["t"].as_f64().unwrap_or(0.0);
-        put(&mut w, "/guidance_input", t, v).with_context(io)?;
+        self.put("/guidance_input", t, v)
     }
-    for k in &log.trace.ticks {
+
+    /// A tick's estimate (if any) and command.
+    pub fn tick(&mut self, k: &TickOutput) -> anyhow::Result<()> {
         if let (Some(e), Some(s)) = (&k.estimate, &k.sigma) {
             let v =
                 json!({"t": num(k.t), "state": named(e.as_slice()), "sigma": named(s.as_slice())});
-            put(&mut w, "/estimate", k.t, v).with_context(io)?;
+            self.put("/estimate", k.t, v)?;
         }
         let v = command_json(
             Some(k.tick),
@@ -386,48 +428,162 @@ pub fn write(path: &Path, log: &FlightLog) -> anyhow::Result<u64> {
             Some(k.phase),
             k.estimate.is_some(),
         );
-        put(&mut w, "/command", k.t, v).with_context(io)?;
+        self.put("/command", k.t, v)
     }
-    for r in log.series {
+
+    /// A recorded world row: truth, setpoint, positions (and, without a flight stack, the
+    /// command the simulated autopilot received).
+    pub fn record(&mut self, r: &Record) -> anyhow::Result<()> {
         let t = r.t;
-        put(
-            &mut w,
+        self.put(
             "/truth",
             t,
             json!({"t": num(t), "state": named(r.truth.as_slice())}),
-        )
-        .with_context(io)?;
+        )?;
         if let Some(s) = &r.setpoint {
             let v = json!({"t": num(t), "position": xyz(&s.position), "velocity": xyz(&s.velocity), "acceleration": xyz(&s.acceleration)});
-            put(&mut w, "/setpoint", t, v).with_context(io)?;
+            self.put("/setpoint", t, v)?;
         }
-        // Without a flight stack (sitl), the commands the simulated autopilot received.
-        if h.flight.is_none() {
+        if self.no_flight {
             let v = command_json(None, t, &r.command, Some(r.phase), r.estimate.is_some());
-            put(&mut w, "/autopilot_command", t, v).with_context(io)?;
+            self.put("/autopilot_command", t, v)?;
         }
         for (topic, p) in [
             ("/vehicle", &r.vehicle_position),
             ("/deck", &r.deck_position),
         ] {
-            put(&mut w, topic, t, json!({"t": num(t), "ned": xyz(p)})).with_context(io)?;
+            self.put(topic, t, json!({"t": num(t), "ned": xyz(p)}))?;
         }
+        Ok(())
     }
-    for e in log.phase_events {
+
+    pub fn phase(&mut self, e: &PhaseEvent) -> anyhow::Result<()> {
         let v = json!({"t": num(e.t), "from": tag(&e.from), "to": tag(&e.to), "reason": tag(&e.reason)});
-        put(&mut w, "/phase", e.t, v).with_context(io)?;
+        self.put("/phase", e.t, v)
     }
-    for e in log.supervision {
+
+    pub fn supervision(&mut self, e: &SupervisionEvent) -> anyhow::Result<()> {
         let action = if e.escalate { "escalate" } else { "restart" };
         let v = json!({"t": num(e.t), "child": e.child, "action": action, "reason": e.reason});
-        put(&mut w, "/supervision", e.t, v).with_context(io)?;
+        self.put("/supervision", e.t, v)
+    }
+
+    /// The run's summary or report, stamped `t`.
+    pub fn summary(&mut self, t: f64, s: &Value) -> anyhow::Result<()> {
+        self.put("/summary", t, json!({"t": num(t), "summary": s}))
+    }
+
+    /// Writes the index and footer; the number of messages.
+    pub fn finish(mut self) -> anyhow::Result<u64> {
+        self.w
+            .finish()
+            .with_context(|| format!("cannot write {}", self.path.display()))?;
+        Ok(self.count)
+    }
+}
+
+/// Chunk size of logs written whole, bytes.
+const CHUNK: u64 = 1 << 20;
+/// Chunk size of logs streamed in flight, bytes: a killed process loses about a second.
+pub const STREAM_CHUNK: u64 = 1 << 17;
+
+/// Writes `log` to `path`; the number of messages.
+pub fn write(path: &Path, log: &FlightLog) -> anyhow::Result<u64> {
+    let mut w = LogWriter::create(path, &log.header, log.faults, CHUNK)?;
+    for e in &log.trace.estimator {
+        w.estimator(e)?;
+    }
+    for g in &log.trace.guidance {
+        w.guidance(g)?;
+    }
+    for k in &log.trace.ticks {
+        w.tick(k)?;
+    }
+    for r in log.series {
+        w.record(r)?;
+    }
+    for e in log.phase_events {
+        w.phase(e)?;
+    }
+    for e in log.supervision {
+        w.supervision(e)?;
     }
     if let Some(s) = &log.summary {
-        let t = s["sim_time"].as_f64().unwrap_or(0.0);
-        put(&mut w, "/summary", t, json!({"t": num(t), "summary": s})).with_context(io)?;
+        w.summary(s["sim_time"].as_f64().unwrap_or(0.0), s)?;
     }
-    w.finish().with_context(io)?;
-    Ok(count)
+    w.finish()
+}
+
+/// What a streamed log is sent.
+#[allow(clippy::large_enum_variant)]
+pub enum LogItem {
+    Estimator(EstimatorEvent),
+    Guidance(GuidanceEvent),
+    Tick(TickOutput),
+    Phase(PhaseEvent),
+    Supervision(SupervisionEvent),
+    Summary(f64, Value),
+}
+
+/// A flight log written as the flight goes, on a thread of its own (the flight actors only
+/// queue items), so that a flight of any length is logged in constant memory and a killed
+/// process keeps all but the last chunk.
+pub struct LogStream {
+    tx: std::sync::mpsc::Sender<LogItem>,
+    writer: std::thread::JoinHandle<anyhow::Result<u64>>,
+}
+
+impl LogStream {
+    /// Creates the log (errors now, before the flight) and starts its writer.
+    pub fn start(path: &Path, header: &LogHeader, faults: &FaultPlan) -> anyhow::Result<Self> {
+        let mut w = LogWriter::create(path, header, faults, STREAM_CHUNK)?;
+        let (tx, rx) = std::sync::mpsc::channel::<LogItem>();
+        let writer = std::thread::Builder::new()
+            .name("flight-log".into())
+            .spawn(move || {
+                let mut failed: Option<anyhow::Error> = None;
+                let mut lost = 0u64;
+                for item in rx {
+                    if failed.is_some() {
+                        lost += 1;
+                        continue;
+                    }
+                    let r = match &item {
+                        LogItem::Estimator(e) => w.estimator(e),
+                        LogItem::Guidance(g) => w.guidance(g),
+                        LogItem::Tick(k) => w.tick(k),
+                        LogItem::Phase(e) => w.phase(e),
+                        LogItem::Supervision(e) => w.supervision(e),
+                        LogItem::Summary(t, s) => w.summary(*t, s),
+                    };
+                    if let Err(e) = r {
+                        tracing::error!("flight log: {e:#}; what follows is not logged");
+                        failed = Some(e);
+                        lost += 1;
+                    }
+                }
+                match failed {
+                    Some(e) => Err(e.context(format!("{lost} log messages not written"))),
+                    None => w.finish(),
+                }
+            })
+            .context("cannot start the flight-log thread")?;
+        Ok(LogStream { tx, writer })
+    }
+
+    /// Queues an item (never blocks the flight).
+    pub fn send(&self, item: LogItem) {
+        // The writer only ends when this stream is finished.
+        let _ = self.tx.send(item);
+    }
+
+    /// Writes what is queued and the footer; the number of messages.
+    pub fn finish(self) -> anyhow::Result<u64> {
+        drop(self.tx);
+        self.writer
+            .join()
+            .map_err(|_| anyhow!("the flight-log thread panicked"))?
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -445,6 +601,9 @@ pub struct ReadLog {
     pub trace: FlightTrace,
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
+    /// Why reading stopped before the end (a log cut off when its process died): what comes
+    /// before is whole, what follows is lost.
+    pub truncated: Option<String>,
 }
 
 fn f(v: &Value, key: &str) -> anyhow::Result<f64> {
@@ -618,8 +777,17 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
     let mut estimates: Vec<(f64, StateVector, StateVector)> = Vec::new();
     let mut commands: Vec<Value> = Vec::new();
     let mut counts = BTreeMap::new();
+    let mut truncated = None;
     for (k, m) in stream.enumerate() {
-        let m = m.with_context(|| format!("{}: message {k}", path.display()))?;
+        let m = match m {
+            Ok(m) => m,
+            // A log cut off mid-chunk (the process died): keep what was whole.
+            Err(e) if header.is_some() => {
+                truncated = Some(format!("after message {k}: {e}"));
+                break;
+            }
+            Err(e) => return Err(e).with_context(|| format!("{}: message {k}", path.display())),
+        };
         let topic = m.channel.topic.clone();
         *counts.entry(topic.clone()).or_insert(0u64) += 1;
         let at = || format!("{}: message {k} on {topic}", path.display());
@@ -719,5 +887,6 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
             ticks,
         },
         counts,
+        truncated,
     })
 }

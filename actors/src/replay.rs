@@ -30,6 +30,13 @@ pub fn run(log: &Path, config: Option<&str>, out: Option<&Path>) -> anyhow::Resu
         ),
     };
     let tr = &read.trace;
+    if let Some(why) = &read.truncated {
+        println!(
+            "{}: cut off {why}; replaying the {} ticks logged before",
+            log.display(),
+            tr.ticks.len()
+        );
+    }
     if tr.ticks.is_empty() {
         bail!("{}: no ticks logged (/command is empty)", log.display());
     }

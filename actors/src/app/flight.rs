@@ -19,6 +19,7 @@ use deckland_models::world::scenario::Scenario;
 use super::child::{Child, Gate, secs};
 use super::messages::*;
 use super::supervision::guarded;
+use crate::flightlog::LogItem;
 
 /// Handles a message behind the fault gate and the panic guard. `$process` is the actor's
 /// `fn(&mut self, msg, &mut Context, inject_panic: bool)`.
@@ -863,8 +864,9 @@ pub struct FlightLogActor {
     /// Every input and tick output (when recording), kept past the world's end so that the
     /// ticks still in flight then are not cut off.
     trace: FlightTrace,
-    phase_events: Vec<deckland_models::flight::phases::PhaseEvent>,
     record: bool,
+    /// In flight: the inputs, ticks and phase changes go to the log as they come instead.
+    pub stream: Option<crate::flightlog::LogStream>,
 }
 
 impl FlightLogActor {
@@ -882,8 +884,8 @@ impl FlightLogActor {
             result: Default::default(),
             seed: opts.seed,
             trace: FlightTrace::default(),
-            phase_events: Vec::new(),
             record: opts.record,
+            stream: None,
         }
     }
 
@@ -963,15 +965,20 @@ impl Handler<TickLogMsg> for FlightLogActor {
         if let Some(t) = &self.telemetry {
             t.do_send(m.clone());
         }
-        if self.record {
-            self.trace.ticks.push(TickOutput::new(
-                m.guidance.tick,
-                m.guidance.t,
-                m.guidance.g.phase,
-                m.command,
-                m.guidance.est.out.estimate.as_ref(),
-            ));
-            self.phase_events.extend_from_slice(&m.guidance.events);
+        let tick = TickOutput::new(
+            m.guidance.tick,
+            m.guidance.t,
+            m.guidance.g.phase,
+            m.command,
+            m.guidance.est.out.estimate.as_ref(),
+        );
+        if let Some(s) = &self.stream {
+            s.send(LogItem::Tick(tick));
+            for e in &m.guidance.events {
+                s.send(LogItem::Phase(*e));
+            }
+        } else if self.record {
+            self.trace.ticks.push(tick);
         }
         let t = m.guidance.t;
         let msg = LogInput::Tick(m);
@@ -1023,11 +1030,12 @@ impl Handler<WorldEndMsg> for FlightLogActor {
 impl Handler<TraceMsg> for FlightLogActor {
     type Result = ();
     fn handle(&mut self, m: TraceMsg, _: &mut Context<Self>) {
-        if self.record {
-            match m {
-                TraceMsg::Estimator(e) => self.trace.estimator.push(e),
-                TraceMsg::Guidance(g) => self.trace.guidance.push(g),
-            }
+        match (&self.stream, m) {
+            (Some(s), TraceMsg::Estimator(e)) => s.send(LogItem::Estimator(e)),
+            (Some(s), TraceMsg::Guidance(g)) => s.send(LogItem::Guidance(g)),
+            (None, TraceMsg::Estimator(e)) if self.record => self.trace.estimator.push(e),
+            (None, TraceMsg::Guidance(g)) if self.record => self.trace.guidance.push(g),
+            _ => {}
         }
     }
 }
@@ -1035,9 +1043,13 @@ impl Handler<TraceMsg> for FlightLogActor {
 impl Handler<TakeTrace> for FlightLogActor {
     type Result = MessageResult<TakeTrace>;
     fn handle(&mut self, _: TakeTrace, _: &mut Context<Self>) -> Self::Result {
-        MessageResult((
-            std::mem::take(&mut self.trace),
-            std::mem::take(&mut self.phase_events),
-        ))
+        MessageResult(std::mem::take(&mut self.trace))
+    }
+}
+
+impl Handler<TakeLogStream> for FlightLogActor {
+    type Result = MessageResult<TakeLogStream>;
+    fn handle(&mut self, _: TakeLogStream, _: &mut Context<Self>) -> Self::Result {
+        MessageResult(self.stream.take())
     }
 }

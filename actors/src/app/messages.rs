@@ -201,9 +201,12 @@ pub enum TraceMsg {
     Guidance(deckland_models::flight::trace::GuidanceEvent),
 }
 
-/// Takes the flight log's trace and phase events (at the end of a run).
+/// Takes the flight log's trace (at the end of a simulated run).
 #[derive(Message, Clone, Copy, Debug)]
-#[rtype(
-    result = "(deckland_models::flight::trace::FlightTrace, Vec<deckland_models::flight::phases::PhaseEvent>)"
-)]
+#[rtype(result = "deckland_models::flight::trace::FlightTrace")]
 pub struct TakeTrace;
+
+/// Takes the flight log's stream to finish it (at the end of a flight).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "Option<crate::flightlog::LogStream>")]
+pub struct TakeLogStream;

@@ -396,7 +396,7 @@ async fn fly(
         .borrow_mut()
         .take()
         .context("the flight log did not finish")?;
-    result.trace = log.send(TakeTrace).await?.0;
+    result.trace = log.send(TakeTrace).await?;
     let lost = lost_messages(&counters);
     result.summary.vision = vision.send(TakeVisionStats).await?;
     result.summary.restarts = restarts;

@@ -145,6 +145,8 @@ pub struct OnboardOptions {
     /// Faults injected into the flight actors (times on the application's clock), to test
     /// the failsafes against a real autopilot link.
     pub faults: deckland_models::world::faults::FaultPlan,
+    /// The flight log (MCAP), streamed as the flight goes.
+    pub log: Option<PathBuf>,
 }
 
 /// What a flight did, for the report.
@@ -399,13 +401,11 @@ where
         })
 }
 
-/// What a flight of the onboard application leaves: its report and what the flight log takes.
+/// What a flight of the onboard application leaves.
 pub struct OnboardFlight {
     pub report: OnboardReport,
-    /// The flight side's inputs and ticks, for the log and replay.
-    pub trace: deckland_models::flight::trace::FlightTrace,
-    pub phase_events: Vec<deckland_models::flight::phases::PhaseEvent>,
-    pub supervision: Vec<crate::flightlog::SupervisionEvent>,
+    /// The flight log's message count, or why it could not be finished.
+    pub log: Option<anyhow::Result<u64>>,
 }
 
 /// Flies the onboard application until landed (or `duration`).
@@ -435,6 +435,21 @@ pub fn run_onboard(
             Some((key, clock_file))
         }
     };
+    // The log is created before anything flies: a bad path fails now.
+    let stream = o
+        .log
+        .as_deref()
+        .map(|p| {
+            let header = crate::flightlog::LogHeader {
+                program: "fly",
+                scenario: sc.name.clone(),
+                seed: None,
+                runner: "onboard".into(),
+                flight: Some(sc.flight_config()),
+            };
+            crate::flightlog::LogStream::start(p, &header, &o.faults)
+        })
+        .transpose()?;
     let ap_link = Link::open(&o.autopilot)
         .with_context(|| format!("autopilot endpoint {:?}", o.autopilot))?;
     let gcs_link =
@@ -447,9 +462,8 @@ pub fn run_onboard(
         let clock = Clock::start(0.0);
         let run = RunOptions {
             seed: 0,
-            // Traces the flight side's inputs and ticks for the log (there is no truth to
-            // record in flight).
-            record: true,
+            // Nothing kept in memory: the log is streamed.
+            record: false,
             keep_commands: false,
         };
         let faults = (!o.faults.faults.is_empty()).then(|| {
@@ -468,6 +482,9 @@ pub fn run_onboard(
             supervisor,
             ..
         } = start_flight(&sc, &run, &supervision, core, vision, faults, clock);
+        log.do_send(Configure(Box::new(
+            move |l: &mut super::flight::FlightLogActor| l.stream = stream,
+        )));
         let report: Shared<OnboardReport> = Arc::default();
         let stop = Arc::new(AtomicBool::new(false));
         let offset: Shared<Option<f64>> = Arc::default();
@@ -590,19 +607,22 @@ pub fn run_onboard(
         }
         stop.store(true, Ordering::Relaxed);
         actix::clock::sleep(Duration::from_millis(100)).await;
-        let (trace, phase_events) = log.send(super::messages::TakeTrace).await?;
+        let stream = log.send(super::messages::TakeLogStream).await?;
         let (_, _, failures) = supervisor.send(super::TakeSupervisor).await?;
         System::current().stop();
         let mut r = report.lock().expect("report").clone();
         let mut l = std::mem::take(&mut *latencies.lock().expect("latencies"));
         r.imu_latency_p50_s = percentile(&mut l, 0.5);
         r.imu_latency_p99_s = percentile(&mut l, 0.99);
-        Ok(OnboardFlight {
-            report: r,
-            trace,
-            phase_events,
-            supervision: failures.iter().map(Into::into).collect(),
-        })
+        let log = stream.map(|s| {
+            for f in &failures {
+                s.send(crate::flightlog::LogItem::Supervision(f.into()));
+            }
+            let report = serde_json::to_value(&r).unwrap_or_default();
+            s.send(crate::flightlog::LogItem::Summary(clock.now(), report));
+            s.finish()
+        });
+        Ok(OnboardFlight { report: r, log })
     })
 }
 

@@ -136,7 +136,8 @@ pub struct EstimatorActor {
     pub child: Child,
     est: DeckEstimator,
     checkpoint: DeckEstimator,
-    replay: Vec<EstimatorInput>,
+    /// Inputs handled since the checkpoint, handled again after a restart.
+    since_checkpoint: Vec<EstimatorInput>,
     retry: Option<EstimatorInput>,
     frame_arrival: Option<f64>,
     pub guidance: Option<Recipient<EstimateMsg>>,
@@ -152,7 +153,7 @@ impl EstimatorActor {
             child,
             checkpoint: est.clone(),
             est,
-            replay: Vec::new(),
+            since_checkpoint: Vec::new(),
             retry: None,
             frame_arrival: None,
             guidance: None,
@@ -194,7 +195,7 @@ impl EstimatorActor {
         let span = self.child.span.clone();
         let _e = span.enter();
         let fused = self.est.stats().frames_fused;
-        self.replay.push(i.clone());
+        self.since_checkpoint.push(i.clone());
         match guarded(|| {
             inject(panic);
             self.apply(&i)
@@ -221,7 +222,7 @@ impl EstimatorActor {
                 }
                 if self.est.stats().frames_fused != fused || matches!(i, EstimatorInput::Reset(_)) {
                     self.checkpoint = self.est.clone();
-                    self.replay.clear();
+                    self.since_checkpoint.clear();
                 }
             }
             Err(reason) => {
@@ -237,7 +238,7 @@ restartable!(EstimatorActor, retry, process);
 impl Supervised for EstimatorActor {
     fn restarting(&mut self, _: &mut Context<Self>) {
         self.est = self.checkpoint.clone();
-        let mut log = std::mem::take(&mut self.replay);
+        let mut log = std::mem::take(&mut self.since_checkpoint);
         // The failed input (if any) is handled again after the backoff; the rest are replayed.
         if self.child.pending_restart.is_some() {
             self.retry = log.pop();
@@ -245,7 +246,7 @@ impl Supervised for EstimatorActor {
         for i in &log {
             let _ = self.apply(i);
         }
-        self.replay = log;
+        self.since_checkpoint = log;
     }
 }
 

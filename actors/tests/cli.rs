@@ -492,6 +492,27 @@ fn sim_flight_log_reads_back_in_python_mcap_and_replays() {
 
 /// Checks that `path` is a PNG that decodes, is at least `min` pixels each way and is not
 /// (nearly) one colour: a drawn figure.
+/// Runs `deckland report DIR --out OUT`; checks each figure and its link in `report.md`, which
+/// it returns.
+fn report_with_figures(dir: &Path, out: &Path, figures: &[&str]) -> String {
+    let o = deckland(&[
+        "report",
+        dir.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for f in figures {
+        assert_figure(&out.join(f), (800, 500));
+        assert!(
+            md.contains(&format!("]({f})")),
+            "report.md lacks {f}:\n{md}"
+        );
+    }
+    md
+}
+
 fn assert_figure(path: &Path, min: (u32, u32)) {
     let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut reader = png::Decoder::new(std::io::BufReader::new(file))
@@ -549,21 +570,7 @@ fn report_renders_a_single_run() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let out = d.join("report");
-    let o = deckland(&[
-        "report",
-        run.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for f in RUN_FIGURES {
-        assert_figure(&out.join(f), (800, 500));
-        assert!(
-            md.contains(&format!("]({f})")),
-            "report.md lacks {f}:\n{md}"
-        );
-    }
+    let md = report_with_figures(&run, &out, &RUN_FIGURES);
     for row in [
         "outcome",
         "vertical speed at contact",
@@ -670,21 +677,12 @@ fn report_renders_a_campaign() {
         }
     }
     let out = d.join("report");
-    let o = deckland(&[
-        "report",
-        c.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", text(&o));
-    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for f in RUN_FIGURES.iter().chain(&["touchdown.png"]) {
-        assert_figure(&out.join(f), (800, 500));
-        assert!(
-            md.contains(&format!("]({f})")),
-            "report.md lacks {f}:\n{md}"
-        );
-    }
+    let figures: Vec<&str> = RUN_FIGURES
+        .iter()
+        .copied()
+        .chain(["touchdown.png"])
+        .collect();
+    let md = report_with_figures(&c, &out, &figures);
     assert!(md.contains("| 6 | 6 |") || md.contains("| 6 |"), "{md}");
     assert!(md.contains("median RMS position error"), "{md}");
 

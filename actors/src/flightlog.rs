@@ -868,8 +868,9 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
         };
         ticks.push(parse_tick(c, e).with_context(at)?);
     }
+    // A log cut off may end between a tick's /estimate and its /command.
     let unused = est.count();
-    if unused > 0 {
+    if unused > 0 && truncated.is_none() {
         bail!(
             "{}: {unused} /estimate messages belong to no /command",
             path.display()

@@ -72,8 +72,13 @@ pub fn run(log: &Path, config: Option<&str>, out: Option<&Path>) -> anyhow::Resu
                 a.equal,
                 if a.not_logged > 0 {
                     format!(
-                        " ({} replayed ticks never reached the log: lost on the way)",
-                        a.not_logged
+                        " ({} replayed ticks are not in the log: {})",
+                        a.not_logged,
+                        if read.truncated.is_some() {
+                            "lost on the way, or past the cut"
+                        } else {
+                            "lost on the way"
+                        }
                     )
                 } else {
                     String::new()

@@ -484,6 +484,15 @@ fn sim_flight_log_reads_back_in_python_mcap_and_replays() {
         "{}",
         text(&o)
     );
+    // Cut off anywhere past the first ticks (as when the process dies): what is whole replays.
+    let bytes = std::fs::read(&log).unwrap();
+    for share in [0.6, 0.75, 0.9] {
+        let cut = out.join("cut.mcap");
+        std::fs::write(&cut, &bytes[..(bytes.len() as f64 * share) as usize]).unwrap();
+        let o = deckland(&["replay", cut.to_str().unwrap()]);
+        assert!(o.status.success(), "cut at {share}: {}", text(&o));
+        assert!(text(&o).contains("cut off"), "{}", text(&o));
+    }
     // Not a log at all.
     let o = deckland(&["replay", out.join("summary.json").to_str().unwrap()]);
     assert!(!o.status.success());

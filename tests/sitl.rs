@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 use std::io::Read;
 use std::net::{SocketAddr, UdpSocket};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -279,36 +279,15 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
     let fly_report: serde_json::Value = serde_json::from_str(&fly_out)
         .unwrap_or_else(|e| panic!("fly report: {e}\n{fly_out}\n{fly_err}"));
     let series = std::fs::read_to_string(dir.join("sitl/timeseries.csv")).unwrap();
-    // The flight stack re-run on fly's log gives its estimates and commands bit for bit.
-    let replay = Command::new(env!("CARGO_BIN_EXE_deckland"))
-        .arg("replay")
-        .arg(&fly_log)
-        .output()
-        .unwrap();
-    let replay_out = String::from_utf8_lossy(&replay.stdout).into_owned();
-    assert!(
-        replay.status.success(),
-        "replay of {}:\n{replay_out}\n{}",
-        fly_log.display(),
-        String::from_utf8_lossy(&replay.stderr)
-    );
-    // Cut off at 60 % (as when the process dies): the whole chunks before replay bit for bit.
+    // The flight stack re-run on fly's log gives its estimates and commands bit for bit; so it
+    // does on the log cut off at 60 % (as when the process dies), up to its last whole chunk.
+    let full_out = replay_succeeds(&fly_log);
     let bytes = std::fs::read(&fly_log).unwrap();
     let cut = fly_log.with_extension("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 3 / 5]).unwrap();
-    let replay_cut = Command::new(env!("CARGO_BIN_EXE_deckland"))
-        .arg("replay")
-        .arg(&cut)
-        .output()
-        .unwrap();
-    let cut_out = String::from_utf8_lossy(&replay_cut.stdout).into_owned();
-    assert!(
-        replay_cut.status.success() && cut_out.contains("cut off"),
-        "replay of {}:\n{cut_out}\n{}",
-        cut.display(),
-        String::from_utf8_lossy(&replay_cut.stderr)
-    );
-    let replay_out = format!("{replay_out}{cut_out}");
+    let cut_out = replay_succeeds(&cut);
+    assert!(cut_out.contains("cut off"), "{cut_out}");
+    let replay_out = format!("{full_out}{cut_out}");
     Flight {
         summary,
         sitl_out,
@@ -318,6 +297,23 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
         series,
         replay: replay_out,
     }
+}
+
+/// `deckland replay LOG` exits 0; its output.
+fn replay_succeeds(log: &Path) -> String {
+    let r = Command::new(env!("CARGO_BIN_EXE_deckland"))
+        .arg("replay")
+        .arg(log)
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&r.stdout).into_owned();
+    assert!(
+        r.status.success(),
+        "replay of {}:\n{out}\n{}",
+        log.display(),
+        String::from_utf8_lossy(&r.stderr)
+    );
+    out
 }
 
 /// Over every stretch where the simulated autopilot held: the largest descent from the

@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::app::supervision::SupervisionConfig;
 use crate::sim::Runner;
+use crate::stats::percentile;
 
 /// Which faults each run gets.
 #[allow(clippy::large_enum_variant)]
@@ -234,15 +235,6 @@ pub struct Campaign {
     pub per_run: Vec<RunLine>,
 }
 
-fn percentile(v: &mut [f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let i = ((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
-    v[i]
-}
-
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -315,14 +307,14 @@ fn summarize(c: &mut Campaign) {
     c.vertical_speed_mean = mean(&vz);
     c.vertical_speed_max = vz.iter().copied().reduce(f64::max);
     c.miss_mean = mean(&miss);
-    c.miss_p95 = (!miss.is_empty()).then(|| percentile(&mut miss, 0.95));
+    c.miss_p95 = percentile(&mut miss, 0.95);
     c.restarts = p.iter().map(|r| r.restarts).sum();
     let mut lat: Vec<f64> = p
         .iter()
         .flat_map(|r| r.restart_latencies_s.iter().copied())
         .collect();
-    c.restart_latency_p99_s = percentile(&mut lat, 0.99);
-    c.restart_latency_p50_s = percentile(&mut lat, 0.5);
+    c.restart_latency_p99_s = percentile(&mut lat, 0.99).unwrap_or(0.0);
+    c.restart_latency_p50_s = percentile(&mut lat, 0.5).unwrap_or(0.0);
     c.lost_messages = p.iter().map(|r| r.lost_messages).sum();
 }
 

@@ -12,3 +12,4 @@ pub mod report;
 pub mod sensing;
 pub mod sim;
 pub mod sitl;
+pub mod stats;

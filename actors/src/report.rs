@@ -32,6 +32,7 @@ use plotters::prelude::*;
 
 use crate::campaign::{Campaign, RunLine};
 use crate::sim::STATE_NAMES;
+use crate::stats::percentile;
 
 /// What `report` wrote.
 #[derive(Clone, Debug)]
@@ -908,15 +909,15 @@ fn stats_row(name: &str, v: &mut [f64], k: f64, digits: usize) -> String {
     if v.is_empty() {
         return format!("| {name} | 0 | – | – | – | – |\n");
     }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let q = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    // The percentiles sort `v`: the mean sums it in ascending order.
+    let (median, p95) = (percentile(v, 0.5), percentile(v, 0.95));
     let mean = v.iter().sum::<f64>() / v.len() as f64;
     format!(
         "| {name} | {} | {} | {} | {} | {} |\n",
         v.len(),
         o(Some(mean), k, digits),
-        o(Some(q(0.5)), k, digits),
-        o(Some(q(0.95)), k, digits),
+        o(median, k, digits),
+        o(p95, k, digits),
         o(v.last().copied(), k, digits)
     )
 }

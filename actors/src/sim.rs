@@ -44,33 +44,6 @@ pub enum Runner {
     Lockstep,
 }
 
-/// Flies one landing with the time series recorded.
-pub fn fly(scenario: &Scenario, seed: u64) -> anyhow::Result<RunResult> {
-    fly_with(
-        scenario,
-        seed,
-        Runner::Lockstep,
-        &FaultPlan::default(),
-        &SupervisionConfig::default(),
-    )
-}
-
-/// Flies one landing through `runner`, with a fault plan (actor faults need the actors).
-pub fn fly_with(
-    scenario: &Scenario,
-    seed: u64,
-    runner: Runner,
-    faults: &FaultPlan,
-    supervision: &SupervisionConfig,
-) -> anyhow::Result<RunResult> {
-    let opts = RunOptions {
-        seed,
-        record: true,
-        keep_commands: false,
-    };
-    Ok(fly_runner(scenario, opts, runner, faults, supervision)?.result)
-}
-
 /// A flight and what supervision did in it (none on the lockstep loop).
 pub struct Flown {
     pub result: RunResult,

@@ -966,20 +966,23 @@ impl Handler<TickLogMsg> for FlightLogActor {
         if let Some(t) = &self.telemetry {
             t.do_send(m.clone());
         }
-        let tick = TickOutput::new(
-            m.guidance.tick,
-            m.guidance.t,
-            m.guidance.g.phase,
-            m.command,
-            m.guidance.est.out.estimate.as_ref(),
-        );
-        if let Some(s) = &self.stream {
-            s.send(LogItem::Tick(tick));
-            for e in &m.guidance.events {
-                s.send(LogItem::Phase(*e));
+        if self.record {
+            let tick = TickOutput::new(
+                m.guidance.tick,
+                m.guidance.t,
+                m.guidance.g.phase,
+                m.command,
+                m.guidance.est.out.estimate.as_ref(),
+            );
+            match &self.stream {
+                Some(s) => {
+                    s.send(LogItem::Tick(tick));
+                    for e in &m.guidance.events {
+                        s.send(LogItem::Phase(*e));
+                    }
+                }
+                None => self.trace.ticks.push(tick),
             }
-        } else if self.record {
-            self.trace.ticks.push(tick);
         }
         let t = m.guidance.t;
         let msg = LogInput::Tick(m);
@@ -1031,12 +1034,12 @@ impl Handler<WorldEndMsg> for FlightLogActor {
 impl Handler<TraceMsg> for FlightLogActor {
     type Result = ();
     fn handle(&mut self, m: TraceMsg, _: &mut Context<Self>) {
+        // Only sent when recording (start_flight wires the tracers then).
         match (&self.stream, m) {
             (Some(s), TraceMsg::Estimator(e)) => s.send(LogItem::Estimator(e)),
             (Some(s), TraceMsg::Guidance(g)) => s.send(LogItem::Guidance(g)),
-            (None, TraceMsg::Estimator(e)) if self.record => self.trace.estimator.push(e),
-            (None, TraceMsg::Guidance(g)) if self.record => self.trace.guidance.push(g),
-            _ => {}
+            (None, TraceMsg::Estimator(e)) => self.trace.estimator.push(e),
+            (None, TraceMsg::Guidance(g)) => self.trace.guidance.push(g),
         }
     }
 }

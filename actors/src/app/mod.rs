@@ -219,13 +219,13 @@ pub fn start_flight(
     let guidance = Supervisor::start({
         let mut a = GuidanceActor::new(child("guidance"), core.guidance.clone());
         a.control = Some(control.clone().recipient());
-        a.trace = Some(log.clone().recipient());
+        a.trace = run.record.then(|| log.clone().recipient());
         move |_| a
     });
     let estimator = Supervisor::start({
         let mut a = EstimatorActor::new(child("estimator"), core.estimator.clone());
         a.guidance = Some(guidance.clone().recipient());
-        a.trace = Some(log.clone().recipient());
+        a.trace = run.record.then(|| log.clone().recipient());
         move |_| a
     });
     let est_reset: Recipient<ResetEstimatorMsg> = estimator.clone().recipient();

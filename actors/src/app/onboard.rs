@@ -195,14 +195,6 @@ struct AutopilotBridge {
 
 const MAX_LATENCIES: usize = 1 << 20;
 
-fn percentile(v: &mut [f64], p: f64) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)])
-}
-
 impl AutopilotBridge {
     fn send(&mut self, m: &mavlink::dialects::common::MavMessage) {
         if let Some(p) = *self.peer.lock().expect("peer") {
@@ -462,8 +454,9 @@ pub fn run_onboard(
         let clock = Clock::start(0.0);
         let run = RunOptions {
             seed: 0,
-            // Nothing kept in memory: the log is streamed.
-            record: false,
+            // Traced for the log, which the log actor streams (nothing kept in memory; there
+            // is no truth to record in flight).
+            record: true,
             keep_commands: false,
         };
         let faults = (!o.faults.faults.is_empty()).then(|| {
@@ -612,8 +605,8 @@ pub fn run_onboard(
         System::current().stop();
         let mut r = report.lock().expect("report").clone();
         let mut l = std::mem::take(&mut *latencies.lock().expect("latencies"));
-        r.imu_latency_p50_s = percentile(&mut l, 0.5);
-        r.imu_latency_p99_s = percentile(&mut l, 0.99);
+        r.imu_latency_p50_s = crate::stats::percentile(&mut l, 0.5);
+        r.imu_latency_p99_s = crate::stats::percentile(&mut l, 0.99);
         let log = stream.map(|s| {
             for f in &failures {
                 s.send(crate::flightlog::LogItem::Supervision(f.into()));

@@ -16,8 +16,8 @@ use crate::flight::frames::{quat_to_r, r_to_euler, rz, wrap_pi};
 use crate::flight::phases::{Phase, PhaseEvent};
 use crate::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use crate::flight::types::{
-    ATT, AutopilotStatus, Command, CommandMode, DeckEstimate, ImuSample, NX, OperatorCommand,
-    Setpoint, StateVector,
+    ATT, AutopilotStatus, Command, CommandMode, DeckEstimate, Frame, ImuSample, NX,
+    OperatorCommand, Setpoint, StateVector,
 };
 use crate::flight::ukf::UkfStats;
 use crate::flight::vision::{CameraFrame, ImageFrame, LightDetector, Vision, VisionStats};
@@ -636,10 +636,28 @@ impl FlightRecorder {
         }
     }
 
-    /// Traces a tick's output (when recording).
-    pub fn trace_tick(&mut self, o: TickOutput) {
+    /// Traces a frame the estimator has handled (when recording; boxed only then).
+    pub fn trace_frame(&mut self, f: &Frame) {
         if self.record {
-            self.trace.ticks.push(o);
+            self.trace
+                .estimator
+                .push(EstimatorEvent::Frame(Box::new(f.clone())));
+        }
+    }
+
+    /// Traces a tick's output (when recording; σ is worked out only then).
+    pub fn trace_tick(
+        &mut self,
+        tick: u64,
+        t: f64,
+        phase: Phase,
+        command: Command,
+        estimate: Option<&DeckEstimate>,
+    ) {
+        if self.record {
+            self.trace
+                .ticks
+                .push(TickOutput::new(tick, t, phase, command, estimate));
         }
     }
 
@@ -852,13 +870,8 @@ impl Lockstep {
                 self.recorder
                     .trace_estimator(EstimatorEvent::Reset { t: start.t });
             }
-            self.recorder.trace_tick(TickOutput::new(
-                n,
-                start.t,
-                tick.phase,
-                tick.command,
-                tick.estimate.as_ref(),
-            ));
+            self.recorder
+                .trace_tick(n, start.t, tick.phase, tick.command, tick.estimate.as_ref());
             let phases = &self.sim.scenario.phases;
             let done = self.recorder.on_tick(
                 &TickRecord {
@@ -881,8 +894,7 @@ impl Lockstep {
         for f in &d.frames {
             if let Some(frame) = self.vision.process(f) {
                 self.core.on_frame(&frame);
-                self.recorder
-                    .trace_estimator(EstimatorEvent::Frame(Box::new(frame)));
+                self.recorder.trace_frame(&frame);
             }
         }
         if let Some(op) = d.operator {

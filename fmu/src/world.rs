@@ -22,7 +22,7 @@ use deckland_models::world::runner::{
     Outcome, Touchdown, contact, start_state, stream_seed, true_relative_state,
 };
 use deckland_models::world::scenario::Scenario;
-use deckland_models::world::vehicle::{AutopilotInput, Vehicle, VehicleState, Wind};
+use deckland_models::world::vehicle::{AutopilotInput, InnerLoop, Vehicle, VehicleState, Wind};
 
 use crate::vars::{Causality, Kind, MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table, Values};
 
@@ -440,6 +440,45 @@ pub fn vehicle_table(sc: &Scenario) -> Result<Table, String> {
         "the operator enables autonomy, s",
     );
     t.add("vehicle.mass", Real, Parameter, Some(sc.vehicle.mass), "kg");
+    t.add(
+        "vehicle.inner_loop",
+        Integer,
+        Parameter,
+        Some(match sc.vehicle.inner_loop {
+            InnerLoop::RateLoop => 0.0,
+            InnerLoop::AttitudeLag => 1.0,
+        }),
+        "0 rate loop (body rate lags the desired rate by tau_rate), 1 first-order attitude lag with no rate loop",
+    );
+    for (n, v, d) in [
+        (
+            "vehicle.tau_attitude",
+            sc.vehicle.tau_attitude,
+            "attitude loop time constant, s",
+        ),
+        (
+            "vehicle.tau_rate",
+            sc.vehicle.tau_rate,
+            "lag of the body rate behind the desired rate (rate loop only), s",
+        ),
+        (
+            "vehicle.command_delay",
+            sc.vehicle.command_delay_s,
+            "pure delay of the command before the inner loop, s",
+        ),
+        (
+            "vehicle.gyro_vibration",
+            sc.vehicle.gyro_vibration,
+            "white vibration noise on each gyro sample, rad/s",
+        ),
+        (
+            "vehicle.thrust_scale",
+            sc.vehicle.thrust_scale,
+            "thrust the rotors give per newton commanded",
+        ),
+    ] {
+        t.add(n, Real, Parameter, Some(v), d);
+    }
     for (i, a) in XYZ.iter().enumerate() {
         let n = format!("wind.mean.{a}");
         t.add(
@@ -606,6 +645,16 @@ impl VehicleModel {
         let seed = gi("seed") as u64;
         let mut sc = self.scenario.clone();
         sc.vehicle.mass = g("vehicle.mass");
+        sc.vehicle.inner_loop = match gi("vehicle.inner_loop") {
+            0 => InnerLoop::RateLoop,
+            1 => InnerLoop::AttitudeLag,
+            k => return Err(format!("vehicle.inner_loop = {k}: must be 0 or 1")),
+        };
+        sc.vehicle.tau_attitude = g("vehicle.tau_attitude");
+        sc.vehicle.tau_rate = g("vehicle.tau_rate");
+        sc.vehicle.command_delay_s = g("vehicle.command_delay");
+        sc.vehicle.gyro_vibration = g("vehicle.gyro_vibration");
+        sc.vehicle.thrust_scale = g("vehicle.thrust_scale");
         sc.wind.mean = v3("wind.mean").into();
         sc.wind.gust_sigma = g("wind.gust_sigma");
         sc.camera.rate_hz = g("camera.rate");
@@ -644,7 +693,8 @@ impl VehicleModel {
         let world = VehicleWorld {
             vehicle: Vehicle::new(sc.vehicle.clone(), initial),
             wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
-            imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4)),
+            imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4))
+                .with_gyro_vibration(sc.vehicle.gyro_vibration),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
             tracker: BearingTracker::new(sc.sim.tracker_gate, 2.5 / sc.camera.rate_hz),
             markers,

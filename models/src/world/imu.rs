@@ -95,6 +95,10 @@ pub struct Imu {
     gyro_bias: Vector3<f64>,
     last_t: Option<f64>,
     rng: ChaCha8Rng,
+    /// Airframe vibration on the gyro, rad/s per sample, and its own stream (so that a run
+    /// without vibration draws exactly what it drew before vibration existed).
+    gyro_vibration: f64,
+    vibration_rng: ChaCha8Rng,
 }
 
 impl Imu {
@@ -113,7 +117,16 @@ impl Imu {
             gyro_bias,
             last_t: None,
             rng,
+            gyro_vibration: 0.0,
+            vibration_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7669_6272_6174_696f),
         }
+    }
+
+    /// Adds white vibration noise of `sigma` rad/s per sample and axis to the gyro
+    /// (`vehicle.gyro_vibration`).
+    pub fn with_gyro_vibration(mut self, sigma: f64) -> Self {
+        self.gyro_vibration = sigma;
+        self
     }
 
     pub fn config(&self) -> &ImuConfig {
@@ -140,10 +153,15 @@ impl Imu {
         let accel_noise = normal3(&mut self.rng) * self.accel_sigma;
         let gyro_noise = normal3(&mut self.rng) * self.gyro_sigma;
         let attitude_noise = normal3(&mut self.rng) * self.attitude_sigma;
+        let vibration = if self.gyro_vibration > 0.0 {
+            normal3(&mut self.vibration_rng) * self.gyro_vibration
+        } else {
+            Vector3::zeros()
+        };
         ImuSample {
             t,
             specific_force: specific_force + self.accel_bias + accel_noise,
-            gyro: state.omega + self.gyro_bias + gyro_noise,
+            gyro: state.omega + self.gyro_bias + gyro_noise + vibration,
             attitude: state.attitude * UnitQuaternion::from_scaled_axis(attitude_noise),
         }
     }
@@ -213,6 +231,38 @@ mod tests {
         assert!((per_axis(sq2) / sq_want - 1.0).abs() < 0.02);
         assert!((sa / nf).norm() < 4.0 * sa_want / nf.sqrt());
         assert!((sg / nf).norm() < 4.0 * sg_want / nf.sqrt());
+    }
+
+    /// Vibration adds its σ to the gyro's in quadrature, from a stream of its own: with none
+    /// the samples are those of an IMU that never heard of vibration.
+    #[test]
+    fn gyro_vibration_adds_white_noise_from_its_own_stream() {
+        let cfg = ImuConfig {
+            gyro_bias_sigma: 0.0,
+            gyro_bias_walk: 0.0,
+            ..ImuConfig::default()
+        };
+        let vib = 0.02;
+        let mut plain = Imu::new(cfg.clone(), 8);
+        let mut off = Imu::new(cfg.clone(), 8).with_gyro_vibration(0.0);
+        let mut on = Imu::new(cfg.clone(), 8).with_gyro_vibration(vib);
+        let n = 40_000;
+        let mut s2 = 0.0;
+        for i in 0..n {
+            let t = i as f64 / cfg.rate_hz;
+            let a = plain.sample(t, &level(), &Vector3::zeros());
+            assert_eq!(a, off.sample(t, &level(), &Vector3::zeros()));
+            let b = on.sample(t, &level(), &Vector3::zeros());
+            // Everything but the gyro is drawn as without vibration.
+            assert_eq!(
+                (a.specific_force, a.attitude),
+                (b.specific_force, b.attitude)
+            );
+            s2 += b.gyro.norm_squared();
+        }
+        let want = (vib * vib + (cfg.gyro_noise_density * cfg.rate_hz.sqrt()).powi(2)).sqrt();
+        let got = (s2 / (3.0 * n as f64)).sqrt();
+        assert!((got / want - 1.0).abs() < 0.02, "{got} vs {want}");
     }
 
     /// Initial biases over many units have their σ; the walk grows as `walk·√T`.

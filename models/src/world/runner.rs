@@ -123,7 +123,8 @@ impl World {
             deck,
             vehicle,
             wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
-            imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4)),
+            imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4))
+                .with_gyro_vibration(sc.vehicle.gyro_vibration),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
             rendered: (sc.sim.camera == CameraModel::Rendered).then(|| {
                 RenderedCamera::new(sc.render, sc.camera.intrinsics, stream_seed(seed, 7))

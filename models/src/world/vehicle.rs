@@ -1,11 +1,18 @@
 //! Six-degree-of-freedom multirotor with the autopilot's inner loop, and the wind it flies in.
 //!
 //! The autopilot is modelled, not the rotors: the attitude error (quaternion) sets a desired body
-//! rate `error / tau_attitude` (clamped to `rate_max`), the body rate follows it with a lag
-//! `tau_rate`, and the thrust follows its setpoint with a lag `tau_thrust`. Translation is
+//! rate `error / tau_attitude` (clamped to `rate_max`), and the thrust follows its setpoint with a
+//! lag `tau_thrust`. The inner loop is one of two kinds ([`InnerLoop`]): a rate loop, where the
+//! body rate follows the desired rate with a lag `tau_rate` (so the gyro is continuous), or a bare
+//! first-order attitude lag, where the body rate *is* the desired rate and steps when the command
+//! steps (as in many simple simulators and some autopilots' attitude modes). The command may reach
+//! the inner loop after a pure delay (`command_delay_s`), and the rotors may give `thrust_scale`
+//! times the thrust asked for (a wrong hover-thrust mapping, battery sag). Translation is
 //! `m·a = r_ih·(0, 0, −T) + m·g + drag + external`, with quadratic drag on the air-relative
 //! velocity in body axes. Integration is semi-implicit Euler (exact exponentials for the lags,
 //! the quaternion exponential for the attitude), meant for steps of about 1 ms.
+
+use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -44,6 +51,46 @@ pub struct VehicleConfig {
     pub hold_frequency: f64,
     /// Damping ratio of the position hold.
     pub hold_damping: f64,
+    /// How the body rate follows the attitude error; `rate-loop` by default.
+    #[serde(default)]
+    pub inner_loop: InnerLoop,
+    /// Pure delay between a command leaving the flight side and the inner loop acting on it, s
+    /// (rounded to whole physics steps); 0 by default.
+    #[serde(default)]
+    pub command_delay_s: f64,
+    /// White noise added to each gyro sample on each axis by airframe vibration, rad/s (on top of
+    /// the IMU's own noise); 0 by default.
+    #[serde(default)]
+    pub gyro_vibration: f64,
+    /// Thrust the rotors give per newton of commanded thrust (attitude commands only; the
+    /// autopilot's own hold knows its rotors); 1 by default.
+    #[serde(default = "one")]
+    pub thrust_scale: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// The autopilot's inner loop between the attitude error and the body rate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InnerLoop {
+    /// Desired rate `error / tau_attitude`, followed by the body rate with a lag `tau_rate`.
+    #[default]
+    RateLoop,
+    /// The body rate is `error / tau_attitude` itself: a first-order attitude lag with no rate
+    /// loop (`tau_rate` is not used).
+    AttitudeLag,
+}
+
+impl InnerLoop {
+    pub fn name(&self) -> &'static str {
+        match self {
+            InnerLoop::RateLoop => "rate-loop",
+            InnerLoop::AttitudeLag => "attitude-lag",
+        }
+    }
 }
 
 impl Default for VehicleConfig {
@@ -62,6 +109,10 @@ impl Default for VehicleConfig {
             gear_height: 0.1,
             hold_frequency: 1.2,
             hold_damping: 0.9,
+            inner_loop: InnerLoop::RateLoop,
+            command_delay_s: 0.0,
+            gyro_vibration: 0.0,
+            thrust_scale: 1.0,
         }
     }
 }
@@ -93,7 +144,20 @@ impl VehicleConfig {
         }
         check_non_negative(&[("vehicle.gear_height", self.gear_height)])?;
         check_positive("vehicle.hold_frequency", self.hold_frequency)?;
-        check_positive("vehicle.hold_damping", self.hold_damping)
+        check_positive("vehicle.hold_damping", self.hold_damping)?;
+        check(
+            self.command_delay_s.is_finite() && (0.0..=1.0).contains(&self.command_delay_s),
+            "vehicle.command_delay_s",
+            self.command_delay_s,
+            "must be in [0, 1] s",
+        )?;
+        check_non_negative(&[("vehicle.gyro_vibration", self.gyro_vibration)])?;
+        check(
+            self.thrust_scale.is_finite() && self.thrust_scale > 0.1 && self.thrust_scale < 10.0,
+            "vehicle.thrust_scale",
+            self.thrust_scale,
+            "must be in (0.1, 10)",
+        )
     }
 
     /// Thrust that balances the weight, N.
@@ -165,6 +229,8 @@ pub struct Vehicle {
     /// Last valid setpoint (attitude, thrust), kept when an input is not finite.
     setpoint: (UnitQuaternion<f64>, f64),
     rejected_inputs: u64,
+    /// Inputs on their way to the inner loop (`command_delay_s`), oldest first.
+    delay_line: VecDeque<AutopilotInput>,
 }
 
 impl Vehicle {
@@ -177,6 +243,7 @@ impl Vehicle {
             state: initial,
             acceleration: Vector3::zeros(),
             rejected_inputs: 0,
+            delay_line: VecDeque::new(),
         };
         v.acceleration = v.acceleration_at(&v.state, &Vector3::zeros(), &Vector3::zeros());
         v
@@ -236,6 +303,23 @@ impl Vehicle {
         if !(dt > 0.0 && dt.is_finite()) {
             return;
         }
+        let delayed;
+        let input = if self.cfg.command_delay_s > 0.0 {
+            let steps = (self.cfg.command_delay_s / dt).round() as usize;
+            if self.delay_line.is_empty() {
+                // Before the first command the inner loop was flying this one.
+                self.delay_line.extend(std::iter::repeat_n(*input, steps));
+            }
+            self.delay_line.push_back(*input);
+            delayed = self.delay_line.pop_front().expect("pushed");
+            &delayed
+        } else {
+            input
+        };
+        let scale = match input {
+            AutopilotInput::Attitude { .. } => self.cfg.thrust_scale,
+            _ => 1.0,
+        };
         let (attitude_cmd, thrust_cmd) = match self.setpoint_of(input) {
             Some((q, thrust)) => {
                 self.setpoint = (q, thrust);
@@ -248,7 +332,7 @@ impl Vehicle {
             }
         };
         let s = &mut self.state;
-        let thrust_cmd = thrust_cmd.clamp(0.0, self.cfg.thrust_max);
+        let thrust_cmd = (thrust_cmd * scale).clamp(0.0, self.cfg.thrust_max);
         s.thrust += (thrust_cmd - s.thrust) * lag_gain(dt, self.cfg.tau_thrust);
         let rate_cmd = match attitude_cmd {
             Some(q) => {
@@ -263,7 +347,12 @@ impl Vehicle {
             }
             None => Vector3::zeros(),
         };
-        s.omega += (rate_cmd - s.omega) * lag_gain(dt, self.cfg.tau_rate);
+        match self.cfg.inner_loop {
+            InnerLoop::RateLoop => {
+                s.omega += (rate_cmd - s.omega) * lag_gain(dt, self.cfg.tau_rate)
+            }
+            InnerLoop::AttitudeLag => s.omega = rate_cmd,
+        }
         s.attitude *= UnitQuaternion::from_scaled_axis(s.omega * dt);
         s.attitude.renormalize();
         let a = self.acceleration_at(&self.state, wind_ned, force_ned);
@@ -534,6 +623,134 @@ mod tests {
         );
         let final_roll = r_to_euler(&v.state().r_ih()).x;
         assert!((final_roll - step).abs() < 1e-6);
+    }
+
+    /// Without a rate loop the body rate is the attitude error over τ: it steps with the command
+    /// and the roll is the exact first-order lag `1 − e^{−t/τ}`.
+    #[test]
+    fn attitude_lag_steps_the_rate_and_lags_the_attitude() {
+        for tau in [0.04, 0.08, 0.25] {
+            let cfg = VehicleConfig {
+                inner_loop: InnerLoop::AttitudeLag,
+                tau_attitude: tau,
+                ..VehicleConfig::default()
+            };
+            cfg.validate().unwrap();
+            let mut s = VehicleState::at_rest(Vector3::new(0.0, 0.0, -5.0), 0.3);
+            s.thrust = cfg.hover_thrust();
+            let mut v = Vehicle::new(cfg, s);
+            let step = 4f64.to_radians();
+            let input = AutopilotInput::Attitude {
+                thrust: v.hover_thrust(),
+                roll: step,
+                pitch: 0.0,
+                yaw: 0.3,
+            };
+            v.step(DT, &input, &Vector3::zeros());
+            // The whole rate at the first step: no rate lag.
+            assert!(
+                (v.state().omega.x - step / tau).abs() < 1e-9,
+                "{}",
+                v.state().omega
+            );
+            let n = (tau / DT).round() as usize;
+            for _ in 1..n {
+                v.step(DT, &input, &Vector3::zeros());
+            }
+            let roll = r_to_euler(&v.state().r_ih()).x;
+            // Explicit Euler of the lag: (1 − dt/τ)^n against e^{−1}.
+            let expect = 1.0 - (1.0 - DT / tau).powi(n as i32);
+            assert!(
+                (roll / step - expect).abs() < 1e-3,
+                "τ {tau}: {}",
+                roll / step
+            );
+        }
+    }
+
+    /// A command delay shifts the response by whole physics steps and changes nothing else.
+    #[test]
+    fn command_delay_shifts_the_response() {
+        let delayed_cfg = VehicleConfig {
+            command_delay_s: 0.012,
+            ..VehicleConfig::default()
+        };
+        delayed_cfg.validate().unwrap();
+        let mut s = VehicleState::at_rest(Vector3::new(0.0, 0.0, -5.0), 0.0);
+        s.thrust = delayed_cfg.hover_thrust();
+        let mut now = Vehicle::new(VehicleConfig::default(), s);
+        let mut late = Vehicle::new(delayed_cfg, s);
+        let hover = AutopilotInput::Attitude {
+            thrust: now.hover_thrust(),
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+        };
+        let tilt = AutopilotInput::Attitude {
+            thrust: now.hover_thrust(),
+            roll: 0.0,
+            pitch: -0.1,
+            yaw: 0.0,
+        };
+        let mut rolls_now = Vec::new();
+        let mut rolls_late = Vec::new();
+        for k in 0..300 {
+            let input = if k >= 10 { tilt } else { hover };
+            now.step(DT, &input, &Vector3::zeros());
+            late.step(DT, &input, &Vector3::zeros());
+            rolls_now.push(r_to_euler(&now.state().r_ih()).y);
+            rolls_late.push(r_to_euler(&late.state().r_ih()).y);
+        }
+        for k in 0..288 {
+            assert_eq!(rolls_late[k + 12], rolls_now[k], "step {k}");
+        }
+        assert!(rolls_late[..22].iter().all(|p| *p == 0.0));
+    }
+
+    /// The rotors give `thrust_scale` times an attitude command's thrust; the autopilot's own
+    /// hold knows its rotors.
+    #[test]
+    fn thrust_scale_applies_to_attitude_commands() {
+        let cfg = VehicleConfig {
+            thrust_scale: 0.8,
+            ..VehicleConfig::default()
+        };
+        cfg.validate().unwrap();
+        let mut s = VehicleState::at_rest(Vector3::new(0.0, 0.0, -5.0), 0.0);
+        s.thrust = cfg.hover_thrust();
+        let mut v = Vehicle::new(cfg.clone(), s);
+        let input = AutopilotInput::Attitude {
+            thrust: 10.0,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+        };
+        for _ in 0..2000 {
+            v.step(DT, &input, &Vector3::zeros());
+        }
+        assert!((v.state().thrust - 8.0).abs() < 1e-6);
+        let mut v = Vehicle::new(cfg, s);
+        let hold = AutopilotInput::Hold {
+            position: s.position,
+            velocity: Vector3::zeros(),
+            yaw: 0.0,
+        };
+        for _ in 0..5000 {
+            v.step(DT, &hold, &Vector3::zeros());
+        }
+        assert!((v.state().position - s.position).norm() < 1e-3);
+        for bad in [0.0, f64::NAN, 20.0] {
+            let c = VehicleConfig {
+                thrust_scale: bad,
+                ..VehicleConfig::default()
+            };
+            assert_eq!(c.validate().unwrap_err().field, "vehicle.thrust_scale");
+        }
+        let c = VehicleConfig {
+            command_delay_s: -0.01,
+            ..VehicleConfig::default()
+        };
+        assert_eq!(c.validate().unwrap_err().field, "vehicle.command_delay_s");
     }
 
     #[test]

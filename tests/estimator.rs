@@ -2,6 +2,7 @@
 
 mod common;
 use common::*;
+use deckland_models::flight::deck_model::filter_state;
 use deckland_models::flight::types::{Detection, Frame, ImuSample};
 use deckland_models::world::runner::{Lockstep, RunOptions, run, true_relative_state};
 use nalgebra::Vector3;
@@ -61,6 +62,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
         t_capture: t_c,
         seq: 90_000,
         detections: Default::default(),
+        rate_interval: None,
     });
     assert_eq!(
         ls.core.estimator.stats().frames_without_match,
@@ -76,7 +78,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
     let mut dets = Vec::new();
     for b in &markers {
         let z = deckland_models::flight::deck_model::predict_marker(
-            &truth,
+            &filter_state(&truth, &last.gyro, &Vector3::zeros()),
             &last.gyro,
             b,
             &mount.s_c,
@@ -100,6 +102,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
         t_capture: last.t - 0.001,
         seq: 90_001,
         detections: Default::default(),
+        rate_interval: None,
     };
     frame.detections.extend(dets);
     let before_spurious = *ls.core.estimator.stats();
@@ -123,6 +126,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
         t_capture: last.t - 0.0005,
         seq: 90_002,
         detections: Default::default(),
+        rate_interval: None,
     };
     bad.detections.push(Detection {
         azimuth: f64::NAN,
@@ -134,6 +138,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
         t_capture: last.t - 0.2,
         seq: 90_003,
         detections: Default::default(),
+        rate_interval: None,
     });
     let s2 = *ls.core.estimator.stats();
     assert_eq!(s2.detections_nonfinite, s.detections_nonfinite + 1);
@@ -259,10 +264,11 @@ fn late_frames_are_fused_at_their_capture_time() {
             t_capture: t_c,
             seq,
             detections: Default::default(),
+            rate_interval: None,
         };
         for b in &markers {
             let z = deckland_models::flight::deck_model::predict_marker(
-                &truth,
+                &filter_state(&truth, &Vector3::zeros(), &Vector3::zeros()),
                 &Vector3::zeros(),
                 b,
                 &mount.s_c,

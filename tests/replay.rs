@@ -31,9 +31,10 @@ fn replays_exactly(sc: &Scenario, r: &RunResult, what: &str, lost: bool) {
     for (t, c) in tr.ticks.iter().zip(&r.commands) {
         assert_eq!(&t.command, c, "{what}: the traced command is the flown one");
     }
-    let replay = Replay::new(&sc.flight_config())
-        .unwrap()
-        .run(&tr.estimator, &tr.guidance);
+    let replay =
+        Replay::new(&sc.flight_config())
+            .unwrap()
+            .run(&tr.estimator, &tr.guidance, &tr.ticks);
     assert!(replay.error.is_none(), "{what}: {:?}", replay.error);
     let a = compare(&tr.ticks, &replay.ticks).unwrap_or_else(|e| panic!("{what}: {e}"));
     assert_eq!(a.equal, tr.ticks.len());
@@ -114,9 +115,11 @@ fn an_actor_flight_replays_bit_for_bit_through_restarts() {
 #[test]
 fn an_estimate_the_estimator_never_made_stops_the_replay() {
     let sc = scenario("paper-moving");
-    let r = Replay::new(&sc.flight_config())
-        .unwrap()
-        .run(&[], &[GuidanceEvent::Estimate { t: 1.0, imu: 0 }]);
+    let r = Replay::new(&sc.flight_config()).unwrap().run(
+        &[],
+        &[GuidanceEvent::Estimate { t: 1.0, imu: 0 }],
+        &[],
+    );
     assert!(r.ticks.is_empty());
     assert_eq!(
         r.error,

@@ -4,29 +4,33 @@
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use deckland::config::load_scenario;
 use deckland_models::flight::deck_model::{
-    NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep, predict_markers,
+    FilterMatrix, FilterVector, NF, NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep,
+    predict_markers,
 };
 use deckland_models::flight::estimator::MZ;
 use deckland_models::flight::frames::G0;
-use deckland_models::flight::types::{NX, StateMatrix, StateVector};
 use deckland_models::flight::ukf::{Innovation, Ukf, UkfParams};
 use deckland_models::world::runner::{Lockstep, RunOptions};
 use nalgebra::{Matrix3, SVector, Vector3};
 
-fn state() -> (StateVector, StateMatrix) {
-    let mut x = StateVector::zeros();
+/// A filter state (the estimator's 15: the paper's 12 with the inertial relative velocity, and
+/// the accelerometer bias) and its covariance.
+fn state() -> (FilterVector, FilterMatrix) {
+    let mut x = FilterVector::zeros();
     x[0] = 0.3;
     x[1] = -0.2;
     x[2] = 1.2;
     x[5] = 0.4;
-    let p = StateMatrix::from_diagonal(&SVector::<f64, NX>::from_column_slice(&[
-        1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3,
+    let p = FilterMatrix::from_diagonal(&SVector::<f64, NF>::from_column_slice(&[
+        1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3, 2.5e-3, 2.5e-3,
+        2.5e-3,
     ]));
     (x, p)
 }
 
-const ANGLES: [bool; NX] = [
-    false, false, false, true, true, true, false, false, false, false, false, false,
+const ANGLES: [bool; NF] = [
+    false, false, false, true, true, true, false, false, false, false, false, false, false, false,
+    false,
 ];
 
 fn bench_ukf(c: &mut Criterion) {
@@ -34,7 +38,6 @@ fn bench_ukf(c: &mut Criterion) {
     let u = ProcessInput {
         f: Vector3::new(0.1, -0.05, -G0),
         omega: Vector3::new(0.02, -0.01, 0.03),
-        omega_dot: Vector3::zeros(),
         g_body: Vector3::new(0.0, 0.0, G0),
     };
     let q = SVector::<f64, NW>::from_element(0.01 / 0.005);
@@ -71,7 +74,7 @@ fn bench_ukf(c: &mut Criterion) {
         b.iter(|| {
             let mut f =
                 Ukf::new(x, p, UkfParams::default(), ANGLES).with_factor_order(ROTATION_FIRST);
-            let inn: Innovation<NX, MZ> = f
+            let inn: Innovation<NF, MZ> = f
                 .predict_measurement(16, |x, out: &mut SVector<f64, MZ>| {
                     predict_markers(x, &u.omega, &markers, &s_c, &r_ch, out.as_mut_slice())
                 })

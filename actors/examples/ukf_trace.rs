@@ -1,7 +1,8 @@
 //! Writes a trace of the deck UKF for the filterpy comparison of `ci/bench_ukf.py`:
 //! `cargo run --release -p deckland --example ukf_trace -- OUT.json [STEPS]`.
 //!
-//! The filter is the estimator's: `Ukf<12>` with the paper-moving scenario's sigma-point
+//! The filter is the estimator's: `Ukf<15>` (the paper's 12 states with the inertial relative
+//! velocity `v` for `ṙ`, and the accelerometer bias; `deck_model`) with the paper-moving scenario's sigma-point
 //! parameters, process noise densities, bearing and bearing-rate noise, deck lights and camera
 //! mount, the [`ROTATION_FIRST`] factor order and the structured RK4 step of the deck model,
 //! driven at 200 Hz by synthetic IMU inputs, with an update of the 4 lights' bearings and
@@ -14,11 +15,11 @@
 use deckland::config::load_scenario;
 use deckland_models::flight::camera::Mount;
 use deckland_models::flight::deck_model::{
-    NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep, predict_markers, rk4_step,
+    FilterMatrix, FilterVector, NF, NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep,
+    predict_markers, rk4_step,
 };
 use deckland_models::flight::estimator::MZ;
 use deckland_models::flight::frames::{G0, euler_to_r};
-use deckland_models::flight::types::{NX, StateMatrix, StateVector};
 use deckland_models::flight::ukf::Ukf;
 use nalgebra::{Matrix3, SVector, Vector3};
 use rand::{Rng, SeedableRng};
@@ -27,8 +28,9 @@ use serde_json::{Value, json};
 
 const DT: f64 = 0.005;
 const UPDATE_EVERY: usize = 7;
-const ANGLES: [bool; NX] = [
-    false, false, false, true, true, true, false, false, false, false, false, false,
+const ANGLES: [bool; NF] = [
+    false, false, false, true, true, true, false, false, false, false, false, false, false, false,
+    false,
 ];
 
 fn gauss(rng: &mut ChaCha8Rng) -> f64 {
@@ -45,11 +47,6 @@ fn inputs(t: f64) -> (ProcessInput, Matrix3<f64>) {
         0.08 * (0.9 * t).cos(),
         0.05 * (0.5 * t).sin(),
     );
-    let omega_dot = Vector3::new(
-        0.13 * (1.3 * t).cos(),
-        -0.072 * (0.9 * t).sin(),
-        0.025 * (0.5 * t).cos(),
-    );
     let r_ih = euler_to_r(0.05 * (0.7 * t).sin(), 0.04 * (0.6 * t).cos(), 0.2 * t);
     let r_hi = r_ih.transpose();
     let g_body = r_hi * Vector3::new(0.0, 0.0, G0);
@@ -57,7 +54,6 @@ fn inputs(t: f64) -> (ProcessInput, Matrix3<f64>) {
     let u = ProcessInput {
         f: a_body - g_body,
         omega,
-        omega_dot,
         g_body,
     };
     (u, r_hi)
@@ -67,7 +63,6 @@ fn input_json(u: &ProcessInput) -> Value {
     json!({
         "f": u.f.as_slice(),
         "omega": u.omega.as_slice(),
-        "omega_dot": u.omega_dot.as_slice(),
         "g_body": u.g_body.as_slice(),
     })
 }
@@ -107,17 +102,19 @@ fn main() {
     }
 
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut truth = StateVector::from_column_slice(&[
-        0.3, -0.2, 1.2, 0.03, -0.02, 0.1, 0.05, -0.03, 0.02, 0.01, -0.02, 0.005,
+    // The truth's accelerometer bias is a state like the others (constant: no walk here).
+    let mut truth = FilterVector::from_column_slice(&[
+        0.3, -0.2, 1.2, 0.03, -0.02, 0.1, 0.05, -0.03, 0.02, 0.01, -0.02, 0.005, 0.04, -0.03, 0.05,
     ]);
     let x0 = truth
-        + StateVector::from_column_slice(&[
-            0.04, -0.03, 0.05, 0.02, -0.015, 0.03, -0.1, 0.08, 0.05, 0.01, -0.01, 0.02,
+        + FilterVector::from_column_slice(&[
+            0.04, -0.03, 0.05, 0.02, -0.015, 0.03, -0.1, 0.08, 0.05, 0.01, -0.01, 0.02, -0.04,
+            0.03, -0.05,
         ]);
     let sig0 = [
-        0.05, 0.05, 0.05, 0.03, 0.03, 0.05, 0.3, 0.3, 0.3, 0.03, 0.03, 0.03,
+        0.05, 0.05, 0.05, 0.03, 0.03, 0.05, 0.3, 0.3, 0.3, 0.03, 0.03, 0.03, 0.05, 0.05, 0.05,
     ];
-    let p0 = StateMatrix::from_diagonal(&StateVector::from_iterator(sig0.iter().map(|s| s * s)));
+    let p0 = FilterMatrix::from_diagonal(&FilterVector::from_iterator(sig0.iter().map(|s| s * s)));
     let mut f = Ukf::new(x0, p0, cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST);
 
     let mut trace = Vec::with_capacity(steps);

@@ -161,6 +161,7 @@ fn schema(name: &str) -> Value {
                     ("rate", nullable(object(&[("azimuth", number()), ("depression", number())]))),
                 ])}),
             ),
+            ("rate_interval", nullable(number())),
         ]),
         "deckland.EstimatorReset" => object(&[t, n]),
         "deckland.GuidanceInput" => object(&[
@@ -260,7 +261,8 @@ fn frame_json(n: usize, f: &Frame) -> Value {
                "rate": d.rate.map(|r| json!({"azimuth": num(r[0]), "depression": num(r[1])}))})
         })
         .collect();
-    json!({"t": num(f.t_capture), "n": n, "seq": f.seq, "detections": d})
+    json!({"t": num(f.t_capture), "n": n, "seq": f.seq, "detections": d,
+           "rate_interval": f.rate_interval.map(num)})
 }
 
 fn operator_name(c: OperatorCommand) -> &'static str {
@@ -684,10 +686,16 @@ fn parse_frame(v: &Value) -> anyhow::Result<Frame> {
             })
             .map_err(|_| anyhow!("{} detections, more than a frame holds", list.len()))?;
     }
+    // Logs written before frames carried their rate interval have none.
+    let rate_interval = match v.get("rate_interval") {
+        None | Some(Value::Null) => None,
+        Some(_) => Some(f(v, "rate_interval")?),
+    };
     Ok(Frame {
         t_capture: f(v, "t")?,
         seq: u64_field(v, "seq")?,
         detections,
+        rate_interval,
     })
 }
 

@@ -43,7 +43,7 @@ pub fn run(log: &Path, config: Option<&str>, out: Option<&Path>) -> anyhow::Resu
     let started = std::time::Instant::now();
     let run = Replay::new(&flight)
         .with_context(|| format!("{}: {source}", log.display()))?
-        .run(&tr.estimator, &tr.guidance);
+        .run(&tr.estimator, &tr.guidance, &tr.ticks);
     let wall = started.elapsed().as_secs_f64();
     if let Some(p) = out {
         write_ticks(p, &run.ticks)?;

@@ -25,6 +25,7 @@ struct Refs {
     gyro: usize,
     quat: usize,
     t_capture: usize,
+    rate_interval: usize,
     det: usize,
     counter: usize,
     det_valid: usize,
@@ -77,6 +78,7 @@ impl Model {
             gyro: r("imu.gyro.x"),
             quat: r("attitude.qw"),
             t_capture: r("frame.t_capture"),
+            rate_interval: r("frame.rate_interval"),
             det: r("det0.azimuth"),
             counter: r("frame.counter"),
             det_valid: r("det0.valid"),
@@ -171,10 +173,12 @@ impl Model {
                     rate: self.values.bools[rf.det_valid + 2 * i + 1].then_some([d[2], d[3]]),
                 });
             }
+            let interval = self.values.reals[rf.rate_interval];
             core.on_frame(&Frame {
                 t_capture: self.values.reals[rf.t_capture],
                 seq: counter as u64,
                 detections,
+                rate_interval: (interval.is_finite() && interval > 0.0).then_some(interval),
             });
         }
         let autonomy = self.values.bools[rf.autonomy];

@@ -155,6 +155,13 @@ impl Table {
             Some(0.0),
             "capture time of the current frame, s",
         );
+        t.add(
+            "frame.rate_interval",
+            Real,
+            Input,
+            Some(0.0),
+            "interval the frame's bearing rates were differenced over (previous frame to this), s; 0: instantaneous rates",
+        );
         for i in 0..MAX_DETECTIONS {
             t.add(
                 &format!("det{i}.azimuth"),

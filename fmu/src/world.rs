@@ -219,6 +219,7 @@ struct VehicleRefs {
     deck: usize,
     force: usize,
     t_capture: usize,
+    rate_interval: usize,
     det: usize,
     counter: usize,
     det_valid: usize,
@@ -298,6 +299,13 @@ pub fn vehicle_table(sc: &Scenario) -> Result<Table, String> {
         Output,
         None,
         "capture time of the last frame delivered, s",
+    );
+    t.add(
+        "frame.rate_interval",
+        Real,
+        Output,
+        None,
+        "interval the frame's bearing rates were differenced over, s (0: no rates)",
     );
     for i in 0..MAX_DETECTIONS {
         for (n, d) in [
@@ -604,6 +612,7 @@ impl VehicleModel {
             deck: r("deck.position.x"),
             force: r("imu.specific_force.x"),
             t_capture: r("frame.t_capture"),
+            rate_interval: r("frame.rate_interval"),
             det: r("det0.azimuth"),
             counter: r("frame.counter"),
             det_valid: r("det0.valid"),
@@ -794,6 +803,8 @@ impl VehicleModel {
             }
             let wind = w.wind.step(dt);
             w.vehicle.step(dt, &input, &wind);
+            w.imu
+                .accumulate(dt, w.vehicle.state(), &w.vehicle.acceleration());
         }
         self.values.ints[rf.rejected] = w.vehicle.rejected_inputs().min(i32::MAX as u64) as i32;
         if let Some((td, outcome)) = w.touchdown {
@@ -851,6 +862,7 @@ impl VehicleModel {
             let f = w.tracker.process(&self.scenario.intrinsics(), &px);
             delivered += 1;
             r[rf.t_capture] = f.t_capture;
+            r[rf.rate_interval] = f.rate_interval.unwrap_or(0.0);
             self.values.ints[rf.detections] = f.detections.len() as i32;
             for i in 0..MAX_DETECTIONS {
                 let d = f.detections.get(i);

@@ -153,6 +153,7 @@ fn fmu_commands_equal_the_lockstep_runner() {
                 let f: deckland_models::flight::types::Frame = f;
                 counter += 1;
                 set_r("frame.t_capture", f.t_capture);
+                set_r("frame.rate_interval", f.rate_interval.unwrap_or(0.0));
                 for i in 0..8 {
                     let d = f.detections.get(i);
                     set_b(&format!("det{i}.valid"), d.is_some());

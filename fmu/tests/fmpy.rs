@@ -197,9 +197,9 @@ fn all_fmu_chain_in_fmucontainer_lands() {
         ],
     );
     println!("{v}");
-    // 18 deck + 10 IMU/attitude + 1 + 32 + 1 + 16 detection ports + autonomy + landed
-    // + 5 command ports.
-    assert_eq!(v["links"], 85, "ports the container linked by name");
+    // 18 deck + 10 IMU/attitude + 2 (capture time, rate interval) + 32 + 1 + 16 detection
+    // ports + autonomy + landed + 5 command ports.
+    assert_eq!(v["links"], 86, "ports the container linked by name");
     for r in v["runs"].as_array().unwrap() {
         assert_eq!(r["outcome"], "landed", "{r}");
         assert_eq!(r["safe"], true, "{r}");

@@ -473,10 +473,12 @@ impl Handler<EscalateMsg> for GuidanceActor {
 // Control
 // ---------------------------------------------------------------------------------------------
 
-/// The trajectory follower and touchdown controller (stateless between messages).
+/// The trajectory follower and touchdown controller. Checkpoint: its state before each message
+/// (the integral action and the thrust-scale estimate).
 pub struct ControlActor {
     pub child: Child,
     controller: Controller,
+    checkpoint: Controller,
     retry: Option<GuidanceMsg>,
     pub autopilot: Option<Recipient<CommandMsg>>,
     pub log: Option<Recipient<TickLogMsg>>,
@@ -486,6 +488,7 @@ impl ControlActor {
     pub fn new(child: Child, controller: Controller) -> Self {
         ControlActor {
             child,
+            checkpoint: controller.clone(),
             controller,
             retry: None,
             autopilot: None,
@@ -496,9 +499,10 @@ impl ControlActor {
     fn process(&mut self, m: GuidanceMsg, ctx: &mut Context<Self>, panic: bool) {
         let span = self.child.span.clone();
         let _e = span.enter();
+        self.checkpoint.clone_from(&self.controller);
         match guarded(|| {
             inject(panic);
-            control_step(&self.controller, m.t, &m.g, m.rel.as_ref()).0
+            control_step(&mut self.controller, m.t, &m.g, m.rel.as_ref(), &m.est.out).0
         }) {
             Ok(command) => {
                 self.child.handled();
@@ -532,7 +536,15 @@ impl ControlActor {
 
 restartable!(ControlActor, retry, process);
 
-impl Supervised for ControlActor {}
+impl Supervised for ControlActor {
+    fn restarting(&mut self, _: &mut Context<Self>) {
+        // After its own failure: back to before the failed message. Restarted with a sibling
+        // (rest-for-one), it keeps the state after its last message.
+        if self.child.pending_restart.is_some() {
+            self.controller.clone_from(&self.checkpoint);
+        }
+    }
+}
 
 impl Handler<GuidanceMsg> for ControlActor {
     type Result = ();

@@ -116,8 +116,9 @@ pub fn bearings_of_normalized(x: f64, y: f64) -> (f64, f64) {
 }
 
 /// Turns pixel centroids into bearings and tracks each light from the previous frame to give
-/// bearing rates (17) by finite difference. The tracker is nearest neighbour in bearing space
-/// with a gate, so a light is paired only when it is unambiguous.
+/// bearing rates (17) by finite difference, the means over the frame interval (which the frame
+/// carries). The tracker is nearest neighbour in bearing space with a gate, so a light is paired
+/// only when it is unambiguous.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BearingTracker {
     /// Largest bearing change between consecutive frames still paired, rad.
@@ -158,15 +159,16 @@ impl BearingTracker {
 
     /// Bearings already computed (e.g. by OpenCV's `undistortPoints`).
     pub fn process_bearings(&mut self, t: f64, seq: u64, now: &[(f64, f64)]) -> Frame {
-        let mut frame = Frame {
-            t_capture: t,
-            seq,
-            detections: Default::default(),
-        };
         let prev = self
             .prev
             .as_ref()
             .filter(|(tp, _)| t > *tp && t - *tp <= self.max_dt);
+        let mut frame = Frame {
+            t_capture: t,
+            seq,
+            detections: Default::default(),
+            rate_interval: prev.map(|(tp, _)| t - tp),
+        };
         for (i, &(az, dep)) in now.iter().enumerate() {
             let mut rate = None;
             if let Some((tp, pb)) = prev {

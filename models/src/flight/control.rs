@@ -10,12 +10,27 @@
 //! The heading frame is NED yawed by the vehicle heading `ψ`: `x` forward, `y` right, `z` down.
 //! With the ZYX attitude `r_ih = Rz(ψ)·Ry(θ)·Rx(φ)` and thrust `T` along body `−z`, (33) becomes
 //! (34) in that frame exactly, with no small-angle assumption.
+//!
+//! Beyond the paper, the follower rejects disturbances (drag in wind and gusts, a wrong mass or
+//! hover thrust, an accelerometer bias) with three states ([`ControlState`]):
+//!
+//! * the drag measured: thrust acts along body `−z` only, so the accelerometer's body-`x`/`y`
+//!   specific force (less the estimated bias) is the other forces per mass; rotated to NED and
+//!   low-passed (`drag_tau`) it is taken off the acceleration the thrust must give;
+//! * integral action on the position error, kept as an acceleration in NED, clamped
+//!   (`integral_max`) and frozen while a limit is active (anti-windup), integrated in the follow
+//!   and hold modes only (the touchdown controller aims below the deck on purpose) and reset when
+//!   deckland takes over control: what the drag measurement leaves (its bias, model errors);
+//! * the thrust scale `s` (thrust the rotors give per newton commanded), from the accelerometer's
+//!   body-`z` specific force against the command lagged by `thrust_lag_s`
+//!   (`s ≈ −m·(f_z − b_z) / T_lagged`, low-passed with `thrust_scale_tau`); the command is the
+//!   wanted thrust divided by `s`.
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::frames::{G0, rz};
-use super::types::{Command, CommandMode, Setpoint};
+use super::types::{Command, CommandMode, ImuSample, Setpoint};
 
 /// Feed-forward + PD "virtual spring", (30)–(32), per axis:
 /// `ẍ_cmd = (k/m)(x_traj − x) + (b/m)(ẋ_traj − ẋ) + ẍ_traj`.
@@ -145,6 +160,12 @@ fn default_tilt_max_deg() -> f64 {
 fn default_touchdown_depth() -> f64 {
     0.10
 }
+fn default_integral_max() -> f64 {
+    1.0
+}
+fn default_thrust_scale_range() -> [f64; 2] {
+    [0.5, 2.0]
+}
 
 /// Trajectory follower and touchdown controller settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -174,6 +195,25 @@ pub struct ControlConfig {
     /// Optional clamp of the horizontal commanded acceleration, m/s², > 0; none by default.
     #[serde(default)]
     pub accel_max: Option<f64>,
+    /// Integral gains `k_i` on the position error per deck axis, N/(m·s) (divided by the mass),
+    /// ≥ 0; none (the paper's follower) by default.
+    #[serde(default)]
+    pub ki: [f64; 3],
+    /// Largest integral action on each NED axis, m/s², > 0; default 1.
+    #[serde(default = "default_integral_max")]
+    pub integral_max: f64,
+    /// Time constant of the thrust-scale estimate, s; 0 (default) keeps the scale at 1.
+    #[serde(default)]
+    pub thrust_scale_tau: f64,
+    /// Lag of the rotors' thrust behind the command that the estimate assumes, s, ≥ 0.
+    #[serde(default)]
+    pub thrust_lag_s: f64,
+    /// Bounds of the thrust scale, `[low, high]` with `0 < low ≤ 1 ≤ high`; default [0.5, 2].
+    #[serde(default = "default_thrust_scale_range")]
+    pub thrust_scale_range: [f64; 2],
+    /// Time constant of the low-pass on the measured drag, s; 0 (default) leaves drag out.
+    #[serde(default)]
+    pub drag_tau: f64,
 }
 
 impl ControlConfig {
@@ -224,6 +264,33 @@ impl ControlConfig {
         {
             return bad("accel_max", v, "must be finite and > 0");
         }
+        if let Some(&v) = self.ki.iter().find(|v| !v.is_finite() || **v < 0.0) {
+            return bad("ki", v, "must be finite and ≥ 0");
+        }
+        if !(self.integral_max.is_finite() && self.integral_max > 0.0) {
+            return bad("integral_max", self.integral_max, "must be finite and > 0");
+        }
+        if !(self.thrust_scale_tau.is_finite() && self.thrust_scale_tau >= 0.0) {
+            return bad(
+                "thrust_scale_tau",
+                self.thrust_scale_tau,
+                "must be finite and ≥ 0",
+            );
+        }
+        if !(self.drag_tau.is_finite() && self.drag_tau >= 0.0) {
+            return bad("drag_tau", self.drag_tau, "must be finite and ≥ 0");
+        }
+        if !(self.thrust_lag_s.is_finite() && self.thrust_lag_s >= 0.0) {
+            return bad("thrust_lag_s", self.thrust_lag_s, "must be finite and ≥ 0");
+        }
+        let [lo, hi] = self.thrust_scale_range;
+        if !(lo > 0.0 && lo <= 1.0 && hi >= 1.0 && hi.is_finite()) {
+            return bad(
+                "thrust_scale_range",
+                if lo > 0.0 && lo <= 1.0 { hi } else { lo },
+                "must be [low, high] with 0 < low ≤ 1 ≤ high",
+            );
+        }
         Ok(())
     }
 }
@@ -268,11 +335,46 @@ impl RelativeKinematics {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ControlOutput {
     pub command: Command,
-    /// Commanded relative acceleration from (30)–(32), deck axes, before limits.
+    /// Commanded relative acceleration from (30)–(32) and the integral action, deck axes, before
+    /// limits.
     pub accel_deck: Vector3<f64>,
     /// Commanded inertial acceleration after limits, heading frame; what the command achieves.
     pub accel_heading: Vector3<f64>,
     pub limits: LimitFlags,
+    /// Reference minus position, deck axes, m (what the integral integrates).
+    pub position_error: Vector3<f64>,
+    /// The thrust the rotors are to give, N; the command's thrust is this over the thrust scale.
+    pub thrust_wanted: f64,
+}
+
+/// What the controller carries from one step to the next ([`Controller::step`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ControlState {
+    /// Integral action, NED, m/s².
+    pub integral_ned: Vector3<f64>,
+    /// Thrust the rotors give per newton commanded.
+    pub thrust_scale: f64,
+    /// Non-thrust forces per mass, NED, low-passed, m/s²; with the time of the last sample.
+    pub drag_ned: Vector3<f64>,
+    drag_t: Option<f64>,
+    /// The commanded thrust as the rotors have it after their lag, N (command units).
+    thrust_lagged: f64,
+    /// Time of the last step that flew an attitude command, with that command's thrust and
+    /// whether a limit was active; `None` while deckland is not flying.
+    last: Option<(f64, f64, bool)>,
+}
+
+impl Default for ControlState {
+    fn default() -> Self {
+        ControlState {
+            integral_ned: Vector3::zeros(),
+            thrust_scale: 1.0,
+            drag_ned: Vector3::zeros(),
+            drag_t: None,
+            thrust_lagged: 0.0,
+            last: None,
+        }
+    }
 }
 
 /// Trajectory follower and touchdown controller for one vehicle.
@@ -280,6 +382,7 @@ pub struct ControlOutput {
 pub struct Controller {
     cfg: ControlConfig,
     mass: f64,
+    state: ControlState,
     /// Touchdown aim in gap coordinates: `z` of the point `touchdown_depth` below the deck surface
     /// (`z_D = 0`) relative to the target point, `touchdown_depth − target_point.z`
     /// (`= touchdown_depth + cg_height` for a touchdown point on the deck surface).
@@ -327,8 +430,121 @@ impl Controller {
         Ok(Self {
             cfg,
             mass,
+            state: ControlState::default(),
             touchdown_gap_z: cfg.touchdown_depth - target_point.z,
         })
+    }
+
+    /// The state carried between steps.
+    pub fn state(&self) -> &ControlState {
+        &self.state
+    }
+
+    /// One step of the controller: [`solve`](Self::solve) on the carried state, then the state
+    /// updated with this step's error, command and IMU sample. While deckland is not flying (the
+    /// autopilot holds, the vehicle is on the deck) the runner calls [`stop`](Self::stop)
+    /// instead.
+    pub fn step(
+        &mut self,
+        t: f64,
+        mode: &ControlMode,
+        sp: Option<&Setpoint>,
+        rel: &RelativeKinematics,
+        yaw_cmd: f64,
+        imu: Option<&ImuSample>,
+        accel_bias: Option<&Vector3<f64>>,
+    ) -> ControlOutput {
+        let out = self.solve(t, mode, sp, rel, yaw_cmd);
+        self.update(t, mode, &out, rel, imu, accel_bias);
+        out
+    }
+
+    /// The drag measurement of an IMU sample (every tick, flying or not, so that it has settled
+    /// when deckland takes over): body `x`/`y` specific force less the bias, to NED, low-passed.
+    pub fn observe(&mut self, imu: &ImuSample, accel_bias: Option<&Vector3<f64>>) {
+        if self.cfg.drag_tau <= 0.0 || !imu.is_finite() {
+            return;
+        }
+        let st = &mut self.state;
+        let f = imu.specific_force - accel_bias.copied().unwrap_or_default();
+        let d = imu.attitude * Vector3::new(f.x, f.y, 0.0);
+        match st.drag_t {
+            Some(t0) if imu.t > t0 && imu.t - t0 < 1.0 => {
+                let k = 1.0 - (-(imu.t - t0) / self.cfg.drag_tau).exp();
+                st.drag_ned += (d - st.drag_ned) * k;
+            }
+            // After a gap, start again from this sample.
+            _ => st.drag_ned = d,
+        }
+        st.drag_t = Some(imu.t);
+    }
+
+    /// Deckland is not flying: the integral is dropped (control starts again from zero), the
+    /// thrust scale kept.
+    pub fn stop(&mut self) {
+        self.state.last = None;
+        self.state.integral_ned = Vector3::zeros();
+    }
+
+    fn update(
+        &mut self,
+        t: f64,
+        mode: &ControlMode,
+        out: &ControlOutput,
+        rel: &RelativeKinematics,
+        imu: Option<&ImuSample>,
+        accel_bias: Option<&Vector3<f64>>,
+    ) {
+        if out.command.mode != CommandMode::Attitude {
+            self.stop();
+            return;
+        }
+        let st = &mut self.state;
+        let (lo, hi) = (
+            self.cfg.thrust_scale_range[0],
+            self.cfg.thrust_scale_range[1],
+        );
+        // The rotors' view of the commands: at engagement, what the accelerometer shows now.
+        let bias_z = accel_bias.map_or(0.0, |b| b.z);
+        let measured = imu
+            .map(|s| -self.mass * (s.specific_force.z - bias_z))
+            .filter(|f| f.is_finite() && *f > 0.0);
+        match st.last {
+            None => {
+                st.thrust_lagged = measured.map_or(out.command.thrust, |f| f / st.thrust_scale);
+            }
+            Some((t0, thrust0, limited)) => {
+                let dt = t - t0;
+                if dt > 0.0 && dt < 1.0 {
+                    let a = if self.cfg.thrust_lag_s > 0.0 {
+                        1.0 - (-dt / self.cfg.thrust_lag_s).exp()
+                    } else {
+                        1.0
+                    };
+                    st.thrust_lagged += (thrust0 - st.thrust_lagged) * a;
+                    // The touchdown controller pushes into the deck, where the gear takes the
+                    // weight: neither estimate learns from it.
+                    let learning = !matches!(mode, ControlMode::Touchdown);
+                    if learning
+                        && self.cfg.thrust_scale_tau > 0.0
+                        && st.thrust_lagged > 0.0
+                        && let Some(f) = measured
+                    {
+                        let k = (dt / self.cfg.thrust_scale_tau).min(1.0);
+                        let ratio = (f / st.thrust_lagged).clamp(lo, hi);
+                        st.thrust_scale =
+                            (st.thrust_scale + (ratio - st.thrust_scale) * k).clamp(lo, hi);
+                    }
+                    if learning && !limited {
+                        let ki = Vector3::from(self.cfg.ki) / self.mass;
+                        let e_ned = rel.r_id * ki.component_mul(&out.position_error);
+                        let m = self.cfg.integral_max;
+                        st.integral_ned = (st.integral_ned + e_ned * dt).map(|v| v.clamp(-m, m));
+                    }
+                }
+            }
+        }
+        st.last = Some((t, out.command.thrust, out.limits.any()));
     }
 
     pub fn config(&self) -> &ControlConfig {
@@ -397,18 +613,28 @@ impl Controller {
                 accel_deck: Vector3::zeros(),
                 accel_heading: Vector3::zeros(),
                 limits: LimitFlags::default(),
+                position_error: Vector3::zeros(),
+                thrust_wanted: 0.0,
             };
         }
         let (k, b) = (&self.cfg.k, &self.cfg.b);
-        let accel_deck = follower_accel(k, b, self.mass, &reference, &rel.position, &rel.velocity);
-        let accel_wanted = rz(rel.vehicle_yaw).transpose() * (rel.r_id * accel_deck);
+        let integral = rel.r_id.tr_mul(&self.state.integral_ned);
+        let accel_deck =
+            follower_accel(k, b, self.mass, &reference, &rel.position, &rel.velocity) + integral;
+        // What the thrust must give: the wanted acceleration less the other forces.
+        let drag = if self.cfg.drag_tau > 0.0 {
+            self.state.drag_ned
+        } else {
+            Vector3::zeros()
+        };
+        let accel_wanted = rz(rel.vehicle_yaw).transpose() * (rel.r_id * accel_deck - drag);
         let (accel_heading, limits) = apply_limits(&self.cfg, self.mass, &accel_wanted);
         let (thrust, roll, pitch) = thrust_attitude_from_accel(self.mass, &accel_heading);
         ControlOutput {
             command: Command {
                 t,
                 mode: CommandMode::Attitude,
-                thrust,
+                thrust: thrust / self.state.thrust_scale,
                 roll,
                 pitch,
                 yaw: yaw_cmd,
@@ -416,6 +642,8 @@ impl Controller {
             accel_deck,
             accel_heading,
             limits,
+            position_error: reference.position - rel.position,
+            thrust_wanted: thrust,
         }
     }
 }
@@ -439,6 +667,12 @@ mod tests {
             touchdown_switch_gap: 0.05,
             touchdown_depth: 0.10,
             accel_max: None,
+            ki: [0.0; 3],
+            integral_max: 1.0,
+            thrust_scale_tau: 0.0,
+            thrust_lag_s: 0.0,
+            thrust_scale_range: [0.5, 2.0],
+            drag_tau: 0.0,
         }
     }
 

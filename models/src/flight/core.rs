@@ -68,26 +68,49 @@ pub fn relative_kinematics(
     }
 }
 
-/// The control component: the command for a guidance output.
+/// The control component: the command for a guidance output. The estimator's output gives the
+/// IMU sample of the tick and the accelerometer bias, which the controller's disturbance and
+/// thrust-scale estimates read.
 pub fn control_step(
-    controller: &Controller,
+    controller: &mut Controller,
     t: f64,
     g: &GuidanceOutput,
     rel: Option<&RelativeKinematics>,
+    est: &EstimatorOutput,
 ) -> (Command, Option<ControlOutput>) {
+    let imu = est.imu.as_ref();
+    if g.phase != Phase::Landed
+        && let Some(s) = imu
+    {
+        controller.observe(s, est.accel_bias.as_ref());
+    }
     match (g.phase, g.mode, rel) {
-        (Phase::Landed, _, _) => (
-            Command {
-                mode: CommandMode::Idle,
-                ..Command::hold(t)
-            },
-            None,
-        ),
+        (Phase::Landed, _, _) => {
+            controller.stop();
+            (
+                Command {
+                    mode: CommandMode::Idle,
+                    ..Command::hold(t)
+                },
+                None,
+            )
+        }
         (_, Some(mode), Some(rel)) => {
-            let out = controller.solve(t, &mode, g.setpoint.as_ref(), rel, g.yaw_hold);
+            let out = controller.step(
+                t,
+                &mode,
+                g.setpoint.as_ref(),
+                rel,
+                g.yaw_hold,
+                imu,
+                est.accel_bias.as_ref(),
+            );
             (out.command, Some(out))
         }
-        _ => (Command::hold(t), None),
+        _ => {
+            controller.stop();
+            (Command::hold(t), None)
+        }
     }
 }
 
@@ -97,6 +120,8 @@ pub struct EstimatorOutput {
     pub t: f64,
     pub estimate: Option<DeckEstimate>,
     pub imu: Option<ImuSample>,
+    /// The estimated accelerometer bias, body axes, m/s² (with an estimate).
+    pub accel_bias: Option<Vector3<f64>>,
     pub last_fused_capture: Option<f64>,
     pub fusion: Option<FusionReport>,
 }
@@ -107,6 +132,7 @@ impl EstimatorOutput {
             t,
             estimate: estimator.estimate(),
             imu: estimator.last_imu().copied(),
+            accel_bias: estimator.accel_bias().map(|b| b.0),
             last_fused_capture: estimator.last_fused_capture(),
             fusion: estimator.last_fusion(),
         }
@@ -262,7 +288,7 @@ impl FlightCore {
             self.estimator.reset();
             self.last_fusion_seen = None;
         }
-        let (command, control) = control_step(&self.controller, t, &g, rel.as_ref());
+        let (command, control) = control_step(&mut self.controller, t, &g, rel.as_ref(), &out);
         Tick {
             t,
             command,

@@ -1,11 +1,17 @@
-//! The deck estimator: the 12-state UKF of (20)–(21) driven by IMU samples, fed by unlabelled
-//! detections that it associates to the known markers, initialised by a pose solve, with latency
-//! compensation from a short history of states and IMU samples.
+//! The deck estimator: the UKF of (20)–(21) driven by IMU samples, fed by unlabelled detections
+//! that it associates to the known markers, initialised by a pose solve, with latency
+//! compensation from a short history of states and IMU samples. The filter runs on the 15 states
+//! of [`deck_model`](super::deck_model) (the paper's 12 with the inertial relative velocity for
+//! `ṙ`, and the accelerometer bias); its output is the paper's state (1) and covariance at the
+//! newest IMU sample.
 //!
-//! Order of work: an IMU sample propagates the newest state and is stored with it in the
-//! history. A frame is fused at its capture time: the state at the last sample before it is
-//! propagated to the capture time, updated, and propagated again through the stored samples to
-//! the newest one. A frame captured after the newest sample waits for the next sample.
+//! Order of work: an IMU sample is the mean over the interval since the previous one (as
+//! autopilots publish it), so it propagates the newest state over that interval, held constant,
+//! and is stored with the result in the history. A frame is fused at its capture time: the state
+//! at the last sample before it is propagated to the capture time with the next sample (the mean
+//! over the interval the capture falls in), updated, and propagated again through the stored
+//! samples to the newest one. A frame captured after the newest sample waits for the next
+//! sample.
 
 use arrayvec::ArrayVec;
 use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
@@ -13,14 +19,12 @@ use serde::{Deserialize, Serialize};
 
 use super::camera::Mount;
 use super::deck_model::{
-    NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep, predict_markers,
+    ACCEL_BIAS, FilterMatrix, FilterVector, NF, NW, NoiseVector, ProcessInput, ROTATION_FIRST,
+    StructuredStep, VEL_INERTIAL, paper_covariance, paper_state, predict_markers,
 };
 use super::frames::{gravity_ned, quat_to_r};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
-use super::types::{
-    DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, NX, RATE, StateMatrix,
-    StateVector, VEL,
-};
+use super::types::{DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, RATE};
 use super::ukf::{Innovation, Ukf, UkfError, UkfParams, UkfStats};
 
 /// Rows of the stacked measurement (21): four per marker.
@@ -31,16 +35,6 @@ pub const HISTORY: usize = 160;
 const PENDING: usize = 4;
 /// Longest single RK4 step; longer IMU gaps are sub-stepped.
 const MAX_STEP: f64 = 0.01;
-
-/// How the unmeasured helicopter angular acceleration `ω̇` of (11) is obtained (erratum 6).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", deny_unknown_fields)]
-pub enum AngularAcceleration {
-    /// Neglect it (`ω̇ = 0`).
-    Neglect,
-    /// Difference the gyro and low-pass it with time constant `tau` (s).
-    GyroDifference { tau: f64 },
-}
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -57,10 +51,16 @@ pub struct EstimatorConfig {
     pub q_trans: [f64; 3],
     /// Deck angular acceleration noise (14): spectral density per deck axis, (rad/s²)²/Hz.
     pub q_rot: [f64; 3],
-    pub angular_acceleration: AngularAcceleration,
+    /// Initial σ of the accelerometer bias on each axis, m/s² (a state of the filter).
+    pub init_sigma_accel_bias: f64,
+    /// Random walk of the accelerometer bias, m/s²/√s.
+    pub accel_bias_walk: f64,
+    /// White noise of one gyro sample on each axis, rad/s (sensor and vibration): the paper's
+    /// `ṙ = v − ω × r` at the output carries it, so its covariance does.
+    pub sigma_gyro: f64,
     /// Squared Mahalanobis distance gate of a detection's bearings to a marker (2 dof).
     pub gate_chi2: f64,
-    /// Initial σ of `ṙ` (m/s) and of the deck rates (rad/s).
+    /// Initial σ of the relative velocity (m/s) and of the deck rates (rad/s).
     pub init_sigma_velocity: f64,
     pub init_sigma_rate: f64,
     /// Factor on the pose-solve covariance at initialisation.
@@ -75,7 +75,9 @@ pub struct EstimatorConfig {
     pub accel_range: f64,
     pub gyro_range: f64,
     /// Largest change from the last accepted sample a sample may show: specific force (m/s²)
-    /// and rate (rad/s) per axis; a spike beyond it is rejected. After this many rejections in a
+    /// and rate (rad/s) per axis; a spike beyond it is physically impossible and rejected (the
+    /// filter does not difference the gyro, so a body rate that steps with the command, or a
+    /// vibrating gyro, is fine: set the gyro's well above both). After this many rejections in a
     /// row the next sample is accepted as the new reference (a real step is not refused forever).
     pub imu_accel_step_max: f64,
     pub imu_gyro_step_max: f64,
@@ -121,7 +123,7 @@ struct Entry {
     imu: ImuSample,
     input: ProcessInput,
     r_hi: Matrix3<f64>,
-    state: Option<(StateVector, StateMatrix)>,
+    state: Option<(FilterVector, FilterMatrix)>,
 }
 
 /// A fixed-capacity ring of history entries, oldest first.
@@ -165,6 +167,22 @@ impl History {
     fn index_at(&self, time: f64) -> Option<usize> {
         (0..self.len).rev().find(|&i| self.get(i).imu.t <= time)
     }
+    /// The mean gyro over `[t0, t1]`: each sample holds over the interval it is the mean of
+    /// (since the previous sample); from as much of `[t0, t1]` as the history covers, `None` if
+    /// it covers none of it.
+    fn mean_gyro(&self, t0: f64, t1: f64) -> Option<Vector3<f64>> {
+        let (mut sum, mut span) = (Vector3::zeros(), 0.0);
+        for i in 1..self.len {
+            let (a, b) = (self.get(i - 1).imu.t, self.get(i).imu.t);
+            let overlap = b.min(t1) - a.max(t0);
+            if overlap > 0.0 {
+                sum += self.get(i).imu.gyro * overlap;
+                span += overlap;
+            }
+        }
+        (span > 0.0).then(|| sum / span)
+    }
+
     fn clear_states(&mut self) {
         for i in 0..self.len {
             self.get_mut(i).state = None;
@@ -179,12 +197,11 @@ pub struct DeckEstimator {
     mount: Mount,
     history: History,
     pending: ArrayVec<Frame, PENDING>,
-    omega_dot_lp: Vector3<f64>,
     step_rejections: u32,
     last_fused_capture: f64,
     /// State right after the newest fusion, so that a later frame captured before the next IMU
     /// sample starts from it.
-    anchor: Option<(StateVector, StateMatrix, ProcessInput)>,
+    anchor: Option<(FilterVector, FilterMatrix)>,
     last_report: Option<FusionReport>,
     stats: EstimatorStats,
     ukf_stats: UkfStats,
@@ -209,8 +226,9 @@ fn positive(name: &'static str, v: f64) -> Result<(), EstimatorConfigError> {
     }
 }
 
-const ANGLES: [bool; NX] = [
-    false, false, false, true, true, true, false, false, false, false, false, false,
+const ANGLES: [bool; NF] = [
+    false, false, false, true, true, true, false, false, false, false, false, false, false, false,
+    false,
 ];
 
 impl DeckEstimator {
@@ -242,8 +260,17 @@ impl DeckEstimator {
                 ));
             }
         }
-        if let AngularAcceleration::GyroDifference { tau } = cfg.angular_acceleration {
-            positive("angular_acceleration.tau", tau)?;
+        for (name, v) in [
+            ("init_sigma_accel_bias", cfg.init_sigma_accel_bias),
+            ("accel_bias_walk", cfg.accel_bias_walk),
+            ("sigma_gyro", cfg.sigma_gyro),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(EstimatorConfigError::Invalid(
+                    name,
+                    format!("must be ≥ 0, got {v}"),
+                ));
+            }
         }
         if cfg.init_min_markers < 3 || cfg.init_min_markers > markers.len() {
             return Err(EstimatorConfigError::Invalid(
@@ -255,7 +282,7 @@ impl DeckEstimator {
                 ),
             ));
         }
-        let w = super::ukf::Weights::new(&cfg.ukf, NX + NW);
+        let w = super::ukf::Weights::new(&cfg.ukf, NF + NW);
         if !(w.gamma.is_finite() && w.gamma > 0.0) {
             return Err(EstimatorConfigError::Invalid(
                 "ukf",
@@ -268,7 +295,6 @@ impl DeckEstimator {
             mount,
             history: History::new(),
             pending: ArrayVec::new(),
-            omega_dot_lp: Vector3::zeros(),
             step_rejections: 0,
             last_fused_capture: f64::NEG_INFINITY,
             anchor: None,
@@ -308,11 +334,32 @@ impl DeckEstimator {
         self.history.last().map(|e| &e.imu)
     }
 
-    /// The estimate at the newest IMU sample.
+    /// The estimate at the newest IMU sample: the paper's state (1), its `ṙ` formed with that
+    /// sample's gyro.
     pub fn estimate(&self) -> Option<DeckEstimate> {
         let e = self.history.last()?;
+        let (x, p) = e.state.as_ref()?;
+        let omega = &e.imu.gyro;
+        Some(DeckEstimate {
+            t: e.imu.t,
+            x: paper_state(x, omega),
+            p: paper_covariance(x, p, omega, self.cfg.sigma_gyro),
+        })
+    }
+
+    /// The filter's own state and covariance at the newest IMU sample (`deck_model` layout).
+    pub fn filter_estimate(&self) -> Option<(f64, FilterVector, FilterMatrix)> {
+        let e = self.history.last()?;
         let (x, p) = e.state?;
-        Some(DeckEstimate { t: e.imu.t, x, p })
+        Some((e.imu.t, x, p))
+    }
+
+    /// The estimated accelerometer bias and its σ, body axes, m/s².
+    pub fn accel_bias(&self) -> Option<(Vector3<f64>, Vector3<f64>)> {
+        let (_, x, p) = self.filter_estimate()?;
+        let b = x.fixed_rows::<3>(ACCEL_BIAS).into_owned();
+        let s = Vector3::from_fn(|i, _| p[(ACCEL_BIAS + i, ACCEL_BIAS + i)].max(0.0).sqrt());
+        Some((b, s))
     }
 
     /// Drops the estimate; the next usable frame initialises again.
@@ -325,7 +372,7 @@ impl DeckEstimator {
         self.stats.resets += 1;
     }
 
-    fn absorb(&mut self, f: &mut Ukf<NX>) {
+    fn absorb(&mut self, f: &mut Ukf<NF>) {
         let s = std::mem::take(&mut f.stats);
         self.ukf_stats.predictions += s.predictions;
         self.ukf_stats.updates += s.updates;
@@ -346,12 +393,12 @@ impl DeckEstimator {
         ])
     }
 
-    /// Propagates `filter` from `(t0, u0)` to `(t1, u1)`, sub-stepping long gaps.
+    /// Propagates `filter` over `dt` with the input `u` (a sample: the mean over the interval),
+    /// sub-stepping long gaps; the bias walk is additive noise on its own states.
     fn propagate(
         &self,
-        filter: &mut Ukf<NX>,
-        u0: &ProcessInput,
-        u1: &ProcessInput,
+        filter: &mut Ukf<NF>,
+        u: &ProcessInput,
         r_hi: &Matrix3<f64>,
         dt: f64,
     ) -> Result<(), UkfError> {
@@ -360,14 +407,16 @@ impl DeckEstimator {
         }
         let n = (dt / MAX_STEP).ceil().max(1.0) as usize;
         let h = dt / n as f64;
-        for k in 0..n {
-            let a = u0.lerp(u1, k as f64 / n as f64);
-            let b = u0.lerp(u1, (k + 1) as f64 / n as f64);
-            let q = self.noise_variance(h);
-            let mut step = StructuredStep::new(&a, &b, r_hi, h);
+        let q = self.noise_variance(h);
+        for _ in 0..n {
+            let mut step = StructuredStep::new(u, u, r_hi, h);
             filter.predict(&q, |x, w| {
                 step.step(x, &NoiseVector::from_column_slice(w.as_slice()))
             })?;
+            let walk = self.cfg.accel_bias_walk.powi(2) * h;
+            for i in ACCEL_BIAS..ACCEL_BIAS + 3 {
+                filter.p[(i, i)] += walk;
+            }
         }
         Ok(())
     }
@@ -403,18 +452,9 @@ impl DeckEstimator {
         self.stats.imu_accepted += 1;
         let r_ih = quat_to_r(&s.attitude);
         let r_hi = r_ih.transpose();
-        if let (Some(p), AngularAcceleration::GyroDifference { tau }) =
-            (&prev, self.cfg.angular_acceleration)
-        {
-            let dt = s.t - p.imu.t;
-            let raw = (s.gyro - p.imu.gyro) / dt;
-            let a = (dt / (tau + dt)).min(1.0);
-            self.omega_dot_lp += (raw - self.omega_dot_lp) * a;
-        }
         let input = ProcessInput {
             f: s.specific_force,
             omega: s.gyro,
-            omega_dot: self.omega_dot_lp,
             g_body: r_hi * gravity_ned(),
         };
         let mut entry = Entry {
@@ -429,7 +469,7 @@ impl DeckEstimator {
         {
             let mut f = Ukf::new(x, cov, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST);
             let ok = self
-                .propagate(&mut f, &p.input, &input, &p.r_hi, s.t - p.imu.t)
+                .propagate(&mut f, &input, &p.r_hi, s.t - p.imu.t)
                 .is_ok();
             self.absorb(&mut f);
             if ok {
@@ -504,29 +544,40 @@ impl DeckEstimator {
         }
         let entry = *self.history.get(k);
         let next = (k + 1 < self.history.len).then(|| *self.history.get(k + 1));
-        // Inputs interpolated at the capture time.
+        // The input over the interval the capture falls in: the next sample's (with none, the
+        // capture is at the newest sample and nothing is propagated).
         let (u_c, s_c) = match &next {
-            Some(n) => {
-                let a = (frame.t_capture - entry.imu.t) / (n.imu.t - entry.imu.t);
-                (entry.input.lerp(&n.input, a), a)
-            }
+            Some(n) => (
+                n.input,
+                (frame.t_capture - entry.imu.t) / (n.imu.t - entry.imu.t),
+            ),
             None => (entry.input, 0.0),
         };
         // Start from the sample before the capture, or from the previous fusion if that is later.
         let start = match (&self.anchor, entry.state) {
-            (Some((x, p, u)), _) if self.last_fused_capture > entry.imu.t => {
-                Some((*x, *p, *u, self.last_fused_capture))
+            (Some((x, p)), _) if self.last_fused_capture > entry.imu.t => {
+                Some((*x, *p, self.last_fused_capture))
             }
-            (_, Some((x, p))) => Some((x, p, entry.input, entry.imu.t)),
+            (_, Some((x, p))) => Some((x, p, entry.imu.t)),
             _ => None,
         };
+        // The tracker's rates are means over the frame interval: so is the body rate they are
+        // predicted with (the instantaneous one would see a half-interval lag as a velocity).
+        let omega_rates = frame
+            .rate_interval
+            .filter(|dt| dt.is_finite() && *dt > 0.0)
+            .and_then(|dt| {
+                self.history
+                    .mean_gyro(frame.t_capture - dt, frame.t_capture)
+            })
+            .unwrap_or(u_c.omega);
         let result = match start {
-            Some((x, p, u0, t0)) => {
+            Some((x, p, t0)) => {
                 let mut f = Ukf::new(x, p, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST);
                 let dt = frame.t_capture - t0;
-                let r = match self.propagate(&mut f, &u0, &u_c, &entry.r_hi, dt) {
+                let r = match self.propagate(&mut f, &u_c, &entry.r_hi, dt) {
                     Ok(()) => self
-                        .update(&mut f, &u_c, &dets, frame.t_capture)
+                        .update(&mut f, &omega_rates, &dets, frame.t_capture)
                         .map(|fused| (f, fused)),
                     Err(e) => Err(e),
                 };
@@ -539,7 +590,7 @@ impl DeckEstimator {
                     Some(n) if s_c > 0.5 => n.r_hi.transpose(),
                     _ => entry.r_hi.transpose(),
                 };
-                match self.initialise(&dets, &u_c, &r_ih) {
+                match self.initialise(&dets, &r_ih) {
                     Some(f) => Ok((f, true)),
                     None => return,
                 }
@@ -556,15 +607,14 @@ impl DeckEstimator {
             self.stats.frames_without_match += 1;
             return;
         }
-        self.anchor = Some((f.x, f.p, u_c));
+        self.anchor = Some((f.x, f.p));
         // Carry the update forward through the stored samples.
         let mut t_prev = frame.t_capture;
-        let mut u_prev = u_c;
         let mut r_prev = entry.r_hi;
         for i in k + 1..self.history.len {
             let e = *self.history.get(i);
             let ok = self
-                .propagate(&mut f, &u_prev, &e.input, &r_prev, e.imu.t - t_prev)
+                .propagate(&mut f, &e.input, &r_prev, e.imu.t - t_prev)
                 .is_ok();
             self.absorb(&mut f);
             if !ok {
@@ -573,7 +623,6 @@ impl DeckEstimator {
             }
             self.history.get_mut(i).state = Some((f.x, f.p));
             t_prev = e.imu.t;
-            u_prev = e.input;
             r_prev = e.r_hi;
         }
         if k + 1 == self.history.len {
@@ -587,9 +636,8 @@ impl DeckEstimator {
     fn initialise(
         &mut self,
         dets: &[(f64, f64, Option<[f64; 2]>)],
-        u: &ProcessInput,
         r_ih: &Matrix3<f64>,
-    ) -> Option<Ukf<NX>> {
+    ) -> Option<Ukf<NF>> {
         // In clutter (sun glint) a frame carries more lights than the assignment search takes:
         // then only the lights tracked from the previous frame (those with rates) are tried, as
         // clutter rarely persists from frame to frame.
@@ -618,32 +666,30 @@ impl DeckEstimator {
         if sol.rms > self.cfg.init_max_rms || sol.matched < self.cfg.init_min_markers {
             return None;
         }
-        let mut x = StateVector::zeros();
-        let mut p = StateMatrix::zeros();
+        let mut x = FilterVector::zeros();
+        let mut p = FilterMatrix::zeros();
         sol.write_state(&mut x, &mut p);
         for i in 0..6 {
             for j in 0..6 {
                 p[(i, j)] *= self.cfg.init_cov_inflation;
             }
         }
-        // A hovering vehicle over a deck at rest: ṙ = −ω × r.
-        let r = sol.r;
-        let v = -u.omega.cross(&r);
-        x.fixed_rows_mut::<3>(VEL).copy_from(&v);
+        // A hovering vehicle over a deck at rest: v = 0 (whatever the body rate), unknown bias.
         for i in 0..3 {
-            p[(VEL + i, VEL + i)] = self.cfg.init_sigma_velocity.powi(2);
+            p[(VEL_INERTIAL + i, VEL_INERTIAL + i)] = self.cfg.init_sigma_velocity.powi(2);
             p[(RATE + i, RATE + i)] = self.cfg.init_sigma_rate.powi(2);
+            p[(ACCEL_BIAS + i, ACCEL_BIAS + i)] = self.cfg.init_sigma_accel_bias.powi(2);
         }
         self.stats.initialisations += 1;
         Some(Ukf::new(x, p, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST))
     }
 
-    /// Predicts all marker measurements, associates detections, fuses the matched rows.
-    /// Returns whether anything was fused.
+    /// Predicts all marker measurements (the rates with the body rate `omega`), associates
+    /// detections, fuses the matched rows. Returns whether anything was fused.
     fn update(
         &mut self,
-        f: &mut Ukf<NX>,
-        u: &ProcessInput,
+        f: &mut Ukf<NF>,
+        omega: &Vector3<f64>,
         dets: &[(f64, f64, Option<[f64; 2]>)],
         t: f64,
     ) -> Result<bool, UkfError> {
@@ -652,8 +698,8 @@ impl DeckEstimator {
             return Ok(false);
         }
         let markers = self.markers.clone();
-        let (s_c, r_ch, omega) = (self.mount.s_c, self.mount.r_ch, u.omega);
-        let inn: Innovation<NX, MZ> =
+        let (s_c, r_ch, omega) = (self.mount.s_c, self.mount.r_ch, *omega);
+        let inn: Innovation<NF, MZ> =
             f.predict_measurement(4 * nm, |x, out: &mut SVector<f64, MZ>| {
                 predict_markers(x, &omega, &markers, &s_c, &r_ch, out.as_mut_slice());
             })?;

@@ -1,6 +1,14 @@
 //! Flight phases and the guidance component: idle → tracking → approach → touchdown → landed, with
-//! abort (lost track, inconsistent estimate, operator) that holds or climbs relative to the deck
-//! and may retry the approach.
+//! abort (lost track, inconsistent estimate, operator) and retries of the approach.
+//!
+//! Only a *trusted* estimate is flown: converged, with fresh vision, its position σ within bounds,
+//! and a full window of fusions since the estimator last started that passed the NIS test
+//! ([`NisMonitor::proven`]). An abort leaves the estimate it had unless that estimate is trusted
+//! (an operator's abort of a healthy approach): after a failed check, a lost track or an
+//! escalation the autopilot holds by itself (its own inertial hold, which climbs back to where the
+//! pilot left it) until a new estimate has proven itself; only then does the abort hold at
+//! `abort_height` above the deck and may a retry follow. An estimate that failed its check is
+//! never flown toward the deck.
 
 use arrayvec::ArrayVec;
 use nalgebra::Vector3;
@@ -119,6 +127,11 @@ impl NisMonitor {
     pub fn clear(&mut self) {
         self.window.clear();
     }
+    /// A whole window of fusions since the last clear, consistent: the estimate has proven itself
+    /// (a window not yet full can fail no test, so it proves nothing).
+    pub fn proven(&self) -> bool {
+        self.window.len() >= self.n && self.consistent()
+    }
     pub fn push(&mut self, nis: f64, dof: usize) {
         if self.window.len() == self.n {
             self.window.remove(0);
@@ -233,7 +246,9 @@ pub struct Guidance {
     abort_requested: bool,
     escalated: bool,
     retries: u32,
-    hold_gap: Vector3<f64>,
+    /// Where the abort holds relative to the target (deck axes), taken from the first trusted
+    /// estimate in the abort; `None` while the autopilot holds by itself.
+    hold_gap: Option<Vector3<f64>>,
     yaw_hold: f64,
     abort_since: f64,
     /// Vertical gap at which the approach hands over to the touchdown controller, m.
@@ -294,7 +309,7 @@ impl Guidance {
             abort_requested: false,
             escalated: false,
             retries: 0,
-            hold_gap: Vector3::zeros(),
+            hold_gap: None,
             yaw_hold: 0.0,
             abort_since: 0.0,
             switch_gap,
@@ -352,14 +367,19 @@ impl Guidance {
         &mut self,
         events: &mut ArrayVec<PhaseEvent, 4>,
         t: f64,
-        rel: Option<&RelativeKinematics>,
+        trusted: Option<&RelativeKinematics>,
         reason: Reason,
     ) {
         self.tau.stop();
-        let p = rel.map(|r| r.position).unwrap_or_default();
-        self.hold_gap = Vector3::new(p.x, p.y, p.z.min(-self.cfg.abort_height));
+        self.hold_gap = trusted.map(|r| self.hold_point(r));
         self.abort_since = t;
         self.go(events, t, Phase::Abort, reason);
+    }
+
+    /// The abort's hold: over the current position, at least `abort_height` above the target.
+    fn hold_point(&self, r: &RelativeKinematics) -> Vector3<f64> {
+        let p = r.position;
+        Vector3::new(p.x, p.y, p.z.min(-self.cfg.abort_height))
     }
 
     /// One guidance step: phase transitions, then the trajectory for the controller.
@@ -378,6 +398,10 @@ impl Guidance {
         let sigma_ok = est
             .is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
         let consistent = self.nis.consistent();
+        // What may be flown: see the module documentation.
+        let trusted = (converged && vision_fresh && sigma_ok && self.nis.proven())
+            .then_some(rel)
+            .flatten();
         let autonomous = matches!(
             self.phase,
             Phase::Approach | Phase::Touchdown | Phase::Abort
@@ -394,12 +418,13 @@ impl Guidance {
                 self.phase,
                 Phase::Approach | Phase::Touchdown | Phase::Tracking | Phase::Idle
             ) {
-                let reason = if self.escalated {
-                    Reason::Escalation
+                let (reason, fly) = if self.escalated {
+                    // The flight stack itself is failing: the autopilot holds.
+                    (Reason::Escalation, None)
                 } else {
-                    Reason::OperatorAbort
+                    (Reason::OperatorAbort, trusted)
                 };
-                self.enter_abort(events, t, rel, reason);
+                self.enter_abort(events, t, fly, reason);
             }
         }
         if !self.autonomy && autonomous {
@@ -421,10 +446,7 @@ impl Guidance {
                 if est.is_none() {
                     self.go(events, t, Phase::Idle, Reason::EstimateLost);
                 } else if self.autonomy
-                    && converged
-                    && vision_fresh
-                    && consistent
-                    && let Some(r) = rel
+                    && let Some(r) = trusted
                 {
                     self.tau.start(t, r.position);
                     self.yaw_hold = r.vehicle_yaw;
@@ -446,7 +468,8 @@ impl Guidance {
                     None
                 };
                 if let Some(reason) = reason {
-                    self.enter_abort(events, t, rel, reason);
+                    // A failed check, a lost track or a reset: nothing here is trusted.
+                    self.enter_abort(events, t, None, reason);
                     // An estimate that failed its check is not flown on.
                     reset_estimator =
                         matches!(reason, Reason::Inconsistent | Reason::CovarianceTooLarge);
@@ -466,19 +489,25 @@ impl Guidance {
                 if est.is_some() && (!consistent || !sigma_ok || !vision_fresh) {
                     reset_estimator = true;
                 }
-                let settled = rel.is_some_and(|r| {
-                    (r.position - self.hold_gap).norm() < 0.25 * self.cfg.abort_height
-                        && r.velocity.norm() < 0.5
-                });
+                if self.hold_gap.is_none()
+                    && !self.escalated
+                    && let Some(r) = trusted
+                {
+                    self.hold_gap = Some(self.hold_point(r));
+                }
+                let settled = match (trusted, self.hold_gap) {
+                    (Some(r), Some(gap)) => {
+                        (r.position - gap).norm() < 0.25 * self.cfg.abort_height
+                            && r.velocity.norm() < 0.5
+                    }
+                    _ => false,
+                };
                 if !self.escalated
                     && self.autonomy
                     && self.retries < self.cfg.max_retries
                     && t - self.abort_since >= self.cfg.retry_settle_s
                     && settled
-                    && converged
-                    && vision_fresh
-                    && consistent
-                    && let Some(r) = rel
+                    && let Some(r) = trusted
                 {
                     self.retries += 1;
                     self.tau.start(t, r.position);
@@ -488,10 +517,12 @@ impl Guidance {
             Phase::Landed => {}
         }
         let usable = rel.is_some() && !reset_estimator;
-        let mode = match self.phase {
-            Phase::Approach if usable => Some(ControlMode::Follow),
-            Phase::Touchdown if usable => Some(ControlMode::Touchdown),
-            Phase::Abort if usable => Some(ControlMode::Hold { gap: self.hold_gap }),
+        let mode = match (self.phase, self.hold_gap) {
+            (Phase::Approach, _) if usable => Some(ControlMode::Follow),
+            (Phase::Touchdown, _) if usable => Some(ControlMode::Touchdown),
+            (Phase::Abort, Some(gap)) if usable && trusted.is_some() && !self.escalated => {
+                Some(ControlMode::Hold { gap })
+            }
             _ => None,
         };
         if reset_estimator {
@@ -559,6 +590,13 @@ mod tests {
         }
     }
 
+    /// A window of consistent fusions (what the core pushes on each fusion).
+    fn prove(g: &mut Guidance) {
+        for _ in 0..4 {
+            g.nis.push(16.0, 16);
+        }
+    }
+
     fn step(
         g: &mut Guidance,
         t: f64,
@@ -598,6 +636,10 @@ mod tests {
         );
         assert!(o.mode.is_none(), "no offboard control before autonomy");
         g.set_autonomy(true);
+        // Converged, but no window of fusions has tested it yet: not flown.
+        let (o, _) = step(&mut g, 0.15, Some(&tight), Some(&rel(-1.2)), 0.15);
+        assert_eq!((o.phase, o.mode), (Phase::Tracking, None));
+        prove(&mut g);
         let (o, _) = step(&mut g, 0.2, Some(&tight), Some(&rel(-1.2)), 0.2);
         assert_eq!(o.phase, Phase::Approach);
         assert_eq!(o.mode, Some(ControlMode::Follow));
@@ -624,11 +666,14 @@ mod tests {
         assert_eq!(o.phase, Phase::Landed);
     }
 
+    /// A lost track is not flown on: the autopilot holds until vision is back and the new
+    /// estimate has proven itself; then the abort holds at `abort_height` and retries once.
     #[test]
     fn lost_track_aborts_climbs_and_retries_once() {
         let mut g = guidance();
         let e = estimate(0.0, 0.01);
         g.set_autonomy(true);
+        prove(&mut g);
         step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
         assert_eq!(
             step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1).0.phase,
@@ -636,7 +681,16 @@ mod tests {
         );
         let (o, ev) = step(&mut g, 1.5, Some(&e), Some(&rel(-0.6)), 0.1);
         assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::LostTrack));
-        // Climbs to the abort height above the target, at the current horizontal position.
+        assert_eq!(o.mode, None, "the autopilot holds");
+        // The stale estimate is dropped; a new one is not flown before it has proven itself.
+        let (o, _) = step(&mut g, 1.6, Some(&e), Some(&rel(-0.6)), 0.1);
+        assert!(o.reset_estimator && o.mode.is_none());
+        g.nis.clear();
+        let (o, _) = step(&mut g, 2.0, Some(&e), Some(&rel(-0.7)), 2.0);
+        assert_eq!(o.mode, None);
+        prove(&mut g);
+        // Then it climbs to the abort height above the target, over its current position.
+        let (o, _) = step(&mut g, 2.1, Some(&e), Some(&rel(-0.7)), 2.1);
         assert_eq!(
             o.mode,
             Some(ControlMode::Hold {
@@ -644,7 +698,7 @@ mod tests {
             })
         );
         // Settled at the hold point with vision back: one retry, then no more.
-        let (o, ev) = step(&mut g, 4.0, Some(&e), Some(&rel(-1.0)), 4.0);
+        let (o, ev) = step(&mut g, 4.2, Some(&e), Some(&rel(-1.0)), 4.2);
         assert_eq!((o.phase, ev[0].reason), (Phase::Approach, Reason::Retry));
         assert_eq!(
             step(&mut g, 6.0, Some(&e), Some(&rel(-1.0)), 4.0).0.phase,
@@ -662,6 +716,7 @@ mod tests {
         let mut g = guidance();
         let e = estimate(0.0, 0.01);
         g.set_autonomy(true);
+        prove(&mut g);
         step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
         step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
         for _ in 0..4 {
@@ -676,8 +731,17 @@ mod tests {
             o.reset_estimator && o.mode.is_none(),
             "not flown on; the autopilot holds"
         );
+        // A new estimate that has not yet passed a whole window is not flown either, however
+        // converged it looks.
+        g.nis.clear();
+        g.nis.push(16.0, 16);
+        let (o, _) = step(&mut g, 0.3, Some(&e), Some(&rel(-0.8)), 0.3);
+        assert_eq!((o.phase, o.mode), (Phase::Abort, None));
 
+        // The operator aborts a healthy approach: it climbs on the estimate at once.
         let mut g = guidance();
+        g.set_autonomy(true);
+        prove(&mut g);
         step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
         g.request_abort();
         let (o, ev) = step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
@@ -685,14 +749,22 @@ mod tests {
             (o.phase, ev[0].reason),
             (Phase::Abort, Reason::OperatorAbort)
         );
+        assert_eq!(
+            o.mode,
+            Some(ControlMode::Hold {
+                gap: Vector3::new(0.3, 0.0, -1.0)
+            })
+        );
 
         let mut g = guidance();
         g.set_autonomy(true);
+        prove(&mut g);
         step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
         step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
         g.escalate();
         let (o, ev) = step(&mut g, 0.2, Some(&e), Some(&rel(-0.8)), 0.2);
         assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::Escalation));
+        assert_eq!(o.mode, None, "escalated: the autopilot holds");
         // No retry after an escalation.
         assert_eq!(
             step(&mut g, 9.0, Some(&e), Some(&rel(-1.0)), 9.0).0.phase,

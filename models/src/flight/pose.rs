@@ -7,7 +7,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use super::camera::Mount;
 use super::deck_model::bearings;
 use super::frames::{euler_to_r, r_to_euler, rz, skew, wrap_pi};
-use super::types::{ATT, MAX_MARKERS, POS, StateMatrix, StateVector};
+use super::types::{ATT, MAX_MARKERS, POS};
 
 /// Detections considered for the assignment search; more than this and the frame is skipped.
 pub const MAX_INIT_DETECTIONS: usize = 8;
@@ -35,7 +35,9 @@ pub struct PoseSolution {
 
 impl PoseSolution {
     /// The pose into a state vector (velocities zero) and its covariance block.
-    pub fn write_state(&self, x: &mut StateVector, p: &mut StateMatrix) {
+    /// Writes `r`, `Θ` and their covariance into the leading rows of a state of the paper's
+    /// layout or the filter's.
+    pub fn write_state<const N: usize>(&self, x: &mut SVector<f64, N>, p: &mut SMatrix<f64, N, N>) {
         x.fixed_rows_mut::<3>(POS).copy_from(&self.r);
         x.fixed_rows_mut::<3>(ATT).copy_from(&self.euler);
         for i in 0..6 {
@@ -270,7 +272,7 @@ mod tests {
     use super::*;
     use crate::fixtures::table3_markers as table3;
     use crate::flight::camera::MountConfig;
-    use crate::flight::deck_model::predict_marker;
+    use crate::flight::deck_model::{FilterVector as StateVector, predict_marker};
 
     #[test]
     fn recovers_pose_from_shuffled_and_cluttered_detections() {

@@ -175,8 +175,16 @@ impl Replay {
     }
 
     /// Guidance and control over guidance's inputs, the estimator stepped along as they need
-    /// its outputs; the ticks.
-    pub fn run(mut self, estimator: &[EstimatorEvent], guidance: &[GuidanceEvent]) -> ReplayRun {
+    /// its outputs; the ticks. `logged` are the ticks that reached the log, in tick order: control
+    /// carries a state from tick to tick, so it steps on those (which control handled); a tick
+    /// lost before control is replayed on a copy of the controller, so that it does not advance.
+    pub fn run(
+        mut self,
+        estimator: &[EstimatorEvent],
+        guidance: &[GuidanceEvent],
+        logged: &[TickOutput],
+    ) -> ReplayRun {
+        let mut logged = logged.iter().map(|t| t.tick).peekable();
         let mut cursor = Cursor::default();
         let mut ticks = Vec::with_capacity(guidance.len());
         let mut landed = false;
@@ -204,7 +212,17 @@ impl Replay {
                     if g.reset_estimator {
                         last_fusion_seen = None;
                     }
-                    let (command, _) = control_step(&self.controller, t, &g, rel.as_ref());
+                    let tick = ticks.len() as u64;
+                    while logged.next_if(|&n| n < tick).is_some() {}
+                    let handled = logged.next_if_eq(&tick).is_some();
+                    let mut lost;
+                    let controller = if handled {
+                        &mut self.controller
+                    } else {
+                        lost = self.controller.clone();
+                        &mut lost
+                    };
+                    let (command, _) = control_step(controller, t, &g, rel.as_ref(), &out);
                     ticks.push(TickOutput::new(
                         ticks.len() as u64,
                         t,

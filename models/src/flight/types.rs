@@ -70,6 +70,11 @@ pub struct Frame {
     pub t_capture: f64,
     pub seq: u64,
     pub detections: ArrayVec<Detection, MAX_DETECTIONS>,
+    /// The interval the bearing rates were differenced over, s (the tracker's: from the previous
+    /// frame to this one): the rates are then the means over `[t_capture − interval, t_capture]`.
+    /// `None`: instantaneous rates (or none).
+    #[serde(default)]
+    pub rate_interval: Option<f64>,
 }
 
 /// Pixel centroids of one frame (geometric camera or image pipeline), before undistortion.

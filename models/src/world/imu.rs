@@ -1,6 +1,12 @@
 //! IMU and the autopilot's attitude estimate: specific force and body rate with a constant-plus-
 //! random-walk bias and white noise, and the true attitude perturbed by white small-angle noise.
 //! Per-sample white noise is `density·√rate_hz`.
+//!
+//! A sample is the mean over the interval since the previous one (what the physics steps
+//! [`accumulate`](Imu::accumulate)d), as autopilots publish their high-rate IMU (PX4's
+//! `sensor_combined` is the integral over the interval divided by it; ArduPilot integrates delta
+//! angles and velocities): the body rate that a rate-stepping inner loop flew over the interval,
+//! not the one at its end.
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -99,6 +105,10 @@ pub struct Imu {
     /// without vibration draws exactly what it drew before vibration existed).
     gyro_vibration: f64,
     vibration_rng: ChaCha8Rng,
+    /// Integrals of body rate and specific force since the last sample, and their span.
+    sum_gyro: Vector3<f64>,
+    sum_force: Vector3<f64>,
+    sum_dt: f64,
 }
 
 impl Imu {
@@ -119,7 +129,21 @@ impl Imu {
             rng,
             gyro_vibration: 0.0,
             vibration_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x7669_6272_6174_696f),
+            sum_gyro: Vector3::zeros(),
+            sum_force: Vector3::zeros(),
+            sum_dt: 0.0,
         }
+    }
+
+    /// Adds one physics step of `dt` that ended in `state` with NED acceleration `accel_ned`
+    /// (the body rate the step flew is the state's) to the next sample's means.
+    pub fn accumulate(&mut self, dt: f64, state: &VehicleState, accel_ned: &Vector3<f64>) {
+        self.sum_gyro += state.omega * dt;
+        self.sum_force += state
+            .attitude
+            .inverse_transform_vector(&(accel_ned - gravity_ned()))
+            * dt;
+        self.sum_dt += dt;
     }
 
     /// Adds white vibration noise of `sigma` rad/s per sample and axis to the gyro
@@ -138,8 +162,10 @@ impl Imu {
         (self.accel_bias, self.gyro_bias)
     }
 
-    /// One sample at `t` of the vehicle in `state` with NED acceleration `accel_ned`. The biases
-    /// walk over the time since the previous sample.
+    /// One sample at `t` of the vehicle in `state`: the means of what was accumulated since the
+    /// previous sample, or, with nothing accumulated, the state's body rate and the specific force
+    /// of `accel_ned` (NED acceleration) at this instant. The biases walk over the time since the
+    /// previous sample.
     pub fn sample(&mut self, t: f64, state: &VehicleState, accel_ned: &Vector3<f64>) -> ImuSample {
         if let Some(dt) = self.last_t.map(|t0| t - t0).filter(|dt| *dt > 0.0) {
             let root_dt = dt.sqrt();
@@ -147,9 +173,18 @@ impl Imu {
             self.gyro_bias += normal3(&mut self.rng) * (self.cfg.gyro_bias_walk * root_dt);
         }
         self.last_t = Some(t);
-        let specific_force = state
-            .attitude
-            .inverse_transform_vector(&(accel_ned - gravity_ned()));
+        let (specific_force, omega) = if self.sum_dt > 0.0 {
+            let k = 1.0 / self.sum_dt;
+            (self.sum_force * k, self.sum_gyro * k)
+        } else {
+            (
+                state
+                    .attitude
+                    .inverse_transform_vector(&(accel_ned - gravity_ned())),
+                state.omega,
+            )
+        };
+        (self.sum_gyro, self.sum_force, self.sum_dt) = (Vector3::zeros(), Vector3::zeros(), 0.0);
         let accel_noise = normal3(&mut self.rng) * self.accel_sigma;
         let gyro_noise = normal3(&mut self.rng) * self.gyro_sigma;
         let attitude_noise = normal3(&mut self.rng) * self.attitude_sigma;
@@ -161,7 +196,7 @@ impl Imu {
         ImuSample {
             t,
             specific_force: specific_force + self.accel_bias + accel_noise,
-            gyro: state.omega + self.gyro_bias + gyro_noise + vibration,
+            gyro: omega + self.gyro_bias + gyro_noise + vibration,
             attitude: state.attitude * UnitQuaternion::from_scaled_axis(attitude_noise),
         }
     }

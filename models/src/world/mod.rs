@@ -4,6 +4,7 @@
 pub mod camera;
 pub mod deck;
 pub mod imu;
+pub mod margins;
 pub mod runner;
 pub mod scenario;
 pub mod vehicle;

@@ -240,6 +240,13 @@ pub struct Touchdown {
     pub on_deck: bool,
 }
 
+/// Shares of error components inside ±2σ (95.4 % for a consistent Gaussian estimate).
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Inside2Sigma {
+    pub position: f64,
+    pub attitude: f64,
+}
+
 #[derive(Clone, Copy, Debug, Serialize)]
 pub struct TouchdownError {
     /// |r̂ − r|, m.
@@ -271,6 +278,8 @@ pub struct Summary {
     /// Time-averaged NEES over the tracked part of the flight (12 states).
     pub nees_mean: Option<f64>,
     pub nees_samples: u64,
+    /// Share of the position and attitude error components inside ±2σ over the NEES samples.
+    pub inside_2sigma: Option<Inside2Sigma>,
     pub sim_time: f64,
     pub retries: u32,
     pub phase_events: Vec<PhaseEvent>,
@@ -520,6 +529,8 @@ impl WorldSim {
         }
         let wind = self.world.wind.step(dt);
         self.world.vehicle.step(dt, &self.input, &wind);
+        let v = &self.world.vehicle;
+        self.world.imu.accumulate(dt, v.state(), &v.acceleration());
         self.k += 1;
         let mut out = Deliveries::default();
         if self.k.is_multiple_of(self.imu_every) {
@@ -580,6 +591,8 @@ pub struct FlightRecorder {
     nees_n: u64,
     /// Sums of squared position and attitude errors over the NEES samples.
     err_sq: [f64; 2],
+    /// Position and attitude error components inside ±2σ over the NEES samples.
+    inside: [u64; 2],
     init_t: Option<f64>,
     events: Vec<PhaseEvent>,
     err_td: Option<TouchdownError>,
@@ -613,6 +626,7 @@ impl FlightRecorder {
             nees_sum: 0.0,
             nees_n: 0,
             err_sq: [0.0; 2],
+            inside: [0; 2],
             init_t: None,
             events: Vec::new(),
             err_td: None,
@@ -686,6 +700,12 @@ impl FlightRecorder {
                 self.nees_n += 1;
                 self.err_sq[0] += err.fixed_rows::<3>(0).norm_squared();
                 self.err_sq[1] += err.fixed_rows::<3>(3).norm_squared();
+                let s = e.sigma();
+                for i in 0..6 {
+                    if err[i].abs() <= 2.0 * s[i] {
+                        self.inside[i / 3] += 1;
+                    }
+                }
             }
         } else {
             self.init_t = None;
@@ -743,6 +763,10 @@ impl FlightRecorder {
             error_at_touchdown: self.err_td,
             nees_mean: (self.nees_n > 0).then(|| self.nees_sum / self.nees_n as f64),
             nees_samples: self.nees_n,
+            inside_2sigma: (self.nees_n > 0).then(|| Inside2Sigma {
+                position: self.inside[0] as f64 / (3 * self.nees_n) as f64,
+                attitude: self.inside[1] as f64 / (3 * self.nees_n) as f64,
+            }),
             estimate_rms: (self.nees_n > 0).then(|| TouchdownError {
                 position: (self.err_sq[0] / self.nees_n as f64).sqrt(),
                 attitude: (self.err_sq[1] / self.nees_n as f64).sqrt(),
@@ -848,6 +872,12 @@ impl Lockstep {
 
     /// One physics step; false once the flight has ended.
     pub fn step(&mut self) -> bool {
+        self.step_with(&mut |_, _| {})
+    }
+
+    /// [`step`](Self::step) with the flight side's command passed through `shape` (time, command)
+    /// on its way to the autopilot: what the loop-margin analysis injects at the loop's break.
+    pub fn step_with(&mut self, shape: &mut dyn FnMut(f64, &mut Command)) -> bool {
         let Some(start) = self.sim.begin_step() else {
             return false;
         };
@@ -889,7 +919,9 @@ impl Lockstep {
             if done {
                 self.sim.end(Outcome::Aborted);
             }
-            command = Some(tick.command);
+            let mut applied = tick.command;
+            shape(start.t, &mut applied);
+            command = Some(applied);
         }
         let d = self.sim.end_step(command.as_ref());
         for f in &d.frames {

@@ -15,7 +15,7 @@
 use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -474,6 +474,9 @@ pub struct WindConfig {
     /// Per-run spread of the mean wind: each run's seed adds a normal draw of this standard
     /// deviation to the north and east mean, m/s (campaigns randomise the wind by it).
     pub mean_sigma: f64,
+    /// Each run's seed turns the horizontal mean wind to a direction drawn uniformly (its speed
+    /// kept), before the spread: a wind from any direction.
+    pub random_direction: bool,
 }
 
 impl WindConfig {
@@ -510,6 +513,14 @@ impl Wind {
             Vector3::zeros()
         };
         let mut mean = Vector3::from(cfg.mean);
+        if cfg.random_direction {
+            // Its own stream too.
+            let mut d = ChaCha8Rng::seed_from_u64(seed ^ 0x6469_7265_6374_696f);
+            let heading = d.random_range(0.0..std::f64::consts::TAU);
+            let speed = mean.xy().norm();
+            mean.x = speed * heading.cos();
+            mean.y = speed * heading.sin();
+        }
         if cfg.mean_sigma > 0.0 {
             // Its own stream, so that the gusts of a run do not depend on the spread.
             let mut m = ChaCha8Rng::seed_from_u64(seed ^ 0x6d65_616e_5769_6e64);
@@ -921,6 +932,27 @@ mod tests {
         );
     }
 
+    /// A random direction keeps the speed and spreads the heading uniformly.
+    #[test]
+    fn the_mean_wind_turns_to_any_direction_per_seed() {
+        let cfg = WindConfig {
+            mean: [2.0, 0.0, 0.3],
+            random_direction: true,
+            ..Default::default()
+        };
+        let n = 4000;
+        let mut quadrants = [0usize; 4];
+        for seed in 0..n {
+            let m = Wind::new(&cfg, seed).current();
+            assert!((m.xy().norm() - 2.0).abs() < 1e-12 && m.z == 0.3);
+            let q = (m.y.atan2(m.x) + std::f64::consts::PI) / std::f64::consts::FRAC_PI_2;
+            quadrants[(q as usize).min(3)] += 1;
+        }
+        for q in quadrants {
+            assert!((q as f64 / n as f64 - 0.25).abs() < 0.03, "{quadrants:?}");
+        }
+    }
+
     #[test]
     fn gusts_have_their_sigma_and_correlation_time() {
         let cfg = WindConfig {
@@ -928,6 +960,7 @@ mod tests {
             gust_sigma: 1.5,
             gust_tau: 2.0,
             mean_sigma: 0.0,
+            random_direction: false,
         };
         cfg.validate().unwrap();
         let mut w = Wind::new(&cfg, 9);

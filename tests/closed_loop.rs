@@ -4,7 +4,9 @@
 mod common;
 use common::*;
 use deckland_models::flight::phases::chi2_quantile;
-use deckland_models::world::runner::Outcome;
+use deckland_models::world::runner::{Lockstep, Outcome, RunOptions, Summary};
+use deckland_models::world::scenario::Scenario;
+use deckland_models::world::vehicle::InnerLoop;
 
 /// The paper's 64 stationary-deck approaches, from randomised starts: all safe.
 #[test]
@@ -129,4 +131,160 @@ fn estimate_is_consistent_on_the_moving_deck() {
 #[test]
 fn estimate_is_consistent_at_full_scale_in_sea_state_4() {
     consistent_over_fifty_runs("full-scale-ss4");
+}
+
+/// Flies `sc` on `seeds` and asserts every landing safe; returns the summaries.
+fn all_safe(what: &str, sc: &Scenario, seeds: std::ops::Range<u64>) -> Vec<Summary> {
+    let runs = fly_seeds(sc, seeds);
+    let unsafe_runs: Vec<String> = runs.iter().filter(|s| !s.safe).map(describe).collect();
+    assert!(
+        unsafe_runs.is_empty(),
+        "{what}: unsafe landings:\n{}",
+        unsafe_runs.join("\n")
+    );
+    runs
+}
+
+/// Why: the flight core must not depend on one inner loop. What: paper-moving on each vehicle
+/// variant (no rate loop with τ from 0.04 to 0.25 s, a 20 ms command delay, a vibrating gyro of
+/// 0.02 rad/s per sample): 16 landings each, all safe, and the IMU gate rejects none of the
+/// samples (a body rate that steps with the command, or vibration, is real flight).
+#[test]
+fn every_vehicle_variant_lands_safely_and_no_imu_sample_is_refused() {
+    let base = scenario("paper-moving");
+    let mut variants: Vec<(String, Scenario)> = Vec::new();
+    for tau in [0.04, 0.08, 0.25] {
+        let mut sc = base.clone();
+        sc.vehicle.inner_loop = InnerLoop::AttitudeLag;
+        sc.vehicle.tau_attitude = tau;
+        variants.push((format!("attitude lag {tau} s"), sc));
+    }
+    let mut sc = base.clone();
+    sc.vehicle.command_delay_s = 0.02;
+    variants.push(("20 ms delay".into(), sc));
+    let mut sc = base.clone();
+    sc.vehicle.inner_loop = InnerLoop::AttitudeLag;
+    sc.vehicle.tau_attitude = 0.04;
+    sc.vehicle.gyro_vibration = 0.02;
+    variants.push(("attitude lag 0.04 s, vibrating gyro".into(), sc));
+    for (what, sc) in &variants {
+        let runs = all_safe(what, sc, 2001..2017);
+        let refused: u64 = runs.iter().map(|s| s.imu_rejected).sum();
+        assert_eq!(refused, 0, "{what}: IMU samples refused");
+    }
+}
+
+/// Why: drag in wind once left a steady tracking error (one paper-scale landing in six missed
+/// the 10 cm criterion at 1.5 m/s). What: paper-moving in a 2 m/s mean wind from a direction
+/// drawn per run, with 0.5 m/s gusts: 32 landings, all safe.
+#[test]
+fn wind_from_any_direction_lands_safely() {
+    let mut sc = scenario("paper-moving");
+    sc.wind.mean = [2.0, 0.0, 0.0];
+    sc.wind.random_direction = true;
+    sc.wind.gust_sigma = 0.5;
+    sc.wind.gust_tau = 1.0;
+    all_safe("2 m/s wind", &sc, 3001..3033);
+}
+
+/// Why: the thrust the autopilot gives per newton asked for is rarely known exactly (`deckland
+/// fly --hover-thrust`, battery sag, a wrong mass). What: the rotors give 20 % less or 20 % more
+/// than commanded (a 20 % error in the hover thrust); the controller learns the scale in flight and every landing is safe, with the
+/// scale learnt to within 2 %.
+#[test]
+fn a_wrong_thrust_scale_is_learnt_and_the_landing_is_safe() {
+    for scale in [0.8, 1.2] {
+        let mut sc = scenario("paper-moving");
+        sc.vehicle.thrust_scale = scale;
+        all_safe(&format!("thrust scale {scale}"), &sc, 4001..4017);
+        let mut ls = Lockstep::new(
+            &sc,
+            RunOptions {
+                seed: 4001,
+                record: false,
+                keep_commands: false,
+            },
+        )
+        .unwrap();
+        ls.advance(8.0);
+        let learnt = ls.core.controller.state().thrust_scale;
+        assert!(
+            (learnt / scale - 1.0).abs() < 0.02,
+            "scale {scale}: learnt {learnt}"
+        );
+    }
+}
+
+/// Why: an abort once flew on the estimate that had just failed, 3.7 m and 86° wrong, into the
+/// water. What: IMU spikes mid-approach corrupt the estimate (0.5 m/s² and rad/s on every axis
+/// for 0.4 s, inside the spike gates); the approach aborts (lost track or implausible), the
+/// autopilot holds until a new estimate has proven itself, and then the abort holds above the
+/// deck: over every abort the vehicle never comes closer to the deck than where the abort began
+/// by more than braking from its descent takes (10 cm, as the sitl tests allow), and each flight
+/// ends safe (landed after a retry) or aborted, never crashed.
+#[test]
+fn an_abort_on_a_failed_estimate_never_descends_toward_the_deck() {
+    use deckland_models::flight::phases::Phase;
+    use deckland_models::world::faults::FaultPlan;
+    let sc = scenario("paper-moving");
+    let plan: FaultPlan = toml::from_str(
+        "[[faults]]\nat = 6.0\ntarget = \"imu\"\nkind = \"imu-spike\"\nduration = 0.4\n\
+         magnitude = 0.5\n",
+    )
+    .unwrap();
+    let mut aborts = 0;
+    for seed in 5001..5009 {
+        let opts = RunOptions {
+            seed,
+            record: true,
+            keep_commands: false,
+        };
+        let r = Lockstep::with_faults(&sc, opts, &plan).unwrap().run();
+        let s = &r.summary;
+        println!("{}", describe(s));
+        assert!(
+            s.safe || s.outcome == Outcome::Aborted,
+            "seed {seed}: {}",
+            describe(s)
+        );
+        let mut entry: Option<f64> = None;
+        for rec in &r.series {
+            let height = rec.deck_position.z - rec.vehicle_position.z;
+            match (rec.phase, entry) {
+                (Phase::Abort, None) => {
+                    entry = Some(height);
+                    aborts += 1;
+                }
+                (Phase::Abort, Some(h0)) => assert!(
+                    height >= h0 - 0.10,
+                    "seed {seed}, t {:.2}: {height:.3} m above the deck, the abort began at \
+                     {h0:.3} m",
+                    rec.t
+                ),
+                _ => entry = None,
+            }
+        }
+    }
+    assert!(aborts >= 4, "the spikes made {aborts} aborts");
+}
+
+/// Why: in clutter (spurious lights, dropped frames) the estimator can lock onto a wrong
+/// association that stays consistent with itself; such a lock once flew the vehicle off the deck
+/// (seeds 100037 and 100044 below crashed, 2.2 m and 100°, 0.8 m and 31° wrong). What: a lock
+/// whose deck is tilted beyond any deck's is dropped, never flown; 32 flights in clutter (3
+/// spurious lights a frame, 10 % of frames dropped), those two among them: none crashes and every
+/// landing is on an estimate within 10 cm of the truth.
+#[test]
+fn a_wrong_lock_in_clutter_is_never_flown() {
+    let mut sc = scenario("paper-moving");
+    sc.camera.spurious_per_frame = 3.0;
+    sc.camera.dropout_prob = 0.1;
+    let seeds: Vec<u64> = [100037, 100044].into_iter().chain(6001..6031).collect();
+    for s in fly_seeds(&sc, seeds) {
+        println!("{}", describe(&s));
+        assert!(s.outcome != Outcome::Crashed, "{}", describe(&s));
+        if let Some(e) = s.error_at_touchdown {
+            assert!(e.position < 0.10, "{}", describe(&s));
+        }
+    }
 }

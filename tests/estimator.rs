@@ -371,3 +371,56 @@ fn sensor_faults_reach_the_estimator_and_are_survived() {
     );
     assert!(s.safe, "landing safe: {:?}", s.outcome);
 }
+
+/// Why: the IMU gate once refused real flight (a body rate that steps with the command, a
+/// vibrating gyro) because the filter differenced the gyro. What: mid-approach, a gyro that steps
+/// by 0.8 rad/s and stays there is taken at once, and so is a vibrating gyro (0.02 rad/s per
+/// sample, white); a one-sample jump of 1.5 rad/s (300 rad/s² at 200 Hz, beyond the rotors) is
+/// refused as a spike, and a step that persists is taken after the gate's count of refusals.
+#[test]
+fn the_imu_gate_takes_real_rate_steps_and_vibration_and_refuses_spikes() {
+    let sc = scenario("paper-moving");
+    let mut ls = Lockstep::new(&sc, opts(9)).unwrap();
+    ls.advance(6.0);
+    let last = *ls.core.estimator.last_imu().expect("imu");
+    let base = *ls.core.estimator.stats();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut t = last.t;
+    let mut sample = |gyro: Vector3<f64>| {
+        t += 0.005;
+        ImuSample { t, gyro, ..last }
+    };
+    // A real step, then vibration on top of it.
+    assert!(
+        ls.core
+            .on_imu(&sample(last.gyro + Vector3::new(0.8, -0.8, 0.3)))
+            .is_ok()
+    );
+    for _ in 0..200 {
+        let n = Vector3::from_fn(|_, _| 0.02 * rng.random_range(-1.7..1.7));
+        let s = sample(last.gyro + Vector3::new(0.8, -0.8, 0.3) + n);
+        assert!(ls.core.on_imu(&s).is_ok(), "vibration refused");
+    }
+    let s = *ls.core.estimator.stats();
+    assert_eq!(s.imu_rejected_step, base.imu_rejected_step);
+    // A spike of 1.5 rad/s in one sample is refused; the sample after it is taken.
+    let here = ls.core.estimator.last_imu().unwrap().gyro;
+    assert!(
+        ls.core
+            .on_imu(&sample(here + Vector3::new(1.5, 0.0, 0.0)))
+            .is_err()
+    );
+    assert!(ls.core.on_imu(&sample(here)).is_ok());
+    assert_eq!(
+        ls.core.estimator.stats().imu_rejected_step,
+        base.imu_rejected_step + 1
+    );
+    // A jump that persists is taken after `imu_step_rejections_max` refusals.
+    let max = sc.estimator.imu_step_rejections_max as usize;
+    let jumped = here + Vector3::new(0.0, 1.5, 0.0);
+    let taken = (0..=max)
+        .filter(|_| ls.core.on_imu(&sample(jumped)).is_ok())
+        .count();
+    assert_eq!(taken, 1, "refused {max} times, then taken");
+    assert_finite_estimate(&ls);
+}

@@ -159,14 +159,21 @@ fn mavproxy() -> PathBuf {
 }
 
 fn fly_against_sitl(name: &str, faults: Option<&str>, duration_s: f64) -> Flight {
-    fly_routed(name, faults, duration_s, Route::Lossy)
+    fly_routed(name, faults, duration_s, Route::Lossy, &[])
 }
 
 /// One real-time flight at a time: they need the CPU (2 cores here), and their ports are
 /// picked free just before use.
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -> Flight {
+/// `extra`: more options for `deckland fly`.
+fn fly_routed(
+    name: &str,
+    faults: Option<&str>,
+    duration_s: f64,
+    route: Route,
+    extra: &[&str],
+) -> Flight {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("sitl-{name}-{}", std::process::id()));
@@ -242,6 +249,7 @@ fn fly_routed(name: &str, faults: Option<&str>, duration_s: f64, route: Route) -
         ]);
     }
     fly_args.extend(["--duration".into(), format!("{duration_s}")]);
+    fly_args.extend(extra.iter().map(|a| a.to_string()));
     let fly_log = dir.join("fly/flight.mcap");
     fly_args.extend(["--log".into(), fly_log.to_string_lossy().into_owned()]);
     if let Some(plan) = faults {
@@ -376,6 +384,25 @@ fn fly_lands_safe_against_sitl_through_a_lossy_link() {
     assert!(f.gcs["landing_targets"].as_u64().unwrap() > 10);
 }
 
+/// Why: `--hover-thrust` (the normalised thrust the autopilot hovers at) is seldom known to
+/// better than tens of percent. What: `fly` set 20 % high against the simulated autopilot's
+/// (0.6 against 0.5: every newton commanded comes out as 1.2 N): the controller learns the thrust
+/// scale in flight and the landing through the lossy link is safe.
+#[test]
+fn fly_lands_safe_with_the_hover_thrust_20_percent_off() {
+    let f = fly_routed(
+        "hover-thrust",
+        None,
+        30.0,
+        Route::Lossy,
+        &["--hover-thrust", "0.6"],
+    );
+    println!("{}", f.sitl_out);
+    assert_eq!(f.gcs["enabled"], true, "{}", f.gcs);
+    assert_eq!(f.summary["outcome"], "landed", "{}", f.summary);
+    assert_eq!(f.summary["safe"], true, "{}", f.summary);
+}
+
 /// The failsafe held (`held` names how the sitl's output shows it), and the vehicle did not
 /// descend while holding beyond braking from its descent rate, then climbed back.
 fn assert_held_without_descent(f: &Flight, held: &str) {
@@ -421,7 +448,7 @@ fn fly_lands_safe_against_sitl_through_mavproxy() {
         println!("MAVProxy is not installed in .venv: skipped");
         return;
     }
-    let f = fly_routed("mavproxy", None, 30.0, Route::MavProxy);
+    let f = fly_routed("mavproxy", None, 30.0, Route::MavProxy, &[]);
     println!("{}", f.sitl_out);
     assert_eq!(f.gcs["enabled"], true, "{}", f.gcs);
     assert_eq!(f.summary["safe"], true, "{}", f.summary);

@@ -14,6 +14,7 @@ use anyhow::{Context, bail};
 use deckland_models::world::faults::{FaultPlan, RandomFaultConfig, random_plan};
 use deckland_models::world::runner::Outcome;
 use deckland_models::world::scenario::Scenario;
+use deckland_models::world::vehicle::{InnerLoop, VehicleConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -602,14 +603,60 @@ mod tests {
 }
 
 /// The axes of an envelope sweep: each cell scales the deck motion's amplitudes and periods
-/// ([`DeckMotionConfig::scaled`](deckland_models::world::deck::DeckMotionConfig::scaled)) and
-/// sets the mean wind (m/s, from the south: the air moves north; the scenario's gusts and
-/// per-run spread stay).
+/// ([`DeckMotionConfig::scaled`](deckland_models::world::deck::DeckMotionConfig::scaled)), sets
+/// the mean wind (m/s, from the south: the air moves north; the scenario's gusts and per-run
+/// spread stay) and the vehicle's inner loop: its kind, attitude time constant, command delay and
+/// gyro vibration (an empty axis keeps the scenario's value).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SweepAxes {
     pub amplitudes: Vec<f64>,
     pub periods: Vec<f64>,
     pub winds: Vec<f64>,
+    #[serde(default)]
+    pub inner_loops: Vec<InnerLoop>,
+    #[serde(default)]
+    pub tau_attitudes: Vec<f64>,
+    #[serde(default)]
+    pub delays: Vec<f64>,
+    #[serde(default)]
+    pub vibrations: Vec<f64>,
+}
+
+/// One vehicle of a sweep's vehicle axes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepVehicle {
+    pub inner_loop: InnerLoop,
+    pub tau_attitude: f64,
+    pub command_delay_s: f64,
+    pub gyro_vibration: f64,
+}
+
+impl SweepAxes {
+    /// The vehicles of the vehicle axes, over `base` (the scenario's vehicle).
+    fn vehicles(&self, base: &VehicleConfig) -> Vec<SweepVehicle> {
+        let or = |v: &Vec<f64>, d: f64| if v.is_empty() { vec![d] } else { v.clone() };
+        let loops = if self.inner_loops.is_empty() {
+            vec![base.inner_loop]
+        } else {
+            self.inner_loops.clone()
+        };
+        let mut out = Vec::new();
+        for &inner_loop in &loops {
+            for &tau_attitude in &or(&self.tau_attitudes, base.tau_attitude) {
+                for &command_delay_s in &or(&self.delays, base.command_delay_s) {
+                    for &gyro_vibration in &or(&self.vibrations, base.gyro_vibration) {
+                        out.push(SweepVehicle {
+                            inner_loop,
+                            tau_attitude,
+                            command_delay_s,
+                            gyro_vibration,
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
 }
 
 /// One cell of the sweep: its runs summed up.
@@ -618,6 +665,7 @@ pub struct SweepCell {
     pub amplitude: f64,
     pub period: f64,
     pub wind: f64,
+    pub vehicle: SweepVehicle,
     pub runs: u64,
     pub landed: u64,
     pub aborted: u64,
@@ -664,8 +712,16 @@ pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
     if axes.amplitudes.iter().any(|a| *a < 0.0) || axes.periods.iter().any(|p| *p <= 0.0) {
         bail!("--amplitudes must be >= 0 and --periods > 0");
     }
+    let vehicles = axes.vehicles(&spec.scenario.vehicle);
+    for v in &vehicles {
+        let mut sc = spec.scenario.clone();
+        apply_vehicle(&mut sc.vehicle, v);
+        sc.vehicle.validate().map_err(|e| {
+            anyhow::anyhow!("vehicle axes (--tau-attitudes, --delays, --vibrations): {e}")
+        })?;
+    }
     let started = std::time::Instant::now();
-    let n = (axes.amplitudes.len() * axes.periods.len() * axes.winds.len()) as u64;
+    let n = (axes.amplitudes.len() * axes.periods.len() * axes.winds.len() * vehicles.len()) as u64;
     let bar = spec.progress.then(|| {
         let b = indicatif::ProgressBar::new(n * spec.runs);
         b.set_style(
@@ -680,41 +736,45 @@ pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
     for &amplitude in &axes.amplitudes {
         for &period in &axes.periods {
             for &wind in &axes.winds {
-                let mut sc = spec.scenario.clone();
-                sc.deck = sc.deck.scaled(amplitude, period);
-                sc.wind.mean = [wind, 0.0, 0.0];
-                if let Some(b) = &bar {
-                    b.set_message(format!(
-                        "amplitude ×{amplitude}, period ×{period}, wind {wind} m/s"
-                    ));
+                for vehicle in &vehicles {
+                    let mut sc = spec.scenario.clone();
+                    sc.deck = sc.deck.scaled(amplitude, period);
+                    sc.wind.mean = [wind, 0.0, 0.0];
+                    apply_vehicle(&mut sc.vehicle, vehicle);
+                    let name = format!(
+                        "amplitude ×{amplitude}, period ×{period}, wind {wind} m/s, {}",
+                        vehicle_label(vehicle)
+                    );
+                    if let Some(b) = &bar {
+                        b.set_message(name.clone());
+                    }
+                    let c = run(&CampaignSpec {
+                        scenario: &sc,
+                        progress: false,
+                        ..spec.clone()
+                    })
+                    .with_context(|| format!("cell {name}"))?;
+                    if let Some(b) = &bar {
+                        b.inc(spec.runs);
+                    }
+                    cells.push(SweepCell {
+                        amplitude,
+                        period,
+                        wind,
+                        vehicle: *vehicle,
+                        runs: c.runs,
+                        landed: c.landed,
+                        aborted: c.aborted,
+                        crashed: c.crashed,
+                        timeout: c.timeout,
+                        unsafe_runs: c.unsafe_runs,
+                        success_rate: c.success_rate,
+                        vertical_speed_mean: c.vertical_speed_mean,
+                        vertical_speed_max: c.vertical_speed_max,
+                        miss_mean: c.miss_mean,
+                        miss_p95: c.miss_p95,
+                    });
                 }
-                let c = run(&CampaignSpec {
-                    scenario: &sc,
-                    progress: false,
-                    ..spec.clone()
-                })
-                .with_context(|| {
-                    format!("cell amplitude ×{amplitude}, period ×{period}, wind {wind} m/s")
-                })?;
-                if let Some(b) = &bar {
-                    b.inc(spec.runs);
-                }
-                cells.push(SweepCell {
-                    amplitude,
-                    period,
-                    wind,
-                    runs: c.runs,
-                    landed: c.landed,
-                    aborted: c.aborted,
-                    crashed: c.crashed,
-                    timeout: c.timeout,
-                    unsafe_runs: c.unsafe_runs,
-                    success_rate: c.success_rate,
-                    vertical_speed_mean: c.vertical_speed_mean,
-                    vertical_speed_max: c.vertical_speed_max,
-                    miss_mean: c.miss_mean,
-                    miss_p95: c.miss_p95,
-                });
             }
         }
     }
@@ -731,21 +791,40 @@ pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
     })
 }
 
+fn apply_vehicle(v: &mut VehicleConfig, s: &SweepVehicle) {
+    v.inner_loop = s.inner_loop;
+    v.tau_attitude = s.tau_attitude;
+    v.command_delay_s = s.command_delay_s;
+    v.gyro_vibration = s.gyro_vibration;
+}
+
+/// `attitude-lag τ 0.08 s, delay 10 ms, vibration 0.02 rad/s`.
+fn vehicle_label(v: &SweepVehicle) -> String {
+    format!(
+        "{} τ {} s, delay {} ms, vibration {} rad/s",
+        v.inner_loop.name(),
+        v.tau_attitude,
+        1e3 * v.command_delay_s,
+        v.gyro_vibration
+    )
+}
+
 /// The sweep as a Markdown table, a row per cell.
 pub fn sweep_table(s: &Sweep) -> String {
     let o = |v: Option<f64>, k: f64| v.map_or("–".into(), |x| format!("{:.3}", x * k));
     let mut t = format!(
         "Envelope of `{}`: {} runs per cell (campaign seed {}).\n\n\
-         | amplitude × | period × | wind m/s | safe | landed | aborted | crashed | timeout | mean \\|v_z\\| m/s | max \\|v_z\\| m/s | mean miss cm | p95 miss cm |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | amplitude × | period × | wind m/s | vehicle | safe | landed | aborted | crashed | timeout | mean \\|v_z\\| m/s | max \\|v_z\\| m/s | mean miss cm | p95 miss cm |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         s.scenario, s.runs_per_cell, s.campaign_seed
     );
     for c in &s.cells {
         t += &format!(
-            "| {} | {} | {} | {:.0} % | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.0} % | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             c.amplitude,
             c.period,
             c.wind,
+            vehicle_label(&c.vehicle),
             100.0 * c.success_rate,
             c.landed,
             c.aborted,

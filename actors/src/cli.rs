@@ -10,6 +10,7 @@ use crate::config::{self, DEFAULT_SCENARIO};
 use crate::sim;
 use deckland_models::flight::vision::DetectorConfig;
 use deckland_models::world::scenario::CameraModel;
+use deckland_models::world::vehicle::InnerLoop;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -90,6 +91,17 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Stability margins of the closed loop on a scenario's vehicle: the flight core and the
+    /// simulated vehicle linearised around a hover, the loop broken at each command channel
+    /// (gain, phase and delay margins; see models/src/world/margins.rs).
+    Margins {
+        /// A TOML scenario file or a built-in scenario name.
+        #[arg(default_value = DEFAULT_SCENARIO)]
+        scenario: String,
+        /// Also write the margins and the frequency responses here (JSON).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// List the built-in scenarios.
     Scenarios,
     /// Load and validate a scenario file (or a built-in name).
@@ -124,6 +136,14 @@ pub struct SimArgs {
 
 fn parse_camera(s: &str) -> Result<CameraModel, String> {
     s.parse()
+}
+
+fn parse_inner_loop(s: &str) -> Result<InnerLoop, String> {
+    match s {
+        "rate-loop" => Ok(InnerLoop::RateLoop),
+        "attitude-lag" => Ok(InnerLoop::AttitudeLag),
+        _ => Err(format!("`{s}`: expected rate-loop or attitude-lag")),
+    }
 }
 
 #[derive(Debug, clap::Args)]
@@ -266,6 +286,18 @@ pub struct CampaignArgs {
     /// Sweep: mean wind speeds, m/s (the air moving north).
     #[arg(long, value_delimiter = ',', default_value = "0")]
     pub winds: Vec<f64>,
+    /// Sweep: the vehicle's inner loops (`rate-loop`, `attitude-lag`); the scenario's if none.
+    #[arg(long, value_delimiter = ',', value_parser = parse_inner_loop)]
+    pub inner_loops: Vec<InnerLoop>,
+    /// Sweep: attitude time constants, s; the scenario's if none.
+    #[arg(long, value_delimiter = ',')]
+    pub tau_attitudes: Vec<f64>,
+    /// Sweep: command delays, s; the scenario's if none.
+    #[arg(long, value_delimiter = ',')]
+    pub delays: Vec<f64>,
+    /// Sweep: gyro vibration, rad/s per sample; the scenario's if none.
+    #[arg(long, value_delimiter = ',')]
+    pub vibrations: Vec<f64>,
     /// Simulated camera: geometric pixel centroids (fast), or rendered images through the
     /// OpenCV pipeline.
     #[arg(long, default_value = "geometric", value_parser = parse_camera)]
@@ -355,6 +387,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     amplitudes: args.amplitudes.clone(),
                     periods: args.periods.clone(),
                     winds: args.winds.clone(),
+                    inner_loops: args.inner_loops.clone(),
+                    tau_attitudes: args.tau_attitudes.clone(),
+                    delays: args.delays.clone(),
+                    vibrations: args.vibrations.clone(),
                 };
                 let s = crate::campaign::sweep(&spec, &axes)?;
                 let path = crate::campaign::write_sweep(&args.out, &s)?;
@@ -394,6 +430,40 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Replay { log, config, out } => {
             crate::replay::run(&log, config.as_deref(), out.as_deref())
+        }
+        Command::Margins { scenario, json } => {
+            use deckland_models::world::margins::{Channel, default_amplitude, loop_margins};
+            let sc = config::load_scenario(&scenario)?;
+            println!(
+                "loop margins of `{}` ({} inner loop, τ {} s, delay {} ms), broken at the \
+                 autopilot's input:",
+                sc.name,
+                sc.vehicle.inner_loop.name(),
+                sc.vehicle.tau_attitude,
+                1e3 * sc.vehicle.command_delay_s
+            );
+            let mut all = Vec::new();
+            for ch in Channel::ALL {
+                let m = loop_margins(&sc, ch, default_amplitude(&sc, ch))
+                    .with_context(|| format!("{}: the {} loop", sc.name, ch.name()))?;
+                println!(
+                    "  {:<6} crossover {:6.2} rad/s  gain margin {:5.1} dB (lower {:5.1} dB)  \
+                     phase margin {:5.1}°  delay margin {:5.0} ms",
+                    ch.name(),
+                    m.crossover_rad_s,
+                    m.gain_margin_db,
+                    m.lower_gain_margin_db,
+                    m.phase_margin_deg,
+                    1e3 * m.delay_margin_s
+                );
+                all.push(m);
+            }
+            if let Some(p) = json {
+                std::fs::write(&p, serde_json::to_string_pretty(&all)? + "\n")
+                    .with_context(|| format!("cannot write {}", p.display()))?;
+                println!("wrote {}", p.display());
+            }
+            Ok(())
         }
         Command::Scenarios => {
             for b in config::builtins() {

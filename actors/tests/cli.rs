@@ -379,6 +379,69 @@ fn campaign_sweep_writes_a_row_per_cell() {
     assert!(text(&o).contains("--periods > 0"), "{}", text(&o));
 }
 
+/// `campaign --sweep` over the vehicle's inner loop: a cell per inner loop × attitude time
+/// constant × delay, each flying that vehicle; a bad value names the axis.
+#[test]
+fn campaign_sweep_over_the_inner_loop() {
+    let out = tmp("sweep-vehicle");
+    let o = deckland(&[
+        "campaign",
+        "--scenario",
+        "paper-moving",
+        "--runner",
+        "lockstep",
+        "--runs",
+        "2",
+        "--sweep",
+        "--inner-loops",
+        "rate-loop,attitude-lag",
+        "--tau-attitudes",
+        "0.04,0.25",
+        "--delays",
+        "0.02",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let cells = v["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 4);
+    assert_eq!(cells[2]["vehicle"]["inner_loop"], "attitude-lag");
+    assert_eq!(cells[3]["vehicle"]["tau_attitude"], 0.25);
+    assert!(
+        cells
+            .iter()
+            .all(|c| c["vehicle"]["command_delay_s"] == 0.02)
+    );
+    assert!(cells.iter().all(|c| c["success_rate"] == 1.0), "{cells:?}");
+    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+    assert!(md.contains("attitude-lag τ 0.04 s, delay 20 ms"), "{md}");
+    let o = deckland(&[
+        "campaign",
+        "--sweep",
+        "--inner-loops",
+        "rate-lop",
+        "--runs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("rate-lop"), "{}", text(&o));
+    let o = deckland(&[
+        "campaign",
+        "--sweep",
+        "--delays=-1",
+        "--runs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o).contains("vehicle.command_delay_s"), "{}", text(&o));
+}
+
 fn venv_python() -> PathBuf {
     let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
     assert!(

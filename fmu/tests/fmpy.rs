@@ -175,6 +175,28 @@ fn fmpy_cosimulation_with_python_ship_and_vehicle_lands_safe() {
     }
 }
 
+/// Why: a vehicle written independently, whose attitude follows the command through a
+/// first-order lag (τ = 0.08 s) with no rate loop, so that the body rate steps when the command
+/// steps, once made the loop diverge within 30 ms of autonomy on. What: the same co-simulation on
+/// that vehicle lands safely for 10 seeds.
+#[test]
+fn fmpy_cosimulation_on_an_attitude_lag_vehicle_lands_safe() {
+    let fmu = package(FmuKind::Flight, false);
+    for seed in 1..=10 {
+        let v = py_json(
+            "fmu_cosim.py",
+            &[
+                fmu.as_os_str(),
+                seed.to_string().as_ref(),
+                "attitude-lag".as_ref(),
+            ],
+        );
+        println!("seed {seed}: {v}");
+        assert_eq!(v["outcome"], "landed", "seed {seed}: {v}");
+        assert_eq!(v["safe"], true, "seed {seed}: {v}");
+    }
+}
+
 /// The all-FMU chain: ship FMU → vehicle FMU → deckland FMU, wired by name in `fmucontainer`
 /// (fmu-manipulation-toolbox's own C importer) and simulated in fmpy (tests/py/fmu_chain.py):
 /// every run lands, safe, and the flight core ends landed, for three ship phases and seeds, with

@@ -2,8 +2,11 @@
 motion and the vehicle (with its IMU and camera) are models written here, in Python, not
 deckland's Rust world. fmu/tests/fmpy.rs runs this.
 
-Usage: fmu_cosim.py FMU SEED (an FMI 2.0 or 3.0 FMU). Prints one JSON line: outcome, touchdown velocity relative to
-the deck, miss distance, tilt, and whether the touchdown is safe (paper criteria).
+Usage: fmu_cosim.py FMU SEED [INNER] (an FMI 2.0 or 3.0 FMU; INNER is `rate-loop`, the default,
+or `attitude-lag`: the attitude follows its command through a first-order lag of 0.08 s with no
+rate loop, so the body rate steps when the command steps). Prints one JSON line: outcome,
+touchdown velocity relative to the deck, miss distance, tilt, and whether the touchdown is safe
+(paper criteria).
 """
 import json
 import math
@@ -59,7 +62,8 @@ class Vehicle:
     """A multirotor: attitude and thrust follow their commands through lags; drag; in hold, the
     autopilot flies back to its hold point."""
 
-    def __init__(self, mass, p0):
+    def __init__(self, mass, p0, attitude_lag=False):
+        self.attitude_lag = attitude_lag
         self.m, self.p, self.v = mass, np.array(p0, float), np.zeros(3)
         self.att = np.zeros(3)
         self.rate = np.zeros(3)
@@ -80,9 +84,13 @@ class Vehicle:
             att_c = np.array([math.asin(max(-0.5, min(0.5, fb[1] / thrust_c))),
                               math.atan2(-fb[0], -fb[2]), yaw])
         # Attitude follows its command with 0.08 s, the rate its demand with 0.03 s (as an
-        # autopilot's attitude and rate loops do): the gyro is continuous.
+        # autopilot's attitude and rate loops do): the gyro is continuous. Or, with no rate
+        # loop, the rate is the demand itself and steps with the command.
         rate_c = (att_c - self.att) / 0.08
-        self.rate = self.rate + dt * (rate_c - self.rate) / 0.03
+        if self.attitude_lag:
+            self.rate = rate_c
+        else:
+            self.rate = self.rate + dt * (rate_c - self.rate) / 0.03
         rate = self.rate
         self.att = self.att + dt * rate
         self.thrust += dt * (thrust_c - self.thrust) / 0.05
@@ -133,6 +141,9 @@ def open_slave(fmu, md):
 
 def main():
     fmu, seed = sys.argv[1], int(sys.argv[2])
+    inner = sys.argv[3] if len(sys.argv) > 3 else "rate-loop"
+    if inner not in ("rate-loop", "attitude-lag"):
+        sys.exit(f"fmu_cosim.py: INNER must be rate-loop or attitude-lag, not {inner!r}")
     rng = np.random.default_rng(seed)
     md = read_model_description(fmu)
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -146,7 +157,8 @@ def main():
 
     ship = Ship(rng.uniform(0, 2 * math.pi))
     d0, _ = ship.pose(0.0)
-    veh = Vehicle(mass, d0 + np.array([-0.3, 0.2, -1.2]) + rng.normal(0, [0.1, 0.1, 0.05]))
+    veh = Vehicle(mass, d0 + np.array([-0.3, 0.2, -1.2]) + rng.normal(0, [0.1, 0.1, 0.05]),
+                  attitude_lag=inner == "attitude-lag")
     cmd_vr = [vr[f"command.{n}"] for n in ("thrust", "roll", "pitch", "yaw")]
     mode, cmd = 0, [mass * G, 0, 0, 0]
     frames, counter = [], 0

@@ -347,6 +347,21 @@ pub struct ControlOutput {
     pub thrust_wanted: f64,
 }
 
+/// An IMU sample with the estimator's accelerometer bias (body axes, m/s²): what the
+/// controller's drag and thrust-scale estimates read.
+#[derive(Clone, Copy, Debug)]
+pub struct ImuReading<'a> {
+    pub sample: &'a ImuSample,
+    pub accel_bias: Option<&'a Vector3<f64>>,
+}
+
+impl ImuReading<'_> {
+    /// The specific force less the bias.
+    fn specific_force(&self) -> Vector3<f64> {
+        self.sample.specific_force - self.accel_bias.copied().unwrap_or_default()
+    }
+}
+
 /// What the controller carries from one step to the next ([`Controller::step`]).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ControlState {
@@ -357,6 +372,8 @@ pub struct ControlState {
     /// Non-thrust forces per mass, NED, low-passed, m/s²; with the time of the last sample.
     pub drag_ned: Vector3<f64>,
     drag_t: Option<f64>,
+    /// Time of the last sample the thrust scale learnt from.
+    scale_t: Option<f64>,
     /// The commanded thrust as the rotors have it after their lag, N (command units).
     thrust_lagged: f64,
     /// Time of the last step that flew an attitude command, with that command's thrust and
@@ -371,6 +388,7 @@ impl Default for ControlState {
             thrust_scale: 1.0,
             drag_ned: Vector3::zeros(),
             drag_t: None,
+            scale_t: None,
             thrust_lagged: 0.0,
             last: None,
         }
@@ -451,25 +469,27 @@ impl Controller {
         sp: Option<&Setpoint>,
         rel: &RelativeKinematics,
         yaw_cmd: f64,
-        imu: Option<&ImuSample>,
-        accel_bias: Option<&Vector3<f64>>,
+        imu: Option<ImuReading>,
     ) -> ControlOutput {
         let out = self.solve(t, mode, sp, rel, yaw_cmd);
-        self.update(t, mode, &out, rel, imu, accel_bias);
+        self.update(t, mode, &out, rel, imu);
         out
     }
 
     /// The drag measurement of an IMU sample (every tick, flying or not, so that it has settled
     /// when deckland takes over): body `x`/`y` specific force less the bias, to NED, low-passed.
-    pub fn observe(&mut self, imu: &ImuSample, accel_bias: Option<&Vector3<f64>>) {
+    pub fn observe(&mut self, reading: ImuReading) {
+        let imu = reading.sample;
         if self.cfg.drag_tau <= 0.0 || !imu.is_finite() {
             return;
         }
         let st = &mut self.state;
-        let f = imu.specific_force - accel_bias.copied().unwrap_or_default();
+        let f = reading.specific_force();
         let d = imu.attitude * Vector3::new(f.x, f.y, 0.0);
         match st.drag_t {
-            Some(t0) if imu.t > t0 && imu.t - t0 < 1.0 => {
+            // A sample seen already (the estimator rejected the ones since): nothing new.
+            Some(t0) if imu.t <= t0 => return,
+            Some(t0) if imu.t - t0 < 1.0 => {
                 let k = 1.0 - (-(imu.t - t0) / self.cfg.drag_tau).exp();
                 st.drag_ned += (d - st.drag_ned) * k;
             }
@@ -492,8 +512,7 @@ impl Controller {
         mode: &ControlMode,
         out: &ControlOutput,
         rel: &RelativeKinematics,
-        imu: Option<&ImuSample>,
-        accel_bias: Option<&Vector3<f64>>,
+        imu: Option<ImuReading>,
     ) {
         if out.command.mode != CommandMode::Attitude {
             self.stop();
@@ -505,9 +524,13 @@ impl Controller {
             self.cfg.thrust_scale_range[1],
         );
         // The rotors' view of the commands: at engagement, what the accelerometer shows now.
-        let bias_z = accel_bias.map_or(0.0, |b| b.z);
-        let measured = imu
-            .map(|s| -self.mass * (s.specific_force.z - bias_z))
+        // Each sample once: after rejected samples the tick sees the last accepted one again.
+        let fresh = imu.filter(|r| st.scale_t.is_none_or(|t0| r.sample.t > t0));
+        if let Some(r) = fresh {
+            st.scale_t = Some(r.sample.t);
+        }
+        let measured = fresh
+            .map(|r| -self.mass * r.specific_force().z)
             .filter(|f| f.is_finite() && *f > 0.0);
         match st.last {
             None => {
@@ -802,6 +825,58 @@ mod tests {
         let v = Vector3::new(0.3, -0.6, 0.0);
         let out = c.solve(0.0, &ControlMode::Touchdown, Some(&sp), &level(p, v), 0.0);
         assert!((out.accel_deck.xy() - (-2.0 / MASS * v).xy()).norm() < 1e-15);
+    }
+
+    /// After rejected IMU samples the controller is handed the last accepted one again, tick
+    /// after tick: its drag and thrust-scale estimates learn from each sample once, so a spike
+    /// that got through is not learnt fourteen times over.
+    #[test]
+    fn a_sample_seen_again_is_learnt_once() {
+        let mut c = Controller::new(
+            ControlConfig {
+                drag_tau: 0.1,
+                thrust_scale_tau: 0.05,
+                ..cfg()
+            },
+            MASS,
+            &Vector3::new(0.0, 0.0, -0.15),
+        )
+        .unwrap();
+        let hover = |t: f64, fx: f64| ImuSample {
+            t,
+            specific_force: Vector3::new(fx, 0.0, -G0),
+            gyro: Vector3::zeros(),
+            attitude: nalgebra::UnitQuaternion::identity(),
+        };
+        let mode = ControlMode::Hold {
+            gap: Vector3::zeros(),
+        };
+        let rel = level(Vector3::zeros(), Vector3::zeros());
+        for k in 0..40 {
+            let s = hover(k as f64 * 0.005, 0.0);
+            let r = ImuReading {
+                sample: &s,
+                accel_bias: None,
+            };
+            c.observe(r);
+            c.step(s.t, &mode, None, &rel, 0.0, Some(r));
+        }
+        let spike = hover(0.2, 2.0);
+        let r = ImuReading {
+            sample: &spike,
+            accel_bias: None,
+        };
+        c.observe(r);
+        c.step(0.2, &mode, None, &rel, 0.0, Some(r));
+        let (drag, scale) = (c.state().drag_ned, c.state().thrust_scale);
+        assert!(drag.x > 0.0 && drag.x < 0.2, "{drag}");
+        for k in 1..15 {
+            let t = 0.2 + k as f64 * 0.005;
+            c.observe(r);
+            c.step(t, &mode, None, &rel, 0.0, Some(r));
+        }
+        assert_eq!(c.state().drag_ned, drag, "the same sample again");
+        assert_eq!(c.state().thrust_scale, scale);
     }
 
     #[test]

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::camera::{Mount, MountConfig};
 use super::control::{
-    ControlConfig, ControlConfigError, ControlOutput, Controller, RelativeKinematics,
+    ControlConfig, ControlConfigError, ControlOutput, Controller, ImuReading, RelativeKinematics,
 };
 use super::deck_model::vehicle_in_deck;
 use super::estimator::{
@@ -78,11 +78,14 @@ pub fn control_step(
     rel: Option<&RelativeKinematics>,
     est: &EstimatorOutput,
 ) -> (Command, Option<ControlOutput>) {
-    let imu = est.imu.as_ref();
+    let imu = est.imu.as_ref().map(|sample| ImuReading {
+        sample,
+        accel_bias: est.accel_bias.as_ref(),
+    });
     if g.phase != Phase::Landed
-        && let Some(s) = imu
+        && let Some(r) = imu
     {
-        controller.observe(s, est.accel_bias.as_ref());
+        controller.observe(r);
     }
     match (g.phase, g.mode, rel) {
         (Phase::Landed, _, _) => {
@@ -96,15 +99,7 @@ pub fn control_step(
             )
         }
         (_, Some(mode), Some(rel)) => {
-            let out = controller.step(
-                t,
-                &mode,
-                g.setpoint.as_ref(),
-                rel,
-                g.yaw_hold,
-                imu,
-                est.accel_bias.as_ref(),
-            );
+            let out = controller.step(t, &mode, g.setpoint.as_ref(), rel, g.yaw_hold, imu);
             (out.command, Some(out))
         }
         _ => {

@@ -2,8 +2,10 @@
 //! abort (lost track, inconsistent estimate, operator) and retries of the approach.
 //!
 //! Only a *trusted* estimate is flown: converged, with fresh vision, its position σ within bounds,
-//! and a full window of fusions since the estimator last started that passed the NIS test
-//! ([`NisMonitor::proven`]). An abort leaves the estimate it had unless that estimate is trusted
+//! a deck no more tilted than a deck can be (`max_deck_tilt_deg`: a lock on a wrong association can
+//! be consistent with itself, but not with gravity), and a full window of fusions since the
+//! estimator last started that passed the NIS test ([`NisMonitor::proven`]). An implausible
+//! estimate is dropped wherever it appears. An abort leaves the estimate it had unless that estimate is trusted
 //! (an operator's abort of a healthy approach): after a failed check, a lost track or an
 //! escalation the autopilot holds by itself (its own inertial hold, which climbs back to where the
 //! pilot left it) until a new estimate has proven itself; only then does the abort hold at
@@ -60,6 +62,8 @@ pub enum Reason {
     LostTrack,
     Inconsistent,
     CovarianceTooLarge,
+    /// The estimated deck is tilted beyond `max_deck_tilt_deg` from level.
+    Implausible,
     OperatorAbort,
     EstimatorReset,
     Retry,
@@ -87,6 +91,10 @@ pub struct PhaseConfig {
     pub lost_track_s: f64,
     /// Abort when the largest position σ exceeds this during an approach, m.
     pub max_sigma_position: f64,
+    /// Largest tilt of the deck from level an estimate may show, deg; beyond it the estimate is
+    /// dropped as a wrong lock. Default 30.
+    #[serde(default = "default_max_deck_tilt_deg")]
+    pub max_deck_tilt_deg: f64,
     /// Fusions in the NIS consistency window.
     pub nis_window: usize,
     /// False-alarm probability of the windowed NIS test.
@@ -100,6 +108,10 @@ pub struct PhaseConfig {
     pub max_retries: u32,
     /// Time in abort, settled near the hold point, before a retry, s.
     pub retry_settle_s: f64,
+}
+
+fn default_max_deck_tilt_deg() -> f64 {
+    30.0
 }
 
 /// Windowed NIS test: the sum of the last `n` NIS against the chi-square quantile of the summed
@@ -278,6 +290,7 @@ impl Guidance {
             ),
             ("lost_track_s", cfg.lost_track_s),
             ("max_sigma_position", cfg.max_sigma_position),
+            ("max_deck_tilt_deg", cfg.max_deck_tilt_deg),
             ("abort_height", cfg.abort_height),
             ("retry_settle_s", cfg.retry_settle_s),
             ("nis_max_ratio", cfg.nis_max_ratio),
@@ -398,8 +411,12 @@ impl Guidance {
         let sigma_ok = est
             .is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
         let consistent = self.nis.consistent();
+        // The deck's z axis against the vertical.
+        let plausible = rel.is_none_or(|r| {
+            r.r_id[(2, 2)].clamp(-1.0, 1.0).acos() <= self.cfg.max_deck_tilt_deg.to_radians()
+        });
         // What may be flown: see the module documentation.
-        let trusted = (converged && vision_fresh && sigma_ok && self.nis.proven())
+        let trusted = (converged && vision_fresh && sigma_ok && plausible && self.nis.proven())
             .then_some(rel)
             .flatten();
         let autonomous = matches!(
@@ -436,9 +453,12 @@ impl Guidance {
             };
             self.go(events, t, to, Reason::AutonomyDisabled);
         }
+        if est.is_some() && !plausible && matches!(self.phase, Phase::Idle | Phase::Tracking) {
+            reset_estimator = true;
+        }
         match self.phase {
             Phase::Idle => {
-                if converged {
+                if converged && plausible {
                     self.go(events, t, Phase::Tracking, Reason::Converged);
                 }
             }
@@ -460,6 +480,8 @@ impl Guidance {
                     // Close to the deck the lights leave the view: the touchdown controller goes on
                     // with the IMU-propagated estimate while it stays consistent.
                     Some(Reason::LostTrack)
+                } else if !plausible {
+                    Some(Reason::Implausible)
                 } else if !consistent {
                     Some(Reason::Inconsistent)
                 } else if !sigma_ok {
@@ -471,8 +493,10 @@ impl Guidance {
                     // A failed check, a lost track or a reset: nothing here is trusted.
                     self.enter_abort(events, t, None, reason);
                     // An estimate that failed its check is not flown on.
-                    reset_estimator =
-                        matches!(reason, Reason::Inconsistent | Reason::CovarianceTooLarge);
+                    reset_estimator = matches!(
+                        reason,
+                        Reason::Inconsistent | Reason::CovarianceTooLarge | Reason::Implausible
+                    );
                 } else if self.phase == Phase::Approach
                     && let Some(r) = rel
                 {
@@ -486,7 +510,7 @@ impl Guidance {
             Phase::Abort => {
                 // Holding on an estimate that has lost the lights or failed its check drifts
                 // into the deck: drop it and let the autopilot hold until vision re-acquires.
-                if est.is_some() && (!consistent || !sigma_ok || !vision_fresh) {
+                if est.is_some() && (!consistent || !sigma_ok || !vision_fresh || !plausible) {
                     reset_estimator = true;
                 }
                 if self.hold_gap.is_none()
@@ -554,6 +578,7 @@ mod tests {
             converged_sigma_attitude_deg: 5.0,
             lost_track_s: 1.0,
             max_sigma_position: 0.3,
+            max_deck_tilt_deg: 30.0,
             nis_window: 4,
             nis_false_alarm: 0.001,
             nis_max_ratio: 3.0,
@@ -770,6 +795,38 @@ mod tests {
             step(&mut g, 9.0, Some(&e), Some(&rel(-1.0)), 9.0).0.phase,
             Phase::Abort
         );
+    }
+
+    /// A lock on a wrong association can be consistent with itself but shows a deck tilted as no
+    /// deck is: it is dropped before autonomy and aborts an approach, and is never flown.
+    #[test]
+    fn an_implausibly_tilted_deck_is_dropped_and_aborts() {
+        let tilted = |z: f64| RelativeKinematics {
+            r_id: Matrix3::from(nalgebra::Rotation3::from_euler_angles(
+                40f64.to_radians(),
+                0.0,
+                0.0,
+            )),
+            ..rel(z)
+        };
+        let e = estimate(0.0, 0.01);
+        let mut g = guidance();
+        g.set_autonomy(true);
+        prove(&mut g);
+        let (o, _) = step(&mut g, 0.0, Some(&e), Some(&tilted(-0.8)), 0.0);
+        assert_eq!((o.phase, o.mode), (Phase::Idle, None));
+        assert!(o.reset_estimator);
+        // A new, level estimate proves itself and goes on to approach; tilted mid-approach, it
+        // aborts and is not flown.
+        prove(&mut g);
+        step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        assert_eq!(
+            step(&mut g, 0.2, Some(&e), Some(&rel(-0.8)), 0.2).0.phase,
+            Phase::Approach
+        );
+        let (o, ev) = step(&mut g, 0.3, Some(&e), Some(&tilted(-0.7)), 0.3);
+        assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::Implausible));
+        assert!(o.reset_estimator && o.mode.is_none());
     }
 
     #[test]

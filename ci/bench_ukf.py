@@ -11,20 +11,28 @@ Usage:
 Both print one JSON object on stdout.
 
 The model is the Rust one, written again with numpy:
-* state [r, Θ, ṙ, ω_d] (12), noise w = [a_d (NED), α_d (deck axes)] (6), of variance q/dt;
+* the filter state x_f = [r, Θ, v, ω_d, b_a] (15): v = r_hi·(v_d − v_h) (the inertial relative
+  velocity in helicopter axes, where the paper's state has ṙ) and b_a the accelerometer bias
+  (the accelerometer reads f + b_a); noise w = [a_d (NED), α_d (deck axes)] (6), of variance
+  q/dt (no bias walk: the trace adds none);
+* the inputs are ProcessInput's f (specific force as measured), ω (gyro) and g_body = r_hi·g;
+* the dynamics are ṙ = v − ω×r, v̇ = −ω×v + r_hi·a_d − (f − b_a) − g_body,
+  Θ̇ = E(Θ)·(ω_d − r_hdᵀ·ω), ω̇_d = α_d, ḃ_a = 0;
 * the process model is the structured RK4 step of models/src/flight/deck_model.rs
-  (`TranslationStep::rk4` for [r, ṙ], affine in the state and a_d; `rotation_rk4` for Θ, ω_d),
-  the same arithmetic as `rk4_step` of (11) and (13);
-* the measurement is `predict_markers`: per light [azimuth, depression, azimuth rate,
+  (`TranslationStep::rk4` for y = [r, v, b_a], 9-D, affine in y and a_d: ẏ = A(u)·y + b(u) + G·a_d
+  with A = [[−[ω]×, I, 0], [0, −[ω]×, I], [0, 0, 0]], b = [0, −f − g_body, 0], G = [0; r_hi; 0];
+  `rotation_rk4` for Θ, ω_d), the same arithmetic as `rk4_step`;
+* the measurement is `predict_markers`: with b_h = r_hd·b, p = r + b_h, s = r_ch·(p − s_c),
+  ṡ = r_ch·(v − ω×p + (r_hd·ω_d)×b_h), per light [azimuth, depression, azimuth rate,
   depression rate] with f = 1;
 * alpha, beta, kappa (MerweScaledSigmaPoints), the noise and the lights come from the trace (the
   Rust side reads them from the paper-moving scenario); `check` also reads them from the TOML.
 
 Two filters, both filterpy's UnscentedKalmanFilter and MerweScaledSigmaPoints:
-* "filterpy" (stock use): 12-D sigma points (25), the noise additive, Q = G·diag(q/dt)·Gᵀ with
+* "filterpy" (stock use): 15-D sigma points (31), the noise additive, Q = G·diag(q/dt)·Gᵀ with
   G = ∂f/∂w by central differences at the mean (12 more transitions); timed.
 * "augmented": the Rust scheme, on filterpy's sigma points and unscented_transform: the state
-  augmented with the noise (18-D, 37 points), the covariance factored in the Rust factor order
+  augmented with the noise (21-D, 43 points), the covariance factored in the Rust factor order
   (ROTATION_FIRST) — the same sigma points as the Rust filter, so it agrees to rounding.
 In both, the update redraws the sigma points from the predicted (x, P), as the Rust filter does
 (filterpy's `update` would otherwise reuse the propagated points of the last `predict`, which do
@@ -40,10 +48,13 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
 
 G0 = 9.80665
-NX, NW = 12, 6
-POS, ATT, VEL, RATE = 0, 3, 6, 9
+# NX is the filter state's dimension (deck_model.rs NF): [r, Θ, v, ω_d, b_a].
+NX, NW = 15, 6
+POS, ATT, VEL, RATE, BIAS = 0, 3, 6, 9, 12
 ANGLE_IDX = np.array([3, 4, 5])
-ROTATION_FIRST = [3, 4, 5, 9, 10, 11, 0, 1, 2, 6, 7, 8]
+ROTATION_FIRST = [3, 4, 5, 9, 10, 11, 0, 1, 2, 6, 7, 8, 12, 13, 14]
+# The translation states y = [r, v, b_a] (deck_model.rs TRANSLATION).
+TRANSLATION = np.array([0, 1, 2, 6, 7, 8, 12, 13, 14])
 
 
 def euler_to_r(phi, theta, psi):
@@ -75,23 +86,23 @@ def wrap(a):
 
 
 class Input:
-    """ProcessInput: specific force, body rate, body angular acceleration, gravity in body axes."""
+    """ProcessInput: specific force as the accelerometer reads it (bias included), body rate,
+    gravity in body axes."""
 
-    __slots__ = ("f", "omega", "omega_dot", "g_body")
+    __slots__ = ("f", "omega", "g_body")
 
-    def __init__(self, f, omega, omega_dot, g_body):
+    def __init__(self, f, omega, g_body):
         self.f, self.omega = np.asarray(f, float), np.asarray(omega, float)
-        self.omega_dot, self.g_body = np.asarray(omega_dot, float), np.asarray(g_body, float)
+        self.g_body = np.asarray(g_body, float)
 
     @staticmethod
     def of(d):
-        return Input(d["f"], d["omega"], d["omega_dot"], d["g_body"])
+        return Input(d["f"], d["omega"], d["g_body"])
 
     def lerp(self, o, s):
         return Input(
             self.f + (o.f - self.f) * s,
             self.omega + (o.omega - self.omega) * s,
-            self.omega_dot + (o.omega_dot - self.omega_dot) * s,
             self.g_body + (o.g_body - self.g_body) * s,
         )
 
@@ -104,29 +115,31 @@ class Step:
         um = u0.lerp(u1, 0.5)
         self.wm = um.omega
 
+        # y = [r, v, b_a]: ṙ = −[ω]×·r + v, v̇ = −[ω]×·v + b_a − f − g_body, ḃ_a = 0.
         def a_of(u):
             w = skew(u.omega)
-            a = np.zeros((6, 6))
+            a = np.zeros((9, 9))
+            a[0:3, 0:3] = -w
             a[0:3, 3:6] = np.eye(3)
-            a[3:6, 0:3] = -skew(u.omega_dot) - w @ w
-            a[3:6, 3:6] = -2.0 * w
+            a[3:6, 3:6] = -w
+            a[3:6, 6:9] = np.eye(3)
             return a
 
         def b_of(u):
-            b = np.zeros(6)
+            b = np.zeros(9)
             b[3:6] = -u.f - u.g_body
             return b
 
         a0, am, a1 = a_of(u0), a_of(um), a_of(u1)
         b0, bm, b1 = b_of(u0), b_of(um), b_of(u1)
-        g = np.zeros((6, 3))
+        g = np.zeros((9, 3))
         g[3:6, :] = r_hi
-        h2, i6 = 0.5 * dt, np.eye(6)
+        h2, i9 = 0.5 * dt, np.eye(9)
         k1 = a0
-        k2 = am @ (i6 + k1 * h2)
-        k3 = am @ (i6 + k2 * h2)
-        k4 = a1 @ (i6 + k3 * dt)
-        self.m = i6 + (k1 + 2.0 * (k2 + k3) + k4) * (dt / 6.0)
+        k2 = am @ (i9 + k1 * h2)
+        k3 = am @ (i9 + k2 * h2)
+        k4 = a1 @ (i9 + k3 * dt)
+        self.m = i9 + (k1 + 2.0 * (k2 + k3) + k4) * (dt / 6.0)
         c1 = b0
         c2 = am @ (c1 * h2) + bm
         c3 = am @ (c2 * h2) + bm
@@ -150,11 +163,9 @@ class Step:
         k2 = f(att + k1 * h2, omega_d + alpha * h2, self.wm)
         k3 = f(att + k2 * h2, omega_d + alpha * h2, self.wm)
         k4 = f(att + k3 * dt, omega_d + alpha * dt, self.u1.omega)
-        y = np.concatenate((x[0:3], x[6:9]))
-        y1 = self.m @ y + self.c + self.n @ w[0:3]
+        y1 = self.m @ x[TRANSLATION] + self.c + self.n @ w[0:3]
         out = np.empty(NX)
-        out[0:3] = y1[0:3]
-        out[6:9] = y1[3:6]
+        out[TRANSLATION] = y1
         out[3:6] = att + (k1 + 2.0 * (k2 + k3) + k4) * (dt / 6.0)
         out[9:12] = omega_d + alpha * dt
         return out
@@ -164,12 +175,13 @@ def predict_markers(x, omega_h, markers, s_c, r_ch):
     """The 4 rows per light of deck_model.rs predict_markers, f = 1."""
     r, v, omega_d = x[0:3], x[6:9], x[9:12]
     r_hd = euler_to_r(x[3], x[4], x[5])
-    omega_rel_h = r_hd @ omega_d - omega_h
+    omega_d_h = r_hd @ omega_d
     out = np.empty(4 * len(markers))
     for i, b in enumerate(markers):
         b_h = r_hd @ b
-        s = r_ch @ (r + b_h - s_c)
-        s_dot = r_ch @ (v + np.cross(omega_rel_h, b_h))
+        p = r + b_h
+        s = r_ch @ (p - s_c)
+        s_dot = r_ch @ (v - np.cross(omega_h, p) + np.cross(omega_d_h, b_h))
         if s[0] > 0.0:
             az, dep = math.atan(s[1] / s[0]), math.atan(s[2] / s[0])
         else:
@@ -302,7 +314,13 @@ def check(path):
     s_c, r_ch = np.array(tr["s_c"]), np.array(tr["r_ch"]).reshape(3, 3)
     p0 = np.array(tr["p0"]).reshape(NX, NX)
     res = {"trace": path, "steps": len(tr["steps"]), "updates": sum(s["z"] is not None for s in tr["steps"])}
-    groups = {"position_m": slice(0, 3), "attitude_rad": slice(3, 6), "velocity_mps": slice(6, 9), "deck_rate_radps": slice(9, 12)}
+    groups = {
+        "position_m": slice(0, 3),
+        "attitude_rad": slice(3, 6),
+        "velocity_mps": slice(6, 9),
+        "deck_rate_radps": slice(9, 12),
+        "accel_bias_mps2": slice(12, 15),
+    }
     xs_rust = np.array([s["x"] for s in tr["steps"]])
     truth = np.array([s["truth"] for s in tr["steps"]])
     err = residual_x_rows(xs_rust, truth)
@@ -340,8 +358,8 @@ def timing():
     """One predict and one update from the state of actors/benches/flight.rs bench_ukf."""
     x = np.zeros(NX)
     x[0], x[1], x[2], x[5] = 0.3, -0.2, 1.2, 0.4
-    p = np.diag([1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 1e-3, 1e-3, 1e-3])
-    u = Input([0.1, -0.05, -G0], [0.02, -0.01, 0.03], [0.0, 0.0, 0.0], [0.0, 0.0, G0])
+    p = np.diag([1e-3] * 6 + [1e-2] * 3 + [1e-3] * 3 + [2.5e-3] * 3)
+    u = Input([0.1, -0.05, -G0], [0.02, -0.01, 0.03], [0.0, 0.0, G0])
     markers = [np.array(m) for m in ([-0.128, 0.0, 0.0], [0.052, 0.0, 0.0], [0.0, 0.102, 0.0], [0.0, -0.102, 0.0])]
     s_c = np.array([0.0, 0.0, 0.05])
     r_ch = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])

@@ -21,6 +21,8 @@
 //!   (`integral_max`) and frozen while a limit is active (anti-windup), integrated in the follow
 //!   and hold modes only (the touchdown controller aims below the deck on purpose) and reset when
 //!   deckland takes over control: what the drag measurement leaves (its bias, model errors);
+//!   the thrust scale below learns in every mode until the landing, so that the touchdown
+//!   controller's gentle push into the deck does not stall on a thrust error;
 //! * the thrust scale `s` (thrust the rotors give per newton commanded), from the accelerometer's
 //!   body-`z` specific force against the command lagged by `thrust_lag_s`
 //!   (`s ≈ −m·(f_z − b_z) / T_lagged`, low-passed with `thrust_scale_tau`); the command is the
@@ -545,11 +547,11 @@ impl Controller {
                         1.0
                     };
                     st.thrust_lagged += (thrust0 - st.thrust_lagged) * a;
-                    // The touchdown controller pushes into the deck, where the gear takes the
-                    // weight: neither estimate learns from it.
-                    let learning = !matches!(mode, ControlMode::Touchdown);
-                    if learning
-                        && self.cfg.thrust_scale_tau > 0.0
+                    // The thrust scale learns until the landing (its weak push into the deck
+                    // stalls on a few percent of thrust error); the integral not in touchdown,
+                    // whose aim below the deck is an error on purpose.
+                    let integrating = !matches!(mode, ControlMode::Touchdown);
+                    if self.cfg.thrust_scale_tau > 0.0
                         && st.thrust_lagged > 0.0
                         && let Some(f) = measured
                     {
@@ -558,7 +560,7 @@ impl Controller {
                         st.thrust_scale =
                             (st.thrust_scale + (ratio - st.thrust_scale) * k).clamp(lo, hi);
                     }
-                    if learning && !limited {
+                    if integrating && !limited {
                         let ki = Vector3::from(self.cfg.ki) / self.mass;
                         let e_ned = rel.r_id * ki.component_mul(&out.position_error);
                         let m = self.cfg.integral_max;

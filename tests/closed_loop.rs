@@ -6,7 +6,6 @@ use common::*;
 use deckland_models::flight::phases::chi2_quantile;
 use deckland_models::world::runner::{Lockstep, Outcome, RunOptions, Summary};
 use deckland_models::world::scenario::Scenario;
-use deckland_models::world::vehicle::InnerLoop;
 
 /// The paper's 64 stationary-deck approaches, from randomised starts: all safe.
 #[test]
@@ -146,27 +145,13 @@ fn all_safe(what: &str, sc: &Scenario, seeds: std::ops::Range<u64>) -> Vec<Summa
 }
 
 /// Why: the flight core must not depend on one inner loop. What: paper-moving on each vehicle
-/// variant (no rate loop with τ from 0.04 to 0.25 s, a 20 ms command delay, a vibrating gyro of
-/// 0.02 rad/s per sample): 16 landings each, all safe, and the IMU gate rejects none of the
-/// samples (a body rate that steps with the command, or vibration, is real flight).
+/// variant (`common::vehicle_variants`: no rate loop with τ from 0.04 to 0.25 s, a 20 ms command
+/// delay, a vibrating gyro of 0.02 rad/s per sample): 16 landings each, all safe, and the IMU gate
+/// rejects none of the samples (a body rate that steps with the command, or vibration, is real
+/// flight).
 #[test]
 fn every_vehicle_variant_lands_safely_and_no_imu_sample_is_refused() {
-    let base = scenario("paper-moving");
-    let mut variants: Vec<(String, Scenario)> = Vec::new();
-    for tau in [0.04, 0.08, 0.25] {
-        let mut sc = base.clone();
-        sc.vehicle.inner_loop = InnerLoop::AttitudeLag;
-        sc.vehicle.tau_attitude = tau;
-        variants.push((format!("attitude lag {tau} s"), sc));
-    }
-    let mut sc = base.clone();
-    sc.vehicle.command_delay_s = 0.02;
-    variants.push(("20 ms delay".into(), sc));
-    let mut sc = base.clone();
-    sc.vehicle.inner_loop = InnerLoop::AttitudeLag;
-    sc.vehicle.tau_attitude = 0.04;
-    sc.vehicle.gyro_vibration = 0.02;
-    variants.push(("attitude lag 0.04 s, vibrating gyro".into(), sc));
+    let variants = vehicle_variants(&scenario("paper-moving"));
     for (what, sc) in &variants {
         let runs = all_safe(what, sc, 2001..2017);
         let refused: u64 = runs.iter().map(|s| s.imu_rejected).sum();

@@ -6,6 +6,38 @@ use deckland_models::world::runner::{RunOptions, Summary, run};
 use deckland_models::world::scenario::Scenario;
 use rayon::prelude::*;
 
+/// The vehicle variants the flight core must hold on, each over `base`: its own inner loop, a
+/// first-order attitude lag with no rate loop of 0.04, 0.08 and 0.25 s, a 20 ms command delay on
+/// the rate loop and on the slowest lag, and a vibrating gyro (0.02 rad/s a sample) on the fastest.
+pub fn vehicle_variants(base: &Scenario) -> Vec<(String, Scenario)> {
+    use deckland_models::world::vehicle::InnerLoop;
+    let with = |inner_loop: Option<f64>, delay: f64, vibration: f64| {
+        let mut sc = base.clone();
+        if let Some(tau) = inner_loop {
+            sc.vehicle.inner_loop = InnerLoop::AttitudeLag;
+            sc.vehicle.tau_attitude = tau;
+        }
+        sc.vehicle.command_delay_s = delay;
+        sc.vehicle.gyro_vibration = vibration;
+        sc
+    };
+    vec![
+        ("rate loop".into(), with(None, 0.0, 0.0)),
+        ("attitude lag 0.04 s".into(), with(Some(0.04), 0.0, 0.0)),
+        ("attitude lag 0.08 s".into(), with(Some(0.08), 0.0, 0.0)),
+        ("attitude lag 0.25 s".into(), with(Some(0.25), 0.0, 0.0)),
+        ("rate loop, 20 ms delay".into(), with(None, 0.02, 0.0)),
+        (
+            "attitude lag 0.25 s, 20 ms delay".into(),
+            with(Some(0.25), 0.02, 0.0),
+        ),
+        (
+            "attitude lag 0.04 s, vibrating gyro".into(),
+            with(Some(0.04), 0.0, 0.02),
+        ),
+    ]
+}
+
 pub fn scenario(name: &str) -> Scenario {
     load_scenario(name).unwrap_or_else(|e| panic!("built-in scenario {name}: {e:#}"))
 }

@@ -19,29 +19,12 @@ use deckland_models::world::scenario::Scenario;
 use deckland_models::world::vehicle::InnerLoop;
 use rayon::prelude::*;
 
-fn variants(base: &Scenario) -> Vec<(String, Scenario)> {
-    let mut out = vec![("rate loop".to_string(), base.clone())];
-    for tau in [0.04, 0.08, 0.25] {
-        let mut sc = base.clone();
-        sc.vehicle.inner_loop = InnerLoop::AttitudeLag;
-        sc.vehicle.tau_attitude = tau;
-        out.push((format!("attitude lag {tau} s"), sc));
-    }
-    let mut sc = base.clone();
-    sc.vehicle.command_delay_s = 0.02;
-    out.push(("rate loop, 20 ms delay".into(), sc));
-    let mut sc = base.clone();
-    sc.vehicle.inner_loop = InnerLoop::AttitudeLag;
-    sc.vehicle.tau_attitude = 0.25;
-    sc.vehicle.command_delay_s = 0.02;
-    out.push(("attitude lag 0.25 s, 20 ms delay".into(), sc));
-    out
-}
-
 fn check(scale: &str) {
     let base = scenario(scale);
-    let cases: Vec<(String, Scenario, Channel)> = variants(&base)
+    // Vibration is noise, which the linearisation leaves out.
+    let cases: Vec<(String, Scenario, Channel)> = vehicle_variants(&base)
         .into_iter()
+        .filter(|(_, sc)| sc.vehicle.gyro_vibration == 0.0)
         .flat_map(|(name, sc)| Channel::ALL.map(|c| (name.clone(), sc.clone(), c)))
         .collect();
     let results: Vec<(String, LoopMargins)> = cases

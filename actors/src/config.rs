@@ -186,6 +186,37 @@ pub struct Loaded {
     /// against the directory of the file that names it.
     pub onboard: crate::app::onboard::OnboardConfig,
     pub files: Vec<String>,
+    /// Retired keys the files still set (ignored, each with the file that sets it and why).
+    pub warnings: Vec<String>,
+}
+
+/// Keys an older deckland read that the current one has no use for: accepted and ignored with a
+/// warning, so that a configuration that flew before still loads (every other unknown key is an
+/// error).
+const RETIRED: &[(&str, &str, &str)] = &[(
+    "estimator",
+    "angular_acceleration",
+    "the deck filter no longer takes an angular-acceleration input (its deck rates are states and \
+     the gyro is not differenced); remove the key",
+)];
+
+/// Removes the retired keys from the merged table, one warning for each that was set.
+fn drop_retired(chain: &[Layer], merged: &mut Table) -> Vec<String> {
+    let mut warnings = Vec::new();
+    for (section, key, why) in RETIRED {
+        if let Some(Value::Table(t)) = merged.get_mut(*section)
+            && t.remove(*key).is_some()
+        {
+            let file = file_defining(
+                chain,
+                &[Seg::Key(section.to_string()), Seg::Key(key.to_string())],
+            );
+            let w = format!("{file}: key `{section}.{key}` is retired and ignored: {why}");
+            tracing::warn!("{w}");
+            warnings.push(w);
+        }
+    }
+    warnings
 }
 
 /// Loads a scenario: `arg` is a built-in name (`paper-moving`) or a path to a TOML file.
@@ -289,6 +320,7 @@ pub fn load(arg: &str) -> Result<Loaded, ConfigError> {
             cfg
         }
     };
+    let warnings = drop_retired(&chain, &mut merged);
     let scenario = deserialize(&chain, merged)?;
     validate(&scenario, &chain)?;
     Ok(Loaded {
@@ -296,6 +328,7 @@ pub fn load(arg: &str) -> Result<Loaded, ConfigError> {
         supervision,
         onboard,
         files: chain.into_iter().map(|l| l.file).collect(),
+        warnings,
     })
 }
 
@@ -843,6 +876,58 @@ mod tests {
         assert!(m.contains(&f), "{m}");
         assert!(m.contains("estimator.sigam"), "{m}");
         assert!(m.contains("unknown field"), "{m}");
+    }
+
+    /// Why: a configuration that flew with the 12-state filter must still load (its retired
+    /// key ignored with a warning that names the file; the bias and gyro terms it lacks take the
+    /// built-in IMU's values), while a misspelled key stays an error. What: the paper base as it
+    /// was before the filter gained its bias state.
+    #[test]
+    fn a_retired_key_loads_with_a_warning_and_new_keys_default() {
+        let d = tmp_dir();
+        let base = builtins()
+            .find(|b| b.path == "config/paper-base.toml")
+            .unwrap();
+        let mut section = "";
+        let mut old = String::new();
+        for l in base.contents.lines() {
+            if l.starts_with('[') {
+                section = l;
+            }
+            let added = ["init_sigma_accel_bias", "accel_bias_walk", "sigma_gyro"];
+            if section == "[estimator]" && added.iter().any(|k| l.starts_with(k)) {
+                continue;
+            }
+            old.push_str(l);
+            old.push('\n');
+            if l == "[estimator]" {
+                old.push_str("angular_acceleration = { gyro-difference = { tau = 0.02 } }\n");
+            }
+        }
+        write(&d, "old-base.toml", &old);
+        let moving = builtin("paper-moving").unwrap().contents;
+        let moving = moving.replace("base = \"../paper-base.toml\"", "base = \"old-base.toml\"");
+        assert!(moving.contains("old-base.toml"));
+        let f = write(&d, "old-moving.toml", &moving);
+        let l = load(&f).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(l.warnings.len(), 1, "{:?}", l.warnings);
+        assert!(
+            l.warnings[0].contains("old-base.toml")
+                && l.warnings[0].contains("estimator.angular_acceleration"),
+            "{:?}",
+            l.warnings
+        );
+        let now = load("paper-moving").unwrap().scenario.estimator;
+        let e = &l.scenario.estimator;
+        assert_eq!(
+            (e.init_sigma_accel_bias, e.accel_bias_walk, e.sigma_gyro),
+            (
+                now.init_sigma_accel_bias,
+                now.accel_bias_walk,
+                now.sigma_gyro
+            )
+        );
+        assert!(load("paper-moving").unwrap().warnings.is_empty());
     }
 
     #[test]

@@ -21,18 +21,27 @@
 //!   (`integral_max`) and frozen while a limit is active (anti-windup), integrated in the follow
 //!   and hold modes only (the touchdown controller aims below the deck on purpose) and reset when
 //!   deckland takes over control: what the drag measurement leaves (its bias, model errors);
-//!   the thrust scale below learns in every mode until the landing, so that the touchdown
-//!   controller's gentle push into the deck does not stall on a thrust error;
+//!   the thrust scale below learns in every mode until the gear reaches the deck (the estimate
+//!   at the touchdown point: from there the deck's reaction is in the accelerometer), so that the
+//!   touchdown controller's gentle push into the deck does not stall on a thrust error;
 //! * the thrust scale `s` (thrust the rotors give per newton commanded), from the accelerometer's
 //!   body-`z` specific force against the command lagged by `thrust_lag_s`
 //!   (`s ≈ −m·(f_z − b_z) / T_lagged`, low-passed with `thrust_scale_tau`); the command is the
 //!   wanted thrust divided by `s`.
+//!
+//! The states integrate over the time between steps; after a gap longer than
+//! [`CONTINUOUS_GAP_S`] (a stalled runner, lost estimates) they start again from the present
+//! instead of integrating across it.
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::frames::{G0, rz};
 use super::types::{Command, CommandMode, ImuSample, Setpoint};
+
+/// The longest time between two control steps integrated as one interval, s (20 ticks at 200 Hz,
+/// 2 at the slowest 20 Hz a runner should step at).
+pub const CONTINUOUS_GAP_S: f64 = 0.1;
 
 /// Feed-forward + PD "virtual spring", (30)–(32), per axis:
 /// `ẍ_cmd = (k/m)(x_traj − x) + (b/m)(ẋ_traj − ẋ) + ẍ_traj`.
@@ -540,7 +549,10 @@ impl Controller {
             }
             Some((t0, thrust0, limited)) => {
                 let dt = t - t0;
-                if dt > 0.0 && dt < 1.0 {
+                if !(dt > 0.0 && dt < CONTINUOUS_GAP_S) {
+                    // A gap (or time going back): start the lag again from the present.
+                    st.thrust_lagged = measured.map_or(out.command.thrust, |f| f / st.thrust_scale);
+                } else {
                     let a = if self.cfg.thrust_lag_s > 0.0 {
                         1.0 - (-dt / self.cfg.thrust_lag_s).exp()
                     } else {
@@ -551,7 +563,9 @@ impl Controller {
                     // stalls on a few percent of thrust error); the integral not in touchdown,
                     // whose aim below the deck is an error on purpose.
                     let integrating = !matches!(mode, ControlMode::Touchdown);
+                    let on_deck = matches!(mode, ControlMode::Touchdown) && rel.position.z >= 0.0;
                     if self.cfg.thrust_scale_tau > 0.0
+                        && !on_deck
                         && st.thrust_lagged > 0.0
                         && let Some(f) = measured
                     {
@@ -560,7 +574,9 @@ impl Controller {
                         st.thrust_scale =
                             (st.thrust_scale + (ratio - st.thrust_scale) * k).clamp(lo, hi);
                     }
-                    if integrating && !limited {
+                    // Anti-windup: no integration over an interval whose command, or the one
+                    // now, was limited.
+                    if integrating && !limited && !out.limits.any() {
                         let ki = Vector3::from(self.cfg.ki) / self.mass;
                         let e_ned = rel.r_id * ki.component_mul(&out.position_error);
                         let m = self.cfg.integral_max;
@@ -879,6 +895,84 @@ mod tests {
         }
         assert_eq!(c.state().drag_ned, drag, "the same sample again");
         assert_eq!(c.state().thrust_scale, scale);
+    }
+
+    /// Why: a runner that stalls (or estimates that stop coming) for half a second must not
+    /// integrate half a second of position error into the integral in one step, nor learn a thrust
+    /// scale across the gap; and once the gear is on the deck, the deck's reaction in the
+    /// accelerometer is not rotor thrust. What: the integral after a 0.5 s gap equals the one
+    /// before; a touchdown step at the touchdown point leaves the scale as it was.
+    #[test]
+    fn a_gap_is_not_integrated_and_the_deck_is_not_thrust() {
+        let mut c = Controller::new(
+            ControlConfig {
+                ki: [0.5; 3],
+                thrust_scale_tau: 0.05,
+                ..cfg()
+            },
+            MASS,
+            &Vector3::new(0.0, 0.0, -0.15),
+        )
+        .unwrap();
+        let sample = |t: f64, fz: f64| ImuSample {
+            t,
+            specific_force: Vector3::new(0.0, 0.0, fz),
+            gyro: Vector3::zeros(),
+            attitude: nalgebra::UnitQuaternion::identity(),
+        };
+        let hold = ControlMode::Hold {
+            gap: Vector3::new(0.1, 0.0, -1.0),
+        };
+        let rel = level(Vector3::new(0.0, 0.0, -1.0), Vector3::zeros());
+        let mut t = 0.0;
+        for _ in 0..10 {
+            t += 0.005;
+            let s = sample(t, -G0);
+            c.step(
+                t,
+                &hold,
+                None,
+                &rel,
+                0.0,
+                Some(ImuReading {
+                    sample: &s,
+                    accel_bias: None,
+                }),
+            );
+        }
+        let before = c.state().integral_ned;
+        assert!(before.x > 0.0, "{before}");
+        t += 0.5;
+        let s = sample(t, -G0);
+        c.step(
+            t,
+            &hold,
+            None,
+            &rel,
+            0.0,
+            Some(ImuReading {
+                sample: &s,
+                accel_bias: None,
+            }),
+        );
+        assert_eq!(c.state().integral_ned, before, "the gap is not integrated");
+        let scale = c.state().thrust_scale;
+        let on_deck = level(Vector3::new(0.0, 0.0, 0.01), Vector3::zeros());
+        for _ in 0..10 {
+            t += 0.005;
+            // The deck pushes back: twice the specific force the command asked for.
+            let s = sample(t, -2.0 * G0);
+            let r = ImuReading {
+                sample: &s,
+                accel_bias: None,
+            };
+            c.step(t, &ControlMode::Touchdown, None, &on_deck, 0.0, Some(r));
+        }
+        assert_eq!(
+            c.state().thrust_scale,
+            scale,
+            "the deck's reaction is not learnt"
+        );
     }
 
     #[test]

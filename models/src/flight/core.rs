@@ -136,7 +136,8 @@ impl EstimatorOutput {
 
 /// The guidance component's step: the NIS of a new fusion into the consistency monitor, the
 /// relative kinematics, the phases and the trajectory. `last_fusion_seen` is guidance's memory of
-/// the fusions it has counted.
+/// the fusions it has counted. With no estimate (the estimator reset itself or was reset) the
+/// consistency window is emptied, and a fusion of a newer initialisation starts a new window.
 pub fn guidance_step(
     guidance: &mut Guidance,
     last_fusion_seen: &mut Option<f64>,
@@ -147,11 +148,15 @@ pub fn guidance_step(
     Option<RelativeKinematics>,
     ArrayVec<PhaseEvent, 4>,
 ) {
+    if inp.estimate.is_none() {
+        guidance.nis.clear();
+        *last_fusion_seen = None;
+    }
     if let Some(f) = inp.fusion
         && *last_fusion_seen != Some(f.t_capture)
     {
         *last_fusion_seen = Some(f.t_capture);
-        guidance.nis.push(f.nis, f.rows);
+        guidance.nis.push_fusion(f.initialisation, f.nis, f.rows);
     }
     let target = guidance.tau().target_point();
     let rel = match (&inp.estimate, &inp.imu) {

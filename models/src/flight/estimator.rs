@@ -51,12 +51,17 @@ pub struct EstimatorConfig {
     pub q_trans: [f64; 3],
     /// Deck angular acceleration noise (14): spectral density per deck axis, (rad/s²)²/Hz.
     pub q_rot: [f64; 3],
-    /// Initial σ of the accelerometer bias on each axis, m/s² (a state of the filter).
+    /// Initial σ of the accelerometer bias on each axis, m/s² (a state of the filter). The three
+    /// IMU terms below default to a consumer MEMS IMU (a configuration written before the filter
+    /// had a bias state still loads).
+    #[serde(default = "default_init_sigma_accel_bias")]
     pub init_sigma_accel_bias: f64,
     /// Random walk of the accelerometer bias, m/s²/√s.
+    #[serde(default = "default_accel_bias_walk")]
     pub accel_bias_walk: f64,
     /// White noise of one gyro sample on each axis, rad/s (sensor and vibration): the paper's
     /// `ṙ = v − ω × r` at the output carries it, so its covariance does.
+    #[serde(default = "default_sigma_gyro")]
     pub sigma_gyro: f64,
     /// Squared Mahalanobis distance gate of a detection's bearings to a marker (2 dof).
     pub gate_chi2: f64,
@@ -82,6 +87,16 @@ pub struct EstimatorConfig {
     pub imu_accel_step_max: f64,
     pub imu_gyro_step_max: f64,
     pub imu_step_rejections_max: u32,
+}
+
+fn default_init_sigma_accel_bias() -> f64 {
+    0.05
+}
+fn default_accel_bias_walk() -> f64 {
+    1.0e-4
+}
+fn default_sigma_gyro() -> f64 {
+    0.0025
 }
 
 /// Everything the estimator rejected or did, counted.
@@ -112,6 +127,10 @@ pub struct EstimatorStats {
 /// The latest fusion, for consistency monitoring and logs.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FusionReport {
+    /// Which initialisation of the estimator the fused estimate descends from (the count of
+    /// initialisations when it was fused): a new one owes the consistency check a new window.
+    #[serde(default)]
+    pub initialisation: u64,
     pub t_capture: f64,
     pub markers: usize,
     pub rows: usize,
@@ -452,10 +471,16 @@ impl DeckEstimator {
         self.stats.imu_accepted += 1;
         let r_ih = quat_to_r(&s.attitude);
         let r_hi = r_ih.transpose();
+        // The sample's specific force and rate are means over the interval it closes; so is the
+        // gravity it is flown with (between the attitudes at the interval's two ends).
+        let g_body = match &prev {
+            Some(p) => (p.r_hi + r_hi) * (0.5 * gravity_ned()),
+            None => r_hi * gravity_ned(),
+        };
         let input = ProcessInput {
             f: s.specific_force,
             omega: s.gyro,
-            g_body: r_hi * gravity_ned(),
+            g_body,
         };
         let mut entry = Entry {
             imu: *s,
@@ -755,6 +780,7 @@ impl DeckEstimator {
         let sel = inn.select(&rows)?;
         let c = f.correct(&sel, &z, &r)?;
         self.last_report = Some(FusionReport {
+            initialisation: self.stats.initialisations,
             t_capture: t,
             markers: matched,
             rows: c.m,

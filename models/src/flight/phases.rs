@@ -122,6 +122,9 @@ pub struct NisMonitor {
     n: usize,
     false_alarm: f64,
     max_ratio: f64,
+    /// The estimator initialisation the window's fusions belong to.
+    #[serde(default)]
+    initialisation: Option<u64>,
     /// Windows that failed.
     pub failures: u64,
 }
@@ -133,11 +136,27 @@ impl NisMonitor {
             n: n.clamp(1, 64),
             false_alarm,
             max_ratio,
+            initialisation: None,
             failures: 0,
         }
     }
     pub fn clear(&mut self) {
         self.window.clear();
+        self.initialisation = None;
+    }
+    /// The estimator initialisation the window's fusions belong to (none since a clear).
+    pub fn initialisation(&self) -> Option<u64> {
+        self.initialisation
+    }
+    /// A fusion of the estimate started by `initialisation`: one of a newer start than the
+    /// window's clears the window first, so a restarted estimate never inherits the proof of the
+    /// one before it.
+    pub fn push_fusion(&mut self, initialisation: u64, nis: f64, dof: usize) {
+        if self.initialisation != Some(initialisation) {
+            self.window.clear();
+            self.initialisation = Some(initialisation);
+        }
+        self.push(nis, dof);
     }
     /// A whole window of fusions since the last clear, consistent: the estimate has proven itself
     /// (a window not yet full can fail no test, so it proves nothing).
@@ -266,6 +285,11 @@ pub struct Guidance {
     /// Vertical gap at which the approach hands over to the touchdown controller, m.
     switch_gap: f64,
     pub nis: NisMonitor,
+    /// The estimator initialisation whose estimate has converged (seen through the NIS window's):
+    /// only such an estimate is dropped for a covariance grown too large; a new one is given the
+    /// time to converge.
+    #[serde(default)]
+    converged_in: Option<u64>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -327,6 +351,7 @@ impl Guidance {
             abort_since: 0.0,
             switch_gap,
             nis: NisMonitor::new(cfg.nis_window, cfg.nis_false_alarm, cfg.nis_max_ratio),
+            converged_in: None,
         })
     }
 
@@ -411,6 +436,11 @@ impl Guidance {
         let sigma_ok = est
             .is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
         let consistent = self.nis.consistent();
+        if converged && self.nis.initialisation().is_some() {
+            self.converged_in = self.nis.initialisation();
+        }
+        let has_converged =
+            self.converged_in.is_some() && self.converged_in == self.nis.initialisation();
         // The deck's z axis against the vertical.
         let plausible = rel.is_none_or(|r| {
             r.r_id[(2, 2)].clamp(-1.0, 1.0).acos() <= self.cfg.max_deck_tilt_deg.to_radians()
@@ -509,8 +539,10 @@ impl Guidance {
             }
             Phase::Abort => {
                 // Holding on an estimate that has lost the lights or failed its check drifts
-                // into the deck: drop it and let the autopilot hold until vision re-acquires.
-                if est.is_some() && (!consistent || !sigma_ok || !vision_fresh || !plausible) {
+                // into the deck: drop it and let the autopilot hold until vision re-acquires. A new
+                // estimate still converging is kept (it is not flown before it has converged).
+                let grown = !sigma_ok && has_converged;
+                if est.is_some() && (!consistent || grown || !vision_fresh || !plausible) {
                     reset_estimator = true;
                 }
                 if self.hold_gap.is_none()
@@ -827,6 +859,125 @@ mod tests {
         let (o, ev) = step(&mut g, 0.3, Some(&e), Some(&tilted(-0.7)), 0.3);
         assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::Implausible));
         assert!(o.reset_estimator && o.mode.is_none());
+    }
+
+    /// Why: an estimate the estimator restarted (a filter error, or a reset) has proven nothing
+    /// yet; if it inherited the old estimate's full window of consistent fusions, one fusion of a
+    /// wrong lock would be trusted. What: through the core's `guidance_step`, a fusion of a newer
+    /// initialisation, and a tick with no estimate, each leave the window unproven.
+    #[test]
+    fn a_restarted_estimate_inherits_no_proof_of_consistency() {
+        use crate::flight::core::{EstimatorOutput, guidance_step};
+        use crate::flight::estimator::FusionReport;
+        use crate::flight::types::ImuSample;
+        let mut g = guidance();
+        let mut seen = None;
+        let imu = ImuSample {
+            t: 0.0,
+            specific_force: Vector3::new(0.0, 0.0, -9.81),
+            gyro: Vector3::zeros(),
+            attitude: nalgebra::UnitQuaternion::identity(),
+        };
+        let out = |t: f64, initialisation: u64, with_estimate: bool| EstimatorOutput {
+            t,
+            estimate: with_estimate.then(|| estimate(t, 0.01)),
+            imu: Some(ImuSample { t, ..imu }),
+            accel_bias: None,
+            last_fused_capture: Some(t),
+            fusion: with_estimate.then_some(FusionReport {
+                initialisation,
+                t_capture: t,
+                markers: 4,
+                rows: 16,
+                nis: 16.0,
+            }),
+        };
+        let mut t = 0.0;
+        let mut fuse = |g: &mut Guidance, seen: &mut Option<f64>, init: u64, with: bool| {
+            t += 0.1;
+            guidance_step(g, seen, false, &out(t, init, with));
+        };
+        for _ in 0..4 {
+            fuse(&mut g, &mut seen, 1, true);
+        }
+        assert!(
+            g.nis.proven(),
+            "four consistent fusions of one estimate prove it"
+        );
+        fuse(&mut g, &mut seen, 2, true);
+        assert!(!g.nis.proven(), "a new initialisation starts a new window");
+        for _ in 0..3 {
+            fuse(&mut g, &mut seen, 2, true);
+        }
+        assert!(g.nis.proven());
+        fuse(&mut g, &mut seen, 2, false);
+        assert!(
+            !g.nis.proven(),
+            "a tick without an estimate empties the window"
+        );
+        fuse(&mut g, &mut seen, 3, true);
+        assert!(!g.nis.proven());
+    }
+
+    /// Why: in an abort, an estimate whose covariance has grown past the bound is dropped, but an
+    /// estimate just initialised starts with a large covariance; dropping it too would keep the
+    /// abort from ever re-acquiring. What: a new estimate above the bound is kept (and not flown),
+    /// the same estimate once converged and grown again is dropped.
+    #[test]
+    fn an_abort_drops_a_grown_estimate_but_lets_a_new_one_converge() {
+        use crate::flight::core::{EstimatorOutput, guidance_step};
+        use crate::flight::estimator::FusionReport;
+        use crate::flight::types::ImuSample;
+        let mut g = guidance();
+        let mut ev = ArrayVec::new();
+        g.set_autonomy(true);
+        g.request_abort();
+        g.step(
+            &GuidanceInput {
+                t: 0.0,
+                estimate: None,
+                rel: None,
+                last_fused_capture: None,
+                landed: false,
+            },
+            &mut ev,
+        );
+        assert_eq!(g.phase(), Phase::Abort);
+        let mut seen = None;
+        let mut t = 0.0;
+        let mut tick = |g: &mut Guidance, sigma: f64| {
+            t += 0.05;
+            let out = EstimatorOutput {
+                t,
+                estimate: Some(estimate(t, sigma)),
+                imu: Some(ImuSample {
+                    t,
+                    specific_force: Vector3::new(0.0, 0.0, -9.81),
+                    gyro: Vector3::zeros(),
+                    attitude: nalgebra::UnitQuaternion::identity(),
+                }),
+                accel_bias: None,
+                last_fused_capture: Some(t),
+                fusion: Some(FusionReport {
+                    initialisation: 1,
+                    t_capture: t,
+                    markers: 4,
+                    rows: 16,
+                    nis: 16.0,
+                }),
+            };
+            guidance_step(g, &mut seen, false, &out).0
+        };
+        for _ in 0..6 {
+            let out = tick(&mut g, 0.5);
+            assert!(!out.reset_estimator, "a converging estimate is kept");
+            assert!(out.mode.is_none(), "and not flown");
+        }
+        assert!(!tick(&mut g, 0.01).reset_estimator);
+        assert!(
+            tick(&mut g, 0.5).reset_estimator,
+            "a converged estimate that grew is dropped"
+        );
     }
 
     #[test]

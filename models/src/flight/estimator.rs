@@ -72,6 +72,11 @@ pub struct EstimatorConfig {
     pub init_cov_inflation: f64,
     /// Markers that must be matched to initialise (≥ 3).
     pub init_min_markers: usize,
+    /// The first this many markers are the pattern an initialisation searches for; the rest (an
+    /// inner set of lights that stays in view close to the deck, as nested fiducials do) are
+    /// tracked and fused once the estimate stands. Default: all markers.
+    #[serde(default)]
+    pub init_markers: Option<usize>,
     /// Largest RMS bearing residual of an accepted pose solve, rad.
     pub init_max_rms: f64,
     /// Prior σ of the deck's tilt from level in the pose solve, deg.
@@ -291,12 +296,22 @@ impl DeckEstimator {
                 ));
             }
         }
-        if cfg.init_min_markers < 3 || cfg.init_min_markers > markers.len() {
+        let init_markers = cfg.init_markers.unwrap_or(markers.len());
+        if init_markers < 3 || init_markers > markers.len() {
+            return Err(EstimatorConfigError::Invalid(
+                "init_markers",
+                format!(
+                    "must be between 3 and the marker count {}, got {init_markers}",
+                    markers.len()
+                ),
+            ));
+        }
+        if cfg.init_min_markers < 3 || cfg.init_min_markers > init_markers {
             return Err(EstimatorConfigError::Invalid(
                 "init_min_markers",
                 format!(
-                    "must be between 3 and the marker count {}, got {}",
-                    markers.len(),
+                    "must be between 3 and the initialisation pattern's marker count \
+                     {init_markers}, got {}",
                     cfg.init_min_markers
                 ),
             ));
@@ -678,8 +693,11 @@ impl DeckEstimator {
             .filter(|d| use_all || d.2.is_some())
             .map(|d| (d.0, d.1))
             .collect();
+        let pattern = self.cfg.init_markers.unwrap_or(self.markers.len());
+        let (pattern, layout) = self.markers.split_at(pattern);
         let prob = PoseProblem {
-            markers: &self.markers,
+            markers: pattern,
+            layout_markers: layout,
             bearings: &bearings,
             mount: &self.mount,
             r_ih,

@@ -61,6 +61,11 @@ pub struct PoseProblem<'a> {
     pub sigma_tilt_prior: f64,
     /// Cost of leaving a marker unmatched, in units of squared normalised residual.
     pub miss_cost: f64,
+    /// The layout's other markers (an inner set of lights): not searched, but a hypothesis that
+    /// explains a detection with one of them (within `miss_cost`) scores that much better, so
+    /// that a subset of the lights shaped like the pattern at another scale or heading does not
+    /// beat the true pose.
+    pub layout_markers: &'a [Vector3<f64>],
 }
 
 fn ray_of(az: f64, dep: f64, mount: &Mount) -> Vector3<f64> {
@@ -168,6 +173,47 @@ fn level_seed(prob: &PoseProblem, pairs: &[(usize, usize)], psi_i: f64) -> Optio
     Some(SVector::<f64, 6>::new(r.x, r.y, r.z, e.x, e.y, e.z))
 }
 
+/// The layout's other markers against the detections the hypothesis `q` left unmatched: each
+/// marker takes the nearest free detection, and a match inside the gate counts its squared
+/// normalised residual less `miss_cost` (≤ 0: one light the pose explains beyond the pattern).
+fn layout_credit(prob: &PoseProblem, pairs: &[(usize, usize)], q: &SVector<f64, 6>) -> f64 {
+    if prob.layout_markers.is_empty() {
+        return 0.0;
+    }
+    let mut free = [true; MAX_INIT_DETECTIONS];
+    for &(_, d) in pairs {
+        free[d] = false;
+    }
+    let r = Vector3::new(q[0], q[1], q[2]);
+    let r_hd = euler_to_r(q[3], q[4], q[5]);
+    let mut credit = 0.0;
+    for b in prob.layout_markers {
+        let s = prob.mount.r_ch * (r + r_hd * b - prob.mount.s_c);
+        if s.x <= 1e-6 {
+            continue;
+        }
+        let z = bearings(&s, 1.0);
+        let nearest = prob
+            .bearings
+            .iter()
+            .enumerate()
+            .filter(|(d, _)| free[*d])
+            .map(|(d, &(az, dep))| {
+                let e = (wrap_pi(z[0] - az).powi(2) + wrap_pi(z[1] - dep).powi(2))
+                    / prob.sigma_bearing.powi(2);
+                (d, e)
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((d, e)) = nearest
+            && e < prob.miss_cost
+        {
+            free[d] = false;
+            credit += e - prob.miss_cost;
+        }
+    }
+    credit
+}
+
 /// Searches assignments of detections to markers (each marker to a distinct detection or none,
 /// at least `min_matched` matched) and returns the best-fitting pose.
 pub fn solve(prob: &PoseProblem, min_matched: usize) -> Option<PoseSolution> {
@@ -240,7 +286,9 @@ fn evaluate(
         }
     }
     let Some((q, cost, jtj)) = local else { return };
-    let score = cost + prob.miss_cost * (prob.markers.len() - pairs.len()) as f64;
+    let score = cost
+        + prob.miss_cost * (prob.markers.len() - pairs.len()) as f64
+        + layout_credit(prob, &pairs, &q);
     if best.as_ref().is_some_and(|b| b.score <= score) {
         return;
     }
@@ -308,6 +356,7 @@ mod tests {
             sigma_bearing: 0.002,
             sigma_tilt_prior: 0.2,
             miss_cost: 25.0,
+            layout_markers: &[],
         };
         let sol = solve(&prob, 3).expect("solves");
         assert_eq!(sol.matched, 4);
@@ -325,6 +374,57 @@ mod tests {
         );
         // Detections are [m1, m2, m3, m0, spurious].
         assert_eq!(sol.assignment[..4], [Some(3), Some(0), Some(1), Some(2)]);
+    }
+
+    /// Why: with an inner set of lights shaped like the pattern (here the pattern itself at a
+    /// fifth of its size, the worst case), the inner four fit the pattern exactly at five times
+    /// the range, and with one outer light out of view that wrong fit matches more pattern
+    /// markers than the true one. What: scored against the whole layout, the true pose wins.
+    #[test]
+    fn the_whole_layout_tells_a_pattern_shaped_subset_from_the_pattern() {
+        let mount = Mount::from(&MountConfig {
+            position: [0.0, 0.0, 0.05],
+            tilt_deg: [0.0; 3],
+        });
+        let markers = table3();
+        let inner: Vec<Vector3<f64>> = markers.iter().map(|m| m * 0.2).collect();
+        let mut x = StateVector::zeros();
+        x[0] = 0.1;
+        x[2] = 1.5;
+        x[5] = 0.3;
+        let r_ih = euler_to_r(0.0, 0.0, 0.3);
+        let bs: Vec<(f64, f64)> = markers[1..]
+            .iter()
+            .chain(inner.iter())
+            .map(|b| {
+                let z = predict_marker(&x, &Vector3::zeros(), b, &mount.s_c, &mount.r_ch);
+                (z[0], z[1])
+            })
+            .collect();
+        let mut prob = PoseProblem {
+            markers: &markers,
+            bearings: &bs,
+            mount: &mount,
+            r_ih: &r_ih,
+            sigma_bearing: 0.002,
+            sigma_tilt_prior: 0.09,
+            miss_cost: 16.0,
+            layout_markers: &[],
+        };
+        let wrong = solve(&prob, 3).expect("solves");
+        assert!(
+            wrong.r.z > 3.0,
+            "the pattern alone takes the inner lights: {}",
+            wrong.r
+        );
+        prob.layout_markers = &inner;
+        let sol = solve(&prob, 3).expect("solves");
+        assert_eq!(sol.matched, 3);
+        assert!(
+            (sol.r - Vector3::new(0.1, 0.0, 1.5)).norm() < 0.02,
+            "r {}",
+            sol.r
+        );
     }
 
     /// Three lights only (one out of view): the level-deck prior tells the exact fits apart.
@@ -359,6 +459,7 @@ mod tests {
             sigma_bearing: 0.002,
             sigma_tilt_prior: 0.09,
             miss_cost: 16.0,
+            layout_markers: &[],
         };
         let sol = solve(&prob, 3).expect("solves");
         assert_eq!(sol.matched, 3);

@@ -65,6 +65,7 @@ pub fn phase_index(p: Phase) -> i32 {
         Phase::Touchdown => 3,
         Phase::Landed => 4,
         Phase::Abort => 5,
+        Phase::Waiting => 6,
     }
 }
 

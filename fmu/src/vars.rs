@@ -287,7 +287,7 @@ impl Table {
             Integer,
             Output,
             None,
-            "0 idle, 1 tracking, 2 approach, 3 touchdown, 4 landed, 5 abort",
+            "0 idle, 1 tracking, 2 approach, 3 touchdown, 4 landed, 5 abort, 6 waiting",
         );
         t.add(
             "command.mode",

@@ -163,6 +163,22 @@ pub fn guidance_step(
         (Some(e), Some(s)) => Some(relative_kinematics(e, s, &target)),
         _ => None,
     };
+    if let Some(p) = guidance.predictor.as_mut() {
+        match (&inp.imu, &rel) {
+            (Some(s), Some(r)) if r.is_finite() => {
+                // The raw specific force: a constant bias integrates to a quadratic, which the
+                // predictor's detrending removes exactly; the filter's converging estimate of it
+                // would not.
+                p.on_imu(s.t, &s.specific_force, &quat_to_r(&s.attitude));
+                // The spot's NED down-offset from the vehicle: the vehicle is at `position` from
+                // the spot, deck axes.
+                p.on_estimate(inp.t, -(r.r_id * r.position).z, &r.r_id);
+            }
+            // A new estimate's history is not the old one's.
+            _ if inp.estimate.is_none() && p.has_history() => p.reset(),
+            _ => {}
+        }
+    }
     let mut events = ArrayVec::new();
     let g = guidance.step(
         &GuidanceInput {

@@ -169,6 +169,9 @@ pub struct TauGuidance {
     t0: Option<f64>,
     /// Vehicle CG relative to the target at the start, deck axes.
     gap0: Vector3<f64>,
+    /// This trajectory's `T_g` when not the configured one (a committed final descent).
+    #[serde(default)]
+    t_g: Option<f64>,
 }
 
 impl TauGuidance {
@@ -178,6 +181,7 @@ impl TauGuidance {
             cfg,
             t0: None,
             gap0: Vector3::zeros(),
+            t_g: None,
         })
     }
 
@@ -189,9 +193,15 @@ impl TauGuidance {
     /// [`target_point`](Self::target_point), deck axes. A non-finite `t` or `gap0` leaves the
     /// guidance inactive (check [`is_active`](Self::is_active)).
     pub fn start(&mut self, t: f64, gap0: Vector3<f64>) {
-        if t.is_finite() && gap0.iter().all(|v| v.is_finite()) {
+        self.start_over(t, gap0, self.cfg.t_g);
+    }
+
+    /// [`start`](Self::start) with its own duration `t_g` (s, > 0).
+    pub fn start_over(&mut self, t: f64, gap0: Vector3<f64>, t_g: f64) {
+        if t.is_finite() && gap0.iter().all(|v| v.is_finite()) && t_g.is_finite() && t_g > 0.0 {
             self.t0 = Some(t);
             self.gap0 = gap0;
+            self.t_g = (t_g != self.cfg.t_g).then_some(t_g);
         } else {
             self.stop();
         }
@@ -225,7 +235,8 @@ impl TauGuidance {
             ..Setpoint::default()
         };
         for i in 0..3 {
-            let g = guided_gap(self.gap0[i], self.cfg.k, self.cfg.t_g, tau);
+            let t_g = self.t_g.unwrap_or(self.cfg.t_g);
+            let g = guided_gap(self.gap0[i], self.cfg.k, t_g, tau);
             sp.position[i] = g.chi;
             sp.velocity[i] = g.chi_dot;
             sp.acceleration[i] = g.chi_ddot;

@@ -6,6 +6,7 @@ pub mod camera;
 pub mod control;
 pub mod core;
 pub mod deck_model;
+pub mod deck_prediction;
 pub mod estimator;
 pub mod frames;
 pub mod guidance;

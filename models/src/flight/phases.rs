@@ -17,6 +17,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use super::control::{ControlMode, RelativeKinematics};
+use super::deck_prediction::{DeckPredictor, HEAVE, PITCH, PredictionConfig, ROLL};
 use super::guidance::{GuidanceConfig, GuidanceConfigError, TauGuidance};
 use super::types::{ATT, DeckEstimate, POS, Setpoint};
 
@@ -31,6 +32,8 @@ pub enum Phase {
     Touchdown,
     Landed,
     Abort,
+    /// Holding at the commit height over the deck for a predicted safe touchdown window.
+    Waiting,
 }
 
 impl Phase {
@@ -42,6 +45,7 @@ impl Phase {
             Phase::Touchdown => "touchdown",
             Phase::Landed => "landed",
             Phase::Abort => "abort",
+            Phase::Waiting => "waiting",
         }
     }
     /// Index for logs and the FMU.
@@ -69,6 +73,12 @@ pub enum Reason {
     Retry,
     /// A supervisor escalated a failure.
     Escalation,
+    /// The approach reached the commit height: it waits for a touchdown window.
+    CommitHeight,
+    /// The predicted touchdown state is inside the limits at the configured confidence.
+    Committed,
+    /// No safe window came within `max_wait_s`: wave off.
+    WaveOff,
 }
 
 /// A phase change and why.
@@ -108,6 +118,70 @@ pub struct PhaseConfig {
     pub max_retries: u32,
     /// Time in abort, settled near the hold point, before a retry, s.
     pub retry_settle_s: f64,
+    /// Commit or wave off at a commit height (absent: the approach descends without waiting).
+    #[serde(default)]
+    pub commit: Option<CommitConfig>,
+}
+
+/// The commit decision: at `height` above the touchdown target the approach holds (following the
+/// deck) until the deck's predicted motion over the touchdown window lies inside the limits at
+/// `confidence`, then flies the final descent in `descent_s`; after `max_wait_s` it waves off.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommitConfig {
+    /// Gap above the touchdown target at which the approach waits, m.
+    pub height: f64,
+    /// The final descent's duration from the commit height (its tau trajectory's `T_g`), s.
+    pub descent_s: f64,
+    /// Predicted contact: this long after the commit (the descent and the touchdown
+    /// controller's last part), s; the limits must hold from `contact_s − window_s` to
+    /// `contact_s + window_s`.
+    pub contact_s: f64,
+    pub window_s: f64,
+    /// Largest heave rate of the touchdown spot at contact, m/s (the touchdown criteria's vertical
+    /// speed less the touchdown controller's own descent rate and a margin).
+    pub max_heave_rate: f64,
+    /// Largest deck roll or pitch at contact, deg.
+    pub max_tilt_deg: f64,
+    /// One-sided confidence of each test, in (0.5, 1).
+    pub confidence: f64,
+    /// Waiting longer than this waves off (abort, climb), s.
+    pub max_wait_s: f64,
+    /// The deck-motion predictor.
+    pub prediction: PredictionConfig,
+}
+
+impl CommitConfig {
+    fn validate(&self) -> Result<(), PhaseConfigError> {
+        let bad = |k: &'static str, why: String| Err(PhaseConfigError::Invalid(k, why));
+        for (k, v) in [
+            ("commit.height", self.height),
+            ("commit.descent_s", self.descent_s),
+            ("commit.contact_s", self.contact_s),
+            ("commit.max_heave_rate", self.max_heave_rate),
+            ("commit.max_tilt_deg", self.max_tilt_deg),
+            ("commit.max_wait_s", self.max_wait_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(k, format!("must be finite and > 0, got {v}"));
+            }
+        }
+        if !(self.window_s.is_finite() && self.window_s >= 0.0 && self.window_s < self.contact_s) {
+            return bad(
+                "commit.window_s",
+                format!("must be in [0, contact_s), got {}", self.window_s),
+            );
+        }
+        if !(self.confidence > 0.5 && self.confidence < 1.0) {
+            return bad(
+                "commit.confidence",
+                format!("must be in (0.5, 1), got {}", self.confidence),
+            );
+        }
+        self.prediction
+            .validate()
+            .map_err(|e| PhaseConfigError::Invalid("commit.prediction", e))
+    }
 }
 
 fn default_max_deck_tilt_deg() -> f64 {
@@ -290,6 +364,27 @@ pub struct Guidance {
     /// time to converge.
     #[serde(default)]
     converged_in: Option<u64>,
+    /// The deck-motion predictor (with a commit configuration).
+    pub predictor: Option<DeckPredictor>,
+    /// When the wait at the commit height began; whether this approach has committed.
+    #[serde(default)]
+    waiting_since: f64,
+    #[serde(default)]
+    committed: bool,
+    /// The last commit test's outcome (for logs): margins of heave rate (m/s) and tilt (deg),
+    /// negative when failed.
+    #[serde(default)]
+    pub last_window: Option<WindowTest>,
+}
+
+/// One test of the touchdown window: the worst predicted value plus its confidence bound over the
+/// window, against the limit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WindowTest {
+    pub t: f64,
+    pub heave_rate_bound: f64,
+    pub tilt_bound_deg: f64,
+    pub pass: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -338,6 +433,16 @@ impl Guidance {
                 "must be in 1..=64".into(),
             ));
         }
+        let predictor = match &cfg.commit {
+            Some(c) => {
+                c.validate()?;
+                Some(
+                    DeckPredictor::new(&c.prediction)
+                        .map_err(|e| PhaseConfigError::Invalid("commit.prediction", e))?,
+                )
+            }
+            None => None,
+        };
         Ok(Guidance {
             cfg: cfg.clone(),
             tau: TauGuidance::new(*guidance)?,
@@ -352,6 +457,10 @@ impl Guidance {
             switch_gap,
             nis: NisMonitor::new(cfg.nis_window, cfg.nis_false_alarm, cfg.nis_max_ratio),
             converged_in: None,
+            predictor,
+            waiting_since: 0.0,
+            committed: false,
+            last_window: None,
         })
     }
 
@@ -418,6 +527,45 @@ impl Guidance {
     fn hold_point(&self, r: &RelativeKinematics) -> Vector3<f64> {
         let p = r.position;
         Vector3::new(p.x, p.y, p.z.min(-self.cfg.abort_height))
+    }
+
+    /// The commit test at `t`: over the touchdown window, the predicted heave rate of the spot
+    /// and the deck's roll and pitch, each with its one-sided confidence bound, inside the
+    /// limits. Recorded in `last_window`.
+    fn window_open(&mut self, t: f64) -> bool {
+        let (Some(c), Some(p)) = (&self.cfg.commit, &self.predictor) else {
+            return true;
+        };
+        let z = normal_quantile(c.confidence);
+        let step = 1.0 / c.prediction.sample_hz;
+        let (mut rate, mut tilt) = (0.0_f64, 0.0_f64);
+        let mut complete = p.ready();
+        let mut h = c.contact_s - c.window_s;
+        while complete && h <= c.contact_s + c.window_s + 1e-9 {
+            match (
+                p.forecast(HEAVE, t, h),
+                p.forecast(ROLL, t, h),
+                p.forecast(PITCH, t, h),
+            ) {
+                (Some(w), Some(r), Some(q)) => {
+                    rate = rate.max(w.rate.abs() + z * w.sigma_rate);
+                    tilt = tilt
+                        .max(r.value.abs() + z * r.sigma)
+                        .max(q.value.abs() + z * q.sigma);
+                }
+                _ => complete = false,
+            }
+            h += step;
+        }
+        let tilt_deg = tilt.to_degrees();
+        let pass = complete && rate <= c.max_heave_rate && tilt_deg <= c.max_tilt_deg;
+        self.last_window = Some(WindowTest {
+            t,
+            heave_rate_bound: if complete { rate } else { f64::INFINITY },
+            tilt_bound_deg: if complete { tilt_deg } else { f64::INFINITY },
+            pass,
+        });
+        pass
     }
 
     /// One guidance step: phase transitions, then the trajectory for the controller.
@@ -500,13 +648,14 @@ impl Guidance {
                 {
                     self.tau.start(t, r.position);
                     self.yaw_hold = r.vehicle_yaw;
+                    self.committed = false;
                     self.go(events, t, Phase::Approach, Reason::AutonomyEnabled);
                 }
             }
-            Phase::Approach | Phase::Touchdown => {
+            Phase::Approach | Phase::Touchdown | Phase::Waiting => {
                 let reason = if est.is_none() {
                     Some(Reason::EstimatorReset)
-                } else if !vision_fresh && self.phase == Phase::Approach {
+                } else if !vision_fresh && self.phase != Phase::Touchdown {
                     // Close to the deck the lights leave the view: the touchdown controller goes on
                     // with the IMU-propagated estimate while it stays consistent.
                     Some(Reason::LostTrack)
@@ -531,9 +680,30 @@ impl Guidance {
                     && let Some(r) = rel
                 {
                     let gap_z = -r.position.z;
-                    if gap_z <= self.switch_gap {
+                    let commit_height = self.cfg.commit.as_ref().map(|c| c.height);
+                    if let Some(h) = commit_height
+                        && !self.committed
+                        && gap_z <= h
+                    {
+                        self.tau.stop();
+                        self.waiting_since = t;
+                        self.go(events, t, Phase::Waiting, Reason::CommitHeight);
+                    } else if gap_z <= self.switch_gap {
                         self.tau.stop();
                         self.go(events, t, Phase::Touchdown, Reason::TouchdownGap);
+                    }
+                } else if self.phase == Phase::Waiting
+                    && let Some(c) = self.cfg.commit.as_ref()
+                {
+                    let (max_wait, descent) = (c.max_wait_s, c.descent_s);
+                    if t - self.waiting_since > max_wait {
+                        self.enter_abort(events, t, trusted, Reason::WaveOff);
+                    } else if let Some(r) = trusted
+                        && self.window_open(t)
+                    {
+                        self.committed = true;
+                        self.tau.start_over(t, r.position, descent);
+                        self.go(events, t, Phase::Approach, Reason::Committed);
                     }
                 }
             }
@@ -567,6 +737,7 @@ impl Guidance {
                 {
                     self.retries += 1;
                     self.tau.start(t, r.position);
+                    self.committed = false;
                     self.go(events, t, Phase::Approach, Reason::Retry);
                 }
             }
@@ -576,6 +747,9 @@ impl Guidance {
         let mode = match (self.phase, self.hold_gap) {
             (Phase::Approach, _) if usable => Some(ControlMode::Follow),
             (Phase::Touchdown, _) if usable => Some(ControlMode::Touchdown),
+            (Phase::Waiting, _) if usable => self.cfg.commit.as_ref().map(|c| ControlMode::Hold {
+                gap: Vector3::new(0.0, 0.0, -c.height),
+            }),
             (Phase::Abort, Some(gap)) if usable && trusted.is_some() && !self.escalated => {
                 Some(ControlMode::Hold { gap })
             }
@@ -617,6 +791,7 @@ mod tests {
             abort_height: 1.0,
             max_retries: 1,
             retry_settle_s: 2.0,
+            commit: None,
         }
     }
 
@@ -978,6 +1153,98 @@ mod tests {
             tick(&mut g, 0.5).reset_estimator,
             "a converged estimate that grew is dropped"
         );
+    }
+
+    fn committing_guidance() -> Guidance {
+        let mut c = cfg();
+        c.commit = Some(CommitConfig {
+            height: 0.5,
+            descent_s: 2.0,
+            contact_s: 2.0,
+            window_s: 0.5,
+            max_heave_rate: 0.1,
+            max_tilt_deg: 5.0,
+            confidence: 0.99,
+            max_wait_s: 3.0,
+            prediction: PredictionConfig {
+                sample_hz: 10.0,
+                window_s: 10.0,
+                min_history_s: 2.0,
+                order: 4,
+            },
+        });
+        let g = GuidanceConfig {
+            k: 0.3,
+            t_g: 8.0,
+            touchdown_point: [0.0; 3],
+            cg_height: 0.1,
+        };
+        Guidance::new(&c, &g, 0.1).unwrap()
+    }
+
+    /// Why: a touchdown is only committed into a window the deck-motion forecast says is safe;
+    /// without a forecast, or with none safe in time, the approach must wave off, never descend.
+    /// What: the approach stops at the commit height and holds there over the spot; with no
+    /// forecast it waves off after `max_wait_s`; over a deck the predictor has seen still, it
+    /// commits at once and flies the final descent.
+    #[test]
+    fn the_approach_waits_at_the_commit_height_commits_or_waves_off() {
+        let e = estimate(0.0, 0.01);
+        // No forecast: wait, then wave off.
+        let mut g = committing_guidance();
+        g.set_autonomy(true);
+        prove(&mut g);
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        assert_eq!(g.phase(), Phase::Approach);
+        let (o, ev) = step(&mut g, 0.2, Some(&e), Some(&rel(-0.45)), 0.2);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Waiting, Reason::CommitHeight)
+        );
+        let (o, _) = step(&mut g, 0.3, Some(&e), Some(&rel(-0.45)), 0.3);
+        assert_eq!(
+            o.mode,
+            Some(ControlMode::Hold {
+                gap: Vector3::new(0.0, 0.0, -0.5)
+            }),
+            "holds over the spot at the commit height"
+        );
+        assert!(g.last_window.is_some_and(|w| !w.pass));
+        let (o, _) = step(&mut g, 3.0, Some(&e), Some(&rel(-0.5)), 3.0);
+        assert_eq!(o.phase, Phase::Waiting);
+        let (o, ev) = step(&mut g, 3.3, Some(&e), Some(&rel(-0.5)), 3.3);
+        assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::WaveOff));
+        // A still deck, seen for 3 s: commit.
+        let mut g = committing_guidance();
+        let p = g.predictor.as_mut().unwrap();
+        let level = nalgebra::Matrix3::identity();
+        for k in 0..=600 {
+            let t = k as f64 * 0.005;
+            p.on_imu(
+                t,
+                &Vector3::new(0.0, 0.0, -crate::flight::frames::G0),
+                &level,
+            );
+            p.on_estimate(t, 0.45, &level);
+        }
+        assert!(p.ready());
+        g.set_autonomy(true);
+        prove(&mut g);
+        step(&mut g, 2.9, Some(&e), Some(&rel(-0.8)), 2.9);
+        step(&mut g, 2.95, Some(&e), Some(&rel(-0.8)), 2.95);
+        step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
+        assert_eq!(g.phase(), Phase::Waiting);
+        let (o, ev) = step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Approach, Reason::Committed)
+        );
+        assert!(g.last_window.is_some_and(|w| w.pass));
+        assert!(g.tau().is_active() && o.mode == Some(ControlMode::Follow));
+        // Committed: the approach does not stop at the commit height again.
+        let (o, _) = step(&mut g, 3.1, Some(&e), Some(&rel(-0.4)), 3.1);
+        assert_eq!(o.phase, Phase::Approach);
     }
 
     #[test]

@@ -1,0 +1,506 @@
+//! Deck-motion prediction: the touchdown spot's heave and the deck's roll and pitch, seconds
+//! ahead, with an uncertainty, from the estimate history and the IMU.
+//!
+//! The method is the autoregressive one of the ship-motion prediction literature (Triantafyllou,
+//! Bodson & Athans 1983 used a Kalman filter on a fitted ARMA model; Yumori 1981 and the
+//! quiescent-period predictors since fit AR models to the recent motion): each channel is sampled
+//! at `sample_hz`, the last `window_s` of it detrended (a quadratic: the vehicle's inertial height,
+//! integrated from the accelerometer, drifts with the residual of its bias), an AR(`order`) model
+//! fitted by Burg's method (Burg 1975; the lattice recursion of Kay & Marple 1981, §III-B), and
+//! the model run forward from the newest samples. The forecast's σ at `k` steps is the innovation
+//! σ times the root sum of squares of the model's first `k` impulse-response terms (Box &
+//! Jenkins, §5.1), which is what the commit decision tests against the touchdown limits.
+//!
+//! Heave is the touchdown spot's height in NED (`down`, m): the vehicle's inertial height from the
+//! IMU (specific force rotated, plus gravity, integrated twice) plus the
+//! spot's height below the vehicle from the estimate. Roll and pitch are the deck's, from `r_id`.
+//! Fixed-size buffers: no allocation after construction.
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::frames::{G0, r_to_euler};
+
+/// Samples kept per channel.
+pub const MAX_SAMPLES: usize = 512;
+/// Largest AR order.
+pub const MAX_ORDER: usize = 32;
+/// Forecast steps the predictor can look ahead.
+pub const MAX_STEPS: usize = 64;
+/// Channels: heave (m, down), roll, pitch (rad).
+pub const CHANNELS: usize = 3;
+pub const HEAVE: usize = 0;
+pub const ROLL: usize = 1;
+pub const PITCH: usize = 2;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredictionConfig {
+    /// Rate the channels are sampled at (means over each period), Hz.
+    pub sample_hz: f64,
+    /// History the model is fitted on, s (at most `MAX_SAMPLES` samples).
+    pub window_s: f64,
+    /// History needed before anything is predicted, s.
+    pub min_history_s: f64,
+    /// AR model order (≤ `MAX_ORDER`, less than a quarter of the shortest history).
+    pub order: usize,
+}
+
+impl PredictionConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.sample_hz.is_finite() && self.sample_hz > 0.0) {
+            return Err(format!("sample_hz must be > 0, got {}", self.sample_hz));
+        }
+        let n = self.window_s * self.sample_hz;
+        if !(n.is_finite() && n >= 8.0 && n <= MAX_SAMPLES as f64) {
+            return Err(format!(
+                "window_s × sample_hz must be between 8 and {MAX_SAMPLES} samples, got {n:.1}"
+            ));
+        }
+        let m = self.min_history_s * self.sample_hz;
+        if !(m.is_finite() && m <= n && m >= 4.0 * self.order as f64) {
+            return Err(format!(
+                "min_history_s × sample_hz ({m:.1} samples) must be at least 4 × order ({}) and \
+                 at most the window",
+                self.order
+            ));
+        }
+        if self.order == 0 || self.order > MAX_ORDER {
+            return Err(format!("order must be 1..={MAX_ORDER}, got {}", self.order));
+        }
+        Ok(())
+    }
+
+    fn samples(&self) -> usize {
+        (self.window_s * self.sample_hz).round() as usize
+    }
+}
+
+/// One channel's forecast at a horizon.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ChannelForecast {
+    /// The value (heave: relative to the channel's detrended mean, i.e. the deck's mean height).
+    pub value: f64,
+    /// Its rate, per s.
+    pub rate: f64,
+    /// σ of the value and of the rate.
+    pub sigma: f64,
+    pub sigma_rate: f64,
+}
+
+/// A fitted AR model of one channel.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+struct ArModel {
+    /// `x[n] = Σ a[i]·x[n−1−i] + e[n]`.
+    a: Vec<f64>,
+    /// Innovation variance.
+    var: f64,
+    /// Quadratic trend `c0 + c1·τ + c2·τ²` of the window (τ in samples from its newest), and the
+    /// detrended newest samples (newest first) the forecast starts from.
+    trend: [f64; 3],
+    /// Impulse response ψ_0..ψ_{MAX_STEPS−1}.
+    psi: Vec<f64>,
+    fitted: bool,
+}
+
+/// The predictor: sampled channel histories and their fitted models.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct DeckPredictor {
+    cfg: PredictionConfig,
+    period: f64,
+    /// Ring buffers, one per channel.
+    hist: Vec<[f64; CHANNELS]>,
+    head: usize,
+    len: usize,
+    /// Accumulating the current sample period: sums and count, and its start.
+    acc: [f64; CHANNELS],
+    acc_n: u32,
+    period_start: Option<f64>,
+    /// The vehicle's inertial vertical velocity and height (down), integrated from the IMU.
+    w: f64,
+    z: f64,
+    imu_t: Option<f64>,
+    models: Vec<ArModel>,
+    /// Scratch for the fit (forward and backward errors, detrended data).
+    scratch: Vec<f64>,
+    pub stats: PredictionStats,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PredictionStats {
+    pub samples: u64,
+    pub fits: u64,
+    pub fits_failed: u64,
+    pub resets: u64,
+}
+
+impl DeckPredictor {
+    pub fn new(cfg: &PredictionConfig) -> Result<Self, String> {
+        cfg.validate()?;
+        let model = ArModel {
+            a: vec![0.0; MAX_ORDER],
+            psi: vec![0.0; MAX_STEPS],
+            ..ArModel::default()
+        };
+        Ok(DeckPredictor {
+            cfg: cfg.clone(),
+            period: 1.0 / cfg.sample_hz,
+            hist: vec![[0.0; CHANNELS]; MAX_SAMPLES],
+            head: 0,
+            len: 0,
+            acc: [0.0; CHANNELS],
+            acc_n: 0,
+            period_start: None,
+            w: 0.0,
+            z: 0.0,
+            imu_t: None,
+            models: vec![model; CHANNELS],
+            scratch: vec![0.0; 3 * MAX_SAMPLES],
+            stats: PredictionStats::default(),
+        })
+    }
+
+    pub fn config(&self) -> &PredictionConfig {
+        &self.cfg
+    }
+
+    /// Forgets everything (a new estimate: its history is not the old one's).
+    pub fn reset(&mut self) {
+        self.head = 0;
+        self.len = 0;
+        self.acc = [0.0; CHANNELS];
+        self.acc_n = 0;
+        self.period_start = None;
+        self.w = 0.0;
+        self.z = 0.0;
+        self.imu_t = None;
+        for m in &mut self.models {
+            m.fitted = false;
+        }
+        self.stats.resets += 1;
+    }
+
+    /// Integrates one IMU interval into the vehicle's inertial height: `f` the interval's mean
+    /// specific force (body axes; a constant bias drifts the height by a quadratic, detrended), `r_ih` the attitude, at time `t`. A sample seen
+    /// already is skipped; a gap over 0.1 s restarts the history (its drift is not smooth).
+    pub fn on_imu(&mut self, t: f64, f: &Vector3<f64>, r_ih: &Matrix3<f64>) {
+        if !(t.is_finite() && f.iter().all(|v| v.is_finite())) {
+            return;
+        }
+        match self.imu_t {
+            Some(t0) if t <= t0 => {}
+            Some(t0) if t - t0 < 0.1 => {
+                let dt = t - t0;
+                let a_down = (r_ih * f).z + G0;
+                self.z += self.w * dt + 0.5 * a_down * dt * dt;
+                self.w += a_down * dt;
+                self.imu_t = Some(t);
+            }
+            Some(_) => {
+                self.reset();
+                self.imu_t = Some(t);
+            }
+            None => self.imu_t = Some(t),
+        }
+    }
+
+    /// One estimate at time `t`: `spot_below_vehicle` the touchdown spot's NED down-offset from
+    /// the vehicle (m), `r_id` deck → NED. Returns whether a new sample closed (and the models
+    /// were refitted).
+    pub fn on_estimate(&mut self, t: f64, spot_below_vehicle: f64, r_id: &Matrix3<f64>) -> bool {
+        if self.imu_t.is_none() || !t.is_finite() || !spot_below_vehicle.is_finite() {
+            return false;
+        }
+        let e = r_to_euler(r_id);
+        let v = [self.z + spot_below_vehicle, e.x, e.y];
+        if !v.iter().all(|x| x.is_finite()) {
+            return false;
+        }
+        let start = *self.period_start.get_or_insert(t);
+        if t - start > 2.0 * self.period {
+            // A gap in the estimates: the history no longer has a fixed step.
+            self.reset();
+            self.imu_t = Some(t);
+            self.period_start = Some(t);
+        }
+        for (a, x) in self.acc.iter_mut().zip(v) {
+            *a += x;
+        }
+        self.acc_n += 1;
+        let start = self.period_start.unwrap_or(t);
+        if t - start + 1e-9 < self.period {
+            return false;
+        }
+        let n = self.acc_n as f64;
+        let sample = self.acc.map(|a| a / n);
+        self.acc = [0.0; CHANNELS];
+        self.acc_n = 0;
+        self.period_start = Some(start + self.period);
+        self.head = (self.head + 1) % MAX_SAMPLES;
+        self.hist[self.head] = sample;
+        self.len = (self.len + 1).min(self.cfg.samples());
+        self.stats.samples += 1;
+        if self.len as f64 >= self.cfg.min_history_s * self.cfg.sample_hz {
+            for c in 0..CHANNELS {
+                let ok = self.fit(c);
+                self.stats.fits += 1;
+                if !ok {
+                    self.stats.fits_failed += 1;
+                }
+            }
+        }
+        true
+    }
+
+    /// Whether anything has been taken in since the last reset.
+    pub fn has_history(&self) -> bool {
+        self.imu_t.is_some() || self.len > 0
+    }
+
+    /// Whether every channel has a model.
+    pub fn ready(&self) -> bool {
+        self.models.iter().all(|m| m.fitted)
+    }
+
+    /// Seconds since the newest closed sample's centre, to add to a horizon measured from now.
+    fn age(&self, now: f64) -> f64 {
+        match self.period_start {
+            Some(s) => (now - s) + 0.5 * self.period,
+            None => 0.0,
+        }
+    }
+
+    /// The forecast of channel `c` at `horizon` seconds after `now` (the time of the newest
+    /// estimate), or `None` before a model stands or beyond `MAX_STEPS` samples.
+    pub fn forecast(&self, c: usize, now: f64, horizon: f64) -> Option<ChannelForecast> {
+        let m = self.models.get(c)?;
+        if !m.fitted || !horizon.is_finite() || horizon < 0.0 {
+            return None;
+        }
+        let steps_f = (horizon + self.age(now)) / self.period;
+        let k0 = steps_f.floor() as usize;
+        if k0 + 2 >= MAX_STEPS {
+            return None;
+        }
+        let p = self.cfg.order;
+        // Run the model forward (detrended), keeping k0 and k0 + 1 (and k0 − 1 for the rate).
+        let mut last = [0.0; MAX_ORDER];
+        for (i, l) in last.iter_mut().enumerate().take(p) {
+            *l = self.detrended(c, i);
+        }
+        let mut vals = [0.0; MAX_STEPS + 1];
+        vals[0] = last[0];
+        for v in vals.iter_mut().skip(1).take(k0 + 1) {
+            let next: f64 = (0..p).map(|i| m.a[i] * last[i]).sum();
+            last.copy_within(0..p - 1, 1);
+            last[0] = next;
+            *v = next;
+        }
+        let frac = steps_f - k0 as f64;
+        let value = vals[k0] + (vals[k0 + 1] - vals[k0]) * frac;
+        let rate = (vals[k0 + 1] - vals[k0]) / self.period;
+        let var_at = |k: usize| m.var * m.psi[..k].iter().map(|x| x * x).sum::<f64>();
+        let sigma = (var_at(k0) + (var_at(k0 + 1) - var_at(k0)) * frac)
+            .max(0.0)
+            .sqrt();
+        // The rate's error is the difference of two consecutive forecast errors: its variance
+        // is σ_e²·(Σψ_j² over k0 + 1 less the correlated part) ≈ σ_e²·Σ(ψ_j − ψ_{j−1})².
+        let var_rate = m.var
+            * (0..=k0)
+                .map(|j| {
+                    let prev = if j == 0 { 0.0 } else { m.psi[j - 1] };
+                    (m.psi[j] - prev).powi(2)
+                })
+                .sum::<f64>();
+        // About the trend's value at the newest sample, held: the trend is the mean (roll,
+        // pitch) or the IMU's drift (heave), neither of which a deck's motion extrapolates.
+        let value = value + m.trend[0];
+        Some(ChannelForecast {
+            value,
+            rate,
+            sigma,
+            sigma_rate: var_rate.sqrt() / self.period,
+        })
+    }
+
+    /// The newest closed sample of channel `c` and its centre time, relative to `now`
+    /// (negative): a forecast's value less this is the motion from then on.
+    pub fn newest(&self, c: usize, now: f64) -> Option<(f64, f64)> {
+        (c < CHANNELS && self.len > 0).then(|| (self.sample(c, 0), -self.age(now)))
+    }
+
+    fn sample(&self, c: usize, back: usize) -> f64 {
+        self.hist[(self.head + MAX_SAMPLES - back) % MAX_SAMPLES][c]
+    }
+
+    fn detrended(&self, c: usize, back: usize) -> f64 {
+        let tr = &self.models[c].trend;
+        let tau = -(back as f64);
+        self.sample(c, back) - (tr[0] + tr[1] * tau + tr[2] * tau * tau)
+    }
+
+    /// Detrends channel `c`'s window and fits the AR model by Burg's method.
+    fn fit(&mut self, c: usize) -> bool {
+        let n = self.len;
+        let p = self.cfg.order;
+        // Quadratic trend by least squares on τ = −back (normal equations, 3 × 3).
+        let mut ata = Matrix3::zeros();
+        let mut atb = Vector3::zeros();
+        for back in 0..n {
+            let tau = -(back as f64);
+            let phi = Vector3::new(1.0, tau, tau * tau);
+            ata += phi * phi.transpose();
+            atb += phi * self.sample(c, back);
+        }
+        let Some(coef) = ata.try_inverse().map(|inv| inv * atb) else {
+            return false;
+        };
+        let (hist, head) = (&self.hist, self.head);
+        let (x, rest) = self.scratch.split_at_mut(MAX_SAMPLES);
+        let (fwd, bwd) = rest.split_at_mut(MAX_SAMPLES);
+        // Oldest first.
+        for (i, xi) in x.iter_mut().enumerate().take(n) {
+            let back = n - 1 - i;
+            let tau = -(back as f64);
+            let raw = hist[(head + MAX_SAMPLES - back) % MAX_SAMPLES][c];
+            *xi = raw - (coef[0] + coef[1] * tau + coef[2] * tau * tau);
+        }
+        let m = &mut self.models[c];
+        m.trend = [coef[0], coef[1], coef[2]];
+        // Burg: forward and backward prediction errors, reflection coefficients.
+        let mut var = x[..n].iter().map(|v| v * v).sum::<f64>() / n as f64;
+        if !var.is_finite() {
+            m.fitted = false;
+            return false;
+        }
+        if var < 1e-18 {
+            // Nothing moves beyond the trend: it is the forecast, exactly.
+            m.a.iter_mut().for_each(|v| *v = 0.0);
+            m.var = 0.0;
+            m.psi.iter_mut().for_each(|v| *v = 0.0);
+            m.psi[0] = 1.0;
+            m.fitted = true;
+            return true;
+        }
+        fwd[..n].copy_from_slice(&x[..n]);
+        bwd[..n].copy_from_slice(&x[..n]);
+        let mut a = [0.0; MAX_ORDER];
+        let mut prev = [0.0; MAX_ORDER];
+        for k in 0..p {
+            let mut num = 0.0;
+            let mut den = 0.0;
+            for i in k + 1..n {
+                num += fwd[i] * bwd[i - 1];
+                den += fwd[i] * fwd[i] + bwd[i - 1] * bwd[i - 1];
+            }
+            if den <= 0.0 {
+                m.fitted = false;
+                return false;
+            }
+            let refl = 2.0 * num / den;
+            // Levinson update of the coefficients (x[n] = Σ a_i x[n−1−i] convention).
+            prev[..k].copy_from_slice(&a[..k]);
+            a[k] = refl;
+            for i in 0..k {
+                a[i] = prev[i] - refl * prev[k - 1 - i];
+            }
+            for i in (k + 1..n).rev() {
+                let f = fwd[i];
+                let b = bwd[i - 1];
+                fwd[i] = f - refl * b;
+                bwd[i] = b - refl * f;
+            }
+            var *= 1.0 - refl * refl;
+        }
+        if !(var.is_finite() && var >= 0.0 && a[..p].iter().all(|v| v.is_finite())) {
+            m.fitted = false;
+            return false;
+        }
+        m.a[..p].copy_from_slice(&a[..p]);
+        m.var = var;
+        m.psi[0] = 1.0;
+        for j in 1..MAX_STEPS {
+            m.psi[j] = (1..=j.min(p)).map(|i| a[i - 1] * m.psi[j - i]).sum();
+        }
+        m.fitted = true;
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> PredictionConfig {
+        PredictionConfig {
+            sample_hz: 4.0,
+            window_s: 60.0,
+            min_history_s: 20.0,
+            order: 16,
+        }
+    }
+
+    /// Why: the forecast is only worth its σ if, on a sea-like signal (three incommensurate
+    /// swells plus noise), it beats "no change" by far at 2 s and its σ covers its error. What:
+    /// heave forecasts 2 s ahead over 400 s: RMS error under 30 % of the signal's RMS, and
+    /// between 0.5 and 2 σ on average.
+    #[test]
+    fn a_multi_swell_heave_is_forecast_two_seconds_ahead() {
+        let mut p = DeckPredictor::new(&cfg()).unwrap();
+        let heave = |t: f64| {
+            0.8 * (0.71 * t).sin() + 0.4 * (0.55 * t + 1.0).sin() + 0.3 * (0.9 * t + 2.0).sin()
+        };
+        let mut rng = 12345u64;
+        let mut noise = || {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
+        };
+        let level = Matrix3::identity();
+        let hover = Vector3::new(0.0, 0.0, -G0);
+        let dt = 0.005;
+        let (mut se, mut ss, mut sz, mut n) = (0.0, 0.0, 0.0, 0);
+        let mut pending: Vec<(f64, f64, f64)> = Vec::new();
+        for i in 0..(500.0 / dt) as usize {
+            let t = i as f64 * dt;
+            // A hovering vehicle (no inertial motion) over the heaving spot.
+            p.on_imu(t, &hover, &level);
+            p.on_estimate(t, heave(t) + noise(), &level);
+            if i % 100 == 0 && t > 60.0 && p.ready() {
+                let f = p.forecast(HEAVE, t, 2.0).unwrap();
+                // The motion from the newest sample on, against the truth's.
+                let (z0, dt0) = p.newest(HEAVE, t).unwrap();
+                pending.push((t + 2.0, f.value - z0 + heave(t + dt0), f.sigma));
+            }
+            while let Some(&(tt, v, s)) = pending.first() {
+                if tt > t {
+                    break;
+                }
+                let e = v - heave(tt);
+                se += e * e;
+                ss += heave(tt).powi(2);
+                sz += (e / s).powi(2);
+                n += 1;
+                pending.remove(0);
+            }
+        }
+        let rms_e = (se / n as f64).sqrt();
+        let rms = (ss / n as f64).sqrt();
+        let z = (sz / n as f64).sqrt();
+        eprintln!("2 s heave: RMS error {rms_e:.3} m of {rms:.3} m, {z:.2} σ, {n} forecasts");
+        assert!(n > 100, "{n} forecasts, {:?}", p.stats);
+        assert!(rms_e < 0.3 * rms, "RMS error {rms_e:.3} against {rms:.3}");
+        assert!((0.5..2.0).contains(&z), "errors {z:.2} σ on average");
+    }
+
+    #[test]
+    fn bad_configs_are_named() {
+        let mut c = cfg();
+        c.order = 0;
+        assert!(DeckPredictor::new(&c).unwrap_err().contains("order"));
+        let mut c = cfg();
+        c.window_s = 1000.0;
+        assert!(DeckPredictor::new(&c).unwrap_err().contains("window_s"));
+    }
+}

@@ -10,7 +10,7 @@
 
 mod common;
 use common::*;
-use deckland_models::flight::deck_prediction::{HEAVE, PredictionConfig};
+use deckland_models::flight::deck_prediction::{HEAVE, PITCH, PredictionConfig, ROLL};
 use deckland_models::flight::phases::CommitConfig;
 use deckland_models::world::runner::{Lockstep, RunOptions};
 use nalgebra::Vector3;
@@ -27,10 +27,11 @@ fn commit_config() -> CommitConfig {
         confidence: 0.99,
         max_wait_s: 40.0,
         prediction: PredictionConfig {
-            sample_hz: 4.0,
-            window_s: 60.0,
-            min_history_s: 16.0,
-            order: 16,
+            sample_hz: 1.0,
+            window_s: 180.0,
+            min_history_s: 96.0,
+            order: 24,
+            observation_noise: [0.0; 3],
         },
     }
 }
@@ -43,12 +44,12 @@ struct Scores {
     n: usize,
 }
 
-fn forecast_errors(seed: u64, horizon: f64) -> Scores {
+fn forecast_errors(seed: u64, horizon: f64, channel: usize) -> Scores {
     let mut sc = scenario("full-scale-ss4");
     // The predictor of the commit decision (the scenario does not commit yet: issue 14).
     sc.phases.commit = Some(commit_config());
     sc.sim.autonomy_at = 1.0e9;
-    sc.sim.duration = 150.0;
+    sc.sim.duration = 300.0;
     let spot = Vector3::from(sc.guidance.touchdown_point);
     let mut ls = Lockstep::new(
         &sc,
@@ -67,8 +68,11 @@ fn forecast_errors(seed: u64, horizon: f64) -> Scores {
         z2: 0.0,
         n: 0,
     };
-    let mut next = 40.0;
-    let truth = |ls: &Lockstep, t: f64| ls.world().deck_state(t).point_position(&spot).z;
+    let mut next = 100.0;
+    let truth = |ls: &Lockstep, t: f64| match channel {
+        HEAVE => ls.world().deck_state(t).point_position(&spot).z,
+        c => ls.world().deck_state(t).euler()[c - 1],
+    };
     let mut history: Vec<(f64, f64)> = Vec::new();
     while ls.step() {
         let t = ls.time();
@@ -76,7 +80,8 @@ fn forecast_errors(seed: u64, horizon: f64) -> Scores {
         if t >= next {
             next += 0.5;
             let p = ls.core.guidance.predictor.as_ref().expect("a predictor");
-            if let (Some(f), Some((z0, age))) = (p.forecast(HEAVE, t, horizon), p.newest(HEAVE, t))
+            if let (Some(f), Some((z0, age))) =
+                (p.forecast(channel, t, horizon), p.newest(channel, t))
             {
                 // Truth at the newest sample's centre, from the recorded history.
                 let tc = t + age;
@@ -107,12 +112,12 @@ fn forecast_errors(seed: u64, horizon: f64) -> Scores {
 }
 
 #[test]
-#[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: 68 % of the heave's RMS, \
+#[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: 58 % of the heave's RMS, \
             target 30 %); run with --ignored"]
 fn the_heave_two_seconds_ahead_in_sea_state_4() {
     let runs: Vec<Scores> = (0..4u64)
         .into_par_iter()
-        .map(|k| forecast_errors(100 + k, 2.0))
+        .map(|k| forecast_errors(100 + k, 2.0, HEAVE))
         .collect();
     let n: usize = runs.iter().map(|s| s.n).sum();
     let rms_err = (runs.iter().map(|s| s.err2).sum::<f64>() / n as f64).sqrt();
@@ -131,4 +136,35 @@ fn the_heave_two_seconds_ahead_in_sea_state_4() {
     );
     assert!(rms_err < 0.5 * rms_still);
     assert!((0.5..=2.0).contains(&z), "errors {z:.2} σ on average");
+}
+
+/// Why and what as above, for the deck's roll and pitch (absolute: through the autopilot's
+/// attitude, no integration), 2 s ahead. Claim: RMS error ≤ 30 % of each one's own RMS.
+#[test]
+#[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: roll 51 % of its RMS, \
+            target 30 %); run with --ignored"]
+fn the_deck_tilt_two_seconds_ahead_in_sea_state_4() {
+    for (name, c) in [("roll", ROLL), ("pitch", PITCH)] {
+        let runs: Vec<Scores> = (0..4u64)
+            .into_par_iter()
+            .map(|k| forecast_errors(100 + k, 2.0, c))
+            .collect();
+        let n: usize = runs.iter().map(|s| s.n).sum();
+        let rms_err = (runs.iter().map(|s| s.err2).sum::<f64>() / n as f64).sqrt();
+        let rms = (runs.iter().map(|s| s.heave2).sum::<f64>() / runs.len() as f64).sqrt();
+        let z = (runs.iter().map(|s| s.z2).sum::<f64>() / n as f64).sqrt();
+        println!(
+            "SS4 {name}, 2 s ahead, {n} forecasts: RMS error {:.3}°, RMS {:.3}° ({:.0} %), \
+             errors {z:.2} σ",
+            rms_err.to_degrees(),
+            rms.to_degrees(),
+            100.0 * rms_err / rms
+        );
+        assert!(n > 300);
+        assert!(rms_err <= 0.3 * rms, "{name}: {rms_err} of {rms}");
+        assert!(
+            (0.5..=2.0).contains(&z),
+            "{name}: errors {z:.2} σ on average"
+        );
+    }
 }

@@ -914,11 +914,19 @@ mod tests {
             &Vector3::new(0.0, 0.0, -0.15),
         )
         .unwrap();
-        let sample = |t: f64, fz: f64| ImuSample {
-            t,
-            specific_force: Vector3::new(0.0, 0.0, fz),
-            gyro: Vector3::zeros(),
-            attitude: nalgebra::UnitQuaternion::identity(),
+        // One step at `t` with the accelerometer reading `fz` (body z).
+        let fly = |c: &mut Controller, t: f64, mode: &ControlMode, rel: &RelativeKinematics, fz| {
+            let s = ImuSample {
+                t,
+                specific_force: Vector3::new(0.0, 0.0, fz),
+                gyro: Vector3::zeros(),
+                attitude: nalgebra::UnitQuaternion::identity(),
+            };
+            let r = ImuReading {
+                sample: &s,
+                accel_bias: None,
+            };
+            c.step(t, mode, None, rel, 0.0, Some(r));
         };
         let hold = ControlMode::Hold {
             gap: Vector3::new(0.1, 0.0, -1.0),
@@ -927,46 +935,19 @@ mod tests {
         let mut t = 0.0;
         for _ in 0..10 {
             t += 0.005;
-            let s = sample(t, -G0);
-            c.step(
-                t,
-                &hold,
-                None,
-                &rel,
-                0.0,
-                Some(ImuReading {
-                    sample: &s,
-                    accel_bias: None,
-                }),
-            );
+            fly(&mut c, t, &hold, &rel, -G0);
         }
         let before = c.state().integral_ned;
         assert!(before.x > 0.0, "{before}");
         t += 0.5;
-        let s = sample(t, -G0);
-        c.step(
-            t,
-            &hold,
-            None,
-            &rel,
-            0.0,
-            Some(ImuReading {
-                sample: &s,
-                accel_bias: None,
-            }),
-        );
+        fly(&mut c, t, &hold, &rel, -G0);
         assert_eq!(c.state().integral_ned, before, "the gap is not integrated");
         let scale = c.state().thrust_scale;
         let on_deck = level(Vector3::new(0.0, 0.0, 0.01), Vector3::zeros());
         for _ in 0..10 {
             t += 0.005;
             // The deck pushes back: twice the specific force the command asked for.
-            let s = sample(t, -2.0 * G0);
-            let r = ImuReading {
-                sample: &s,
-                accel_bias: None,
-            };
-            c.step(t, &ControlMode::Touchdown, None, &on_deck, 0.0, Some(r));
+            fly(&mut c, t, &ControlMode::Touchdown, &on_deck, -2.0 * G0);
         }
         assert_eq!(
             c.state().thrust_scale,

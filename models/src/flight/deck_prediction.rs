@@ -5,11 +5,14 @@
 //! Bodson & Athans 1983 used a Kalman filter on a fitted ARMA model; Yumori 1981 and the
 //! quiescent-period predictors since fit AR models to the recent motion): each channel is sampled
 //! at `sample_hz`, the last `window_s` of it detrended (a quadratic: the vehicle's inertial height,
-//! integrated from the accelerometer, drifts with the residual of its bias), an AR(`order`) model
+//! integrated from the accelerometer, drifts with its bias), an AR(`order`) model
 //! fitted by Burg's method (Burg 1975; the lattice recursion of Kay & Marple 1981, §III-B), and
-//! the model run forward from the newest samples. The forecast's σ at `k` steps is the innovation
-//! σ times the root sum of squares of the model's first `k` impulse-response terms (Box &
-//! Jenkins, §5.1), which is what the commit decision tests against the touchdown limits.
+//! the model run forward from the newest samples (or, with `observation_noise`, from the state a
+//! Kalman filter of the fitted model in companion form gives at the newest sample, as Triantafyllou
+//! et al. do). The forecast's σ is the model's covariance carried forward: from the newest
+//! samples, the innovation σ times the root sum of squares of the model's first `k`
+//! impulse-response terms (Box & Jenkins, §5.1). The commit decision tests it against the
+//! touchdown limits. The forecasts of every horizon are tabulated once per sample.
 //!
 //! Heave is the touchdown spot's height in NED (`down`, m): the vehicle's inertial height from the
 //! IMU (specific force rotated, plus gravity, integrated twice) plus the
@@ -27,6 +30,8 @@ pub const MAX_SAMPLES: usize = 512;
 pub const MAX_ORDER: usize = 32;
 /// Forecast steps the predictor can look ahead.
 pub const MAX_STEPS: usize = 64;
+/// Largest reflection coefficient magnitude the fit keeps (a stable model).
+const MAX_REFLECTION: f64 = 0.9999;
 /// Channels: heave (m, down), roll, pitch (rad).
 pub const CHANNELS: usize = 3;
 pub const HEAVE: usize = 0;
@@ -44,6 +49,14 @@ pub struct PredictionConfig {
     pub min_history_s: f64,
     /// AR model order (≤ `MAX_ORDER`, less than a quarter of the shortest history).
     pub order: usize,
+    /// σ of the noise on each channel's samples that is not deck motion (heave m, roll and
+    /// pitch rad: the estimate's error, the IMU's integration error): the forecast starts from
+    /// the Kalman-filtered state of the fitted model instead of the raw newest samples, so that
+    /// the model does not carry that noise forward. Default 0 (the raw samples). In SS4 it did
+    /// not help (2 s ahead: 68 % of the heave's RMS at 0, 68–73 % at 0.02–0.2 m): the error
+    /// there is not white.
+    #[serde(default)]
+    pub observation_noise: [f64; CHANNELS],
 }
 
 impl PredictionConfig {
@@ -65,8 +78,18 @@ impl PredictionConfig {
                 self.order
             ));
         }
-        if self.order == 0 || self.order > MAX_ORDER {
-            return Err(format!("order must be 1..={MAX_ORDER}, got {}", self.order));
+        if self.order < 2 || self.order > MAX_ORDER {
+            return Err(format!("order must be 2..={MAX_ORDER}, got {}", self.order));
+        }
+        if !self
+            .observation_noise
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0)
+        {
+            return Err(format!(
+                "observation_noise must be ≥ 0, got {:?}",
+                self.observation_noise
+            ));
         }
         Ok(())
     }
@@ -95,11 +118,13 @@ struct ArModel {
     a: Vec<f64>,
     /// Innovation variance.
     var: f64,
-    /// Quadratic trend `c0 + c1·τ + c2·τ²` of the window (τ in samples from its newest), and the
-    /// detrended newest samples (newest first) the forecast starts from.
+    /// Quadratic trend `c0 + c1·τ + c2·τ²` of the window (τ in samples from its newest).
     trend: [f64; 3],
-    /// Impulse response ψ_0..ψ_{MAX_STEPS−1}.
-    psi: Vec<f64>,
+    /// The forecast k = 0..=MAX_STEPS samples after the newest (detrended): mean, variance and
+    /// the variance of the step from k − 1 to k.
+    mean: Vec<f64>,
+    var_k: Vec<f64>,
+    var_step: Vec<f64>,
     fitted: bool,
 }
 
@@ -121,8 +146,10 @@ pub struct DeckPredictor {
     z: f64,
     imu_t: Option<f64>,
     models: Vec<ArModel>,
-    /// Scratch for the fit (forward and backward errors, detrended data).
+    /// Scratch for the fit (forward and backward errors, detrended data) and for the Kalman
+    /// filter's covariance.
     scratch: Vec<f64>,
+    kf: Vec<f64>,
     pub stats: PredictionStats,
 }
 
@@ -139,7 +166,9 @@ impl DeckPredictor {
         cfg.validate()?;
         let model = ArModel {
             a: vec![0.0; MAX_ORDER],
-            psi: vec![0.0; MAX_STEPS],
+            mean: vec![0.0; MAX_STEPS + 1],
+            var_k: vec![0.0; MAX_STEPS + 1],
+            var_step: vec![0.0; MAX_STEPS + 1],
             ..ArModel::default()
         };
         Ok(DeckPredictor {
@@ -156,6 +185,7 @@ impl DeckPredictor {
             imu_t: None,
             models: vec![model; CHANNELS],
             scratch: vec![0.0; 3 * MAX_SAMPLES],
+            kf: vec![0.0; 2 * MAX_ORDER * MAX_ORDER],
             stats: PredictionStats::default(),
         })
     }
@@ -181,7 +211,8 @@ impl DeckPredictor {
     }
 
     /// Integrates one IMU interval into the vehicle's inertial height: `f` the interval's mean
-    /// specific force (body axes; a constant bias drifts the height by a quadratic, detrended), `r_ih` the attitude, at time `t`. A sample seen
+    /// specific force (body axes; a constant bias drifts the height by a quadratic, detrended),
+    /// `r_ih` the attitude, at time `t`. A sample seen
     /// already is skipped; a gap over 0.1 s restarts the history (its drift is not smooth).
     pub fn on_imu(&mut self, t: f64, f: &Vector3<f64>, r_ih: &Matrix3<f64>) {
         if !(t.is_finite() && f.iter().all(|v| v.is_finite())) {
@@ -282,36 +313,13 @@ impl DeckPredictor {
         if k0 + 2 >= MAX_STEPS {
             return None;
         }
-        let p = self.cfg.order;
-        // Run the model forward (detrended), keeping k0 and k0 + 1 (and k0 − 1 for the rate).
-        let mut last = [0.0; MAX_ORDER];
-        for (i, l) in last.iter_mut().enumerate().take(p) {
-            *l = self.detrended(c, i);
-        }
-        let mut vals = [0.0; MAX_STEPS + 1];
-        vals[0] = last[0];
-        for v in vals.iter_mut().skip(1).take(k0 + 1) {
-            let next: f64 = (0..p).map(|i| m.a[i] * last[i]).sum();
-            last.copy_within(0..p - 1, 1);
-            last[0] = next;
-            *v = next;
-        }
         let frac = steps_f - k0 as f64;
-        let value = vals[k0] + (vals[k0 + 1] - vals[k0]) * frac;
-        let rate = (vals[k0 + 1] - vals[k0]) / self.period;
-        let var_at = |k: usize| m.var * m.psi[..k].iter().map(|x| x * x).sum::<f64>();
-        let sigma = (var_at(k0) + (var_at(k0 + 1) - var_at(k0)) * frac)
+        let value = m.mean[k0] + (m.mean[k0 + 1] - m.mean[k0]) * frac;
+        let rate = (m.mean[k0 + 1] - m.mean[k0]) / self.period;
+        let sigma = (m.var_k[k0] + (m.var_k[k0 + 1] - m.var_k[k0]) * frac)
             .max(0.0)
             .sqrt();
-        // The rate's error is the difference of two consecutive forecast errors: its variance
-        // is σ_e²·(Σψ_j² over k0 + 1 less the correlated part) ≈ σ_e²·Σ(ψ_j − ψ_{j−1})².
-        let var_rate = m.var
-            * (0..=k0)
-                .map(|j| {
-                    let prev = if j == 0 { 0.0 } else { m.psi[j - 1] };
-                    (m.psi[j] - prev).powi(2)
-                })
-                .sum::<f64>();
+        let var_rate = m.var_step[k0 + 1].max(0.0);
         // About the trend's value at the newest sample, held: the trend is the mean (roll,
         // pitch) or the IMU's drift (heave), neither of which a deck's motion extrapolates.
         let value = value + m.trend[0];
@@ -331,12 +339,6 @@ impl DeckPredictor {
 
     fn sample(&self, c: usize, back: usize) -> f64 {
         self.hist[(self.head + MAX_SAMPLES - back) % MAX_SAMPLES][c]
-    }
-
-    fn detrended(&self, c: usize, back: usize) -> f64 {
-        let tr = &self.models[c].trend;
-        let tau = -(back as f64);
-        self.sample(c, back) - (tr[0] + tr[1] * tau + tr[2] * tau * tau)
     }
 
     /// Detrends channel `c`'s window and fits the AR model by Burg's method.
@@ -377,8 +379,9 @@ impl DeckPredictor {
             // Nothing moves beyond the trend: it is the forecast, exactly.
             m.a.iter_mut().for_each(|v| *v = 0.0);
             m.var = 0.0;
-            m.psi.iter_mut().for_each(|v| *v = 0.0);
-            m.psi[0] = 1.0;
+            m.mean.iter_mut().for_each(|v| *v = 0.0);
+            m.var_k.iter_mut().for_each(|v| *v = 0.0);
+            m.var_step.iter_mut().for_each(|v| *v = 0.0);
             m.fitted = true;
             return true;
         }
@@ -397,7 +400,9 @@ impl DeckPredictor {
                 m.fitted = false;
                 return false;
             }
-            let refl = 2.0 * num / den;
+            // |k| ≤ 1 by Cauchy–Schwarz; round-off on a near-deterministic signal can pass it,
+            // and a root outside the unit circle makes the forecast explode.
+            let refl = (2.0 * num / den).clamp(-MAX_REFLECTION, MAX_REFLECTION);
             // Levinson update of the coefficients (x[n] = Σ a_i x[n−1−i] convention).
             prev[..k].copy_from_slice(&a[..k]);
             a[k] = refl;
@@ -418,12 +423,89 @@ impl DeckPredictor {
         }
         m.a[..p].copy_from_slice(&a[..p]);
         m.var = var;
-        m.psi[0] = 1.0;
-        for j in 1..MAX_STEPS {
-            m.psi[j] = (1..=j.min(p)).map(|i| a[i - 1] * m.psi[j - i]).sum();
-        }
+        let r = self.cfg.observation_noise[c].powi(2);
+        let var0 = x[..n].iter().map(|v| v * v).sum::<f64>() / n as f64;
+        tabulate(m, p, r, var0, &x[..n], &mut self.kf);
         m.fitted = true;
         true
+    }
+}
+
+/// The fitted AR(`p`) model in companion form, `X = [x_k … x_{k−p+1}]`, observed as
+/// `y = x_k + v` (`var v = r`): a Kalman filter over the window `data` (oldest first) gives the
+/// state at the newest sample, from which the model is run forward, its covariance with it,
+/// into `m`'s tables. With `r = 0` the state is the newest `p` samples themselves and the tables
+/// are the plain AR forecast (its variance the innovation variance times the impulse response's
+/// running sum of squares). `kf` holds two `p × p` matrices.
+fn tabulate(m: &mut ArModel, p: usize, r: f64, var0: f64, data: &[f64], kf: &mut [f64]) {
+    let (cov, tmp) = kf.split_at_mut(MAX_ORDER * MAX_ORDER);
+    let at = |i: usize, j: usize| i * MAX_ORDER + j;
+    let a = &m.a[..p];
+    let q = m.var;
+    let mut x = [0.0; MAX_ORDER];
+    for i in 0..p {
+        for j in 0..p {
+            cov[at(i, j)] = if i == j { var0 } else { 0.0 };
+        }
+    }
+    // P ← F P Fᵀ + Q, and X ← F X.
+    let predict = |x: &mut [f64; MAX_ORDER], cov: &mut [f64], tmp: &mut [f64]| {
+        let next: f64 = (0..p).map(|i| a[i] * x[i]).sum();
+        x.copy_within(0..p - 1, 1);
+        x[0] = next;
+        // tmp = F P: row 0 = Σ a_i P[i, ·], row i = P[i − 1, ·].
+        for j in 0..p {
+            tmp[at(0, j)] = (0..p).map(|i| a[i] * cov[at(i, j)]).sum();
+        }
+        for i in 1..p {
+            for j in 0..p {
+                tmp[at(i, j)] = cov[at(i - 1, j)];
+            }
+        }
+        // P = tmp Fᵀ: column 0 = Σ_j tmp[·, j] a_j, column j = tmp[·, j − 1].
+        for i in 0..p {
+            cov[at(i, 0)] = (0..p).map(|j| tmp[at(i, j)] * a[j]).sum();
+            for j in 1..p {
+                cov[at(i, j)] = tmp[at(i, j - 1)];
+            }
+        }
+        cov[at(0, 0)] += q;
+    };
+    for (k, &y) in data.iter().enumerate() {
+        if k > 0 {
+            predict(&mut x, cov, tmp);
+        }
+        let s = cov[at(0, 0)] + r;
+        if s <= 0.0 || !s.is_finite() {
+            continue;
+        }
+        let innov = y - x[0];
+        // K = P[·, 0] / s; X += K·innov; P −= K·P[0, ·].
+        let mut gain = [0.0; MAX_ORDER];
+        for i in 0..p {
+            gain[i] = cov[at(i, 0)] / s;
+            x[i] += gain[i] * innov;
+        }
+        for i in 0..p {
+            for j in 0..p {
+                tmp[at(i, j)] = cov[at(i, j)] - gain[i] * cov[at(0, j)];
+            }
+        }
+        for i in 0..p {
+            for j in 0..p {
+                // Symmetrised against round-off.
+                cov[at(i, j)] = 0.5 * (tmp[at(i, j)] + tmp[at(j, i)]);
+            }
+        }
+    }
+    for k in 0..=MAX_STEPS {
+        if k > 0 {
+            predict(&mut x, cov, tmp);
+        }
+        m.mean[k] = x[0];
+        m.var_k[k] = cov[at(0, 0)].max(0.0);
+        // The step from k − 1 to k: x_k − x_{k−1} = X[0] − X[1].
+        m.var_step[k] = (cov[at(0, 0)] + cov[at(1, 1)] - 2.0 * cov[at(0, 1)]).max(0.0);
     }
 }
 
@@ -437,6 +519,7 @@ mod tests {
             window_s: 60.0,
             min_history_s: 20.0,
             order: 16,
+            observation_noise: [0.0; 3],
         }
     }
 

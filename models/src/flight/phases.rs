@@ -1171,6 +1171,7 @@ mod tests {
                 window_s: 10.0,
                 min_history_s: 2.0,
                 order: 4,
+                observation_noise: [0.0; 3],
             },
         });
         let g = GuidanceConfig {

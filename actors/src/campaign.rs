@@ -11,6 +11,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use deckland_models::world::deck::DeckMotionConfig;
 use deckland_models::world::faults::{FaultPlan, RandomFaultConfig, random_plan};
 use deckland_models::world::runner::Outcome;
 use deckland_models::world::scenario::Scenario;
@@ -620,7 +621,30 @@ pub struct SweepAxes {
     pub delays: Vec<f64>,
     #[serde(default)]
     pub vibrations: Vec<f64>,
+    /// Irregular-sea decks: wave directions (deg, from the bow, as the scenario's
+    /// `wave_direction_deg`) and ship speeds (m/s); the scenario's if none.
+    #[serde(default)]
+    pub wave_directions: Vec<f64>,
+    #[serde(default)]
+    pub ship_speeds: Vec<f64>,
+    /// Irregular-sea decks: the peak period from the significant height as a fully developed
+    /// sea has it, `Tp = 5.0·√Hs` (Pierson–Moskowitz: `ω_p = 0.4·√(g/Hs)`), before `--periods`
+    /// scales it.
+    #[serde(default)]
+    pub tp_from_hs: bool,
 }
+
+/// One sea of a sweep's sea axes (irregular-sea decks): what the cell flew.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SweepSea {
+    pub hs: f64,
+    pub tp: f64,
+    pub wave_direction_deg: f64,
+    pub ship_speed: f64,
+}
+
+/// `PM_TP_PER_ROOT_HS · √Hs` is the Pierson–Moskowitz peak period, s (Hs in m).
+pub const PM_TP_PER_ROOT_HS: f64 = 5.0;
 
 /// One vehicle of a sweep's vehicle axes.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -666,6 +690,9 @@ pub struct SweepCell {
     pub period: f64,
     pub wind: f64,
     pub vehicle: SweepVehicle,
+    /// The sea the cell flew (irregular-sea decks).
+    #[serde(default)]
+    pub sea: Option<SweepSea>,
     pub runs: u64,
     pub landed: u64,
     pub aborted: u64,
@@ -678,6 +705,9 @@ pub struct SweepCell {
     pub vertical_speed_max: Option<f64>,
     pub miss_mean: Option<f64>,
     pub miss_p95: Option<f64>,
+    /// Mean time from autonomy on to contact over the runs that touched down, s.
+    #[serde(default)]
+    pub time_to_touchdown_mean: Option<f64>,
 }
 
 /// `sweep.json`.
@@ -712,6 +742,40 @@ pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
     if axes.amplitudes.iter().any(|a| *a < 0.0) || axes.periods.iter().any(|p| *p <= 0.0) {
         bail!("--amplitudes must be >= 0 and --periods > 0");
     }
+    let irregular = matches!(spec.scenario.deck, DeckMotionConfig::IrregularSea(_));
+    if !irregular
+        && (axes.tp_from_hs || !axes.wave_directions.is_empty() || !axes.ship_speeds.is_empty())
+    {
+        bail!(
+            "--wave-directions, --ship-speeds and --tp-from-hs need an irregular-sea deck; \
+             `{}` has another",
+            spec.scenario.name
+        );
+    }
+    if axes.wave_directions.iter().any(|x| !x.is_finite())
+        || axes
+            .ship_speeds
+            .iter()
+            .any(|x| !(x.is_finite() && *x >= 0.0))
+    {
+        bail!("--wave-directions must be finite and --ship-speeds finite and >= 0");
+    }
+    let seas: Vec<(Option<f64>, Option<f64>)> = {
+        let opt = |v: &Vec<f64>| -> Vec<Option<f64>> {
+            if v.is_empty() {
+                vec![None]
+            } else {
+                v.iter().copied().map(Some).collect()
+            }
+        };
+        let mut out = Vec::new();
+        for d in opt(&axes.wave_directions) {
+            for u in opt(&axes.ship_speeds) {
+                out.push((d, u));
+            }
+        }
+        out
+    };
     let vehicles = axes.vehicles(&spec.scenario.vehicle);
     for v in &vehicles {
         let mut sc = spec.scenario.clone();
@@ -721,7 +785,11 @@ pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
         })?;
     }
     let started = std::time::Instant::now();
-    let n = (axes.amplitudes.len() * axes.periods.len() * axes.winds.len() * vehicles.len()) as u64;
+    let n = (axes.amplitudes.len()
+        * axes.periods.len()
+        * axes.winds.len()
+        * vehicles.len()
+        * seas.len()) as u64;
     let bar = spec.progress.then(|| {
         let b = indicatif::ProgressBar::new(n * spec.runs);
         b.set_style(
@@ -736,14 +804,38 @@ pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
     for &amplitude in &axes.amplitudes {
         for &period in &axes.periods {
             for &wind in &axes.winds {
-                for vehicle in &vehicles {
+                for (vehicle, &(direction, speed)) in vehicles
+                    .iter()
+                    .flat_map(|v| seas.iter().map(move |s| (v, s)))
+                {
                     let mut sc = spec.scenario.clone();
                     sc.deck = sc.deck.scaled(amplitude, period);
+                    let sea = match &mut sc.deck {
+                        DeckMotionConfig::IrregularSea(c) => {
+                            if axes.tp_from_hs {
+                                c.tp = PM_TP_PER_ROOT_HS * c.hs.sqrt() * period;
+                            }
+                            if let Some(d) = direction {
+                                c.wave_direction_deg = d;
+                            }
+                            if let Some(u) = speed {
+                                c.speed = u;
+                            }
+                            Some(SweepSea {
+                                hs: c.hs,
+                                tp: c.tp,
+                                wave_direction_deg: c.wave_direction_deg,
+                                ship_speed: c.speed,
+                            })
+                        }
+                        _ => None,
+                    };
                     sc.wind.mean = [wind, 0.0, 0.0];
                     apply_vehicle(&mut sc.vehicle, vehicle);
                     let name = format!(
-                        "amplitude ×{amplitude}, period ×{period}, wind {wind} m/s, {}",
-                        vehicle_label(vehicle)
+                        "amplitude ×{amplitude}, period ×{period}, wind {wind} m/s, {}{}",
+                        vehicle_label(vehicle),
+                        sea.map_or(String::new(), |s| format!(", {}", sea_label(&s)))
                     );
                     if let Some(b) = &bar {
                         b.set_message(name.clone());
@@ -757,11 +849,20 @@ pub fn sweep(spec: &CampaignSpec, axes: &SweepAxes) -> anyhow::Result<Sweep> {
                     if let Some(b) = &bar {
                         b.inc(spec.runs);
                     }
+                    let touchdowns: Vec<f64> = c
+                        .per_run
+                        .iter()
+                        .filter_map(|r| r.time_to_touchdown)
+                        .collect();
+                    let time_to_touchdown_mean = (!touchdowns.is_empty())
+                        .then(|| touchdowns.iter().sum::<f64>() / touchdowns.len() as f64);
                     cells.push(SweepCell {
                         amplitude,
                         period,
                         wind,
                         vehicle: *vehicle,
+                        sea,
+                        time_to_touchdown_mean,
                         runs: c.runs,
                         landed: c.landed,
                         aborted: c.aborted,
@@ -809,22 +910,31 @@ fn vehicle_label(v: &SweepVehicle) -> String {
     )
 }
 
+/// `Hs 1.9 m, Tp 8.8 s, waves 60°, ship 5 m/s`.
+fn sea_label(s: &SweepSea) -> String {
+    format!(
+        "Hs {:.3} m, Tp {:.2} s, waves {}°, ship {} m/s",
+        s.hs, s.tp, s.wave_direction_deg, s.ship_speed
+    )
+}
+
 /// The sweep as a Markdown table, a row per cell.
 pub fn sweep_table(s: &Sweep) -> String {
     let o = |v: Option<f64>, k: f64| v.map_or("–".into(), |x| format!("{:.3}", x * k));
     let mut t = format!(
         "Envelope of `{}`: {} runs per cell (campaign seed {}).\n\n\
-         | amplitude × | period × | wind m/s | vehicle | safe | landed | aborted | crashed | timeout | mean \\|v_z\\| m/s | max \\|v_z\\| m/s | mean miss cm | p95 miss cm |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         | amplitude × | period × | wind m/s | vehicle | sea | safe | landed | aborted | crashed | timeout | mean \\|v_z\\| m/s | max \\|v_z\\| m/s | mean miss cm | p95 miss cm | mean time to touchdown s |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         s.scenario, s.runs_per_cell, s.campaign_seed
     );
     for c in &s.cells {
         t += &format!(
-            "| {} | {} | {} | {} | {:.0} % | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {:.0} % | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             c.amplitude,
             c.period,
             c.wind,
             vehicle_label(&c.vehicle),
+            c.sea.map_or("–".into(), |s| sea_label(&s)),
             100.0 * c.success_rate,
             c.landed,
             c.aborted,
@@ -833,7 +943,8 @@ pub fn sweep_table(s: &Sweep) -> String {
             o(c.vertical_speed_mean, 1.0),
             o(c.vertical_speed_max, 1.0),
             o(c.miss_mean, 100.0),
-            o(c.miss_p95, 100.0)
+            o(c.miss_p95, 100.0),
+            o(c.time_to_touchdown_mean, 1.0)
         );
     }
     t

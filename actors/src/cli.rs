@@ -298,6 +298,17 @@ pub struct CampaignArgs {
     /// Sweep: gyro vibration, rad/s per sample; the scenario's if none.
     #[arg(long, value_delimiter = ',')]
     pub vibrations: Vec<f64>,
+    /// Sweep (irregular-sea decks): wave directions, deg from the bow (0 head, 90 beam, 135
+    /// quartering); the scenario's if none.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub wave_directions: Vec<f64>,
+    /// Sweep (irregular-sea decks): ship speeds, m/s; the scenario's if none.
+    #[arg(long, value_delimiter = ',')]
+    pub ship_speeds: Vec<f64>,
+    /// Sweep (irregular-sea decks): the peak period from each cell's significant height as in a
+    /// fully developed sea, Tp = 5.0·√Hs s (Pierson–Moskowitz), which `--periods` then scales.
+    #[arg(long)]
+    pub tp_from_hs: bool,
     /// Simulated camera: geometric pixel centroids (fast), or rendered images through the
     /// OpenCV pipeline.
     #[arg(long, default_value = "geometric", value_parser = parse_camera)]
@@ -391,6 +402,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     tau_attitudes: args.tau_attitudes.clone(),
                     delays: args.delays.clone(),
                     vibrations: args.vibrations.clone(),
+                    wave_directions: args.wave_directions.clone(),
+                    ship_speeds: args.ship_speeds.clone(),
+                    tp_from_hs: args.tp_from_hs,
                 };
                 let s = crate::campaign::sweep(&spec, &axes)?;
                 let path = crate::campaign::write_sweep(&args.out, &s)?;

@@ -379,6 +379,70 @@ fn campaign_sweep_writes_a_row_per_cell() {
     assert!(text(&o).contains("--periods > 0"), "{}", text(&o));
 }
 
+/// `campaign --sweep` over the sea (irregular-sea decks): wave directions × ship speeds, the
+/// peak period from the significant height (Pierson–Moskowitz), each cell recording the sea it
+/// flew and its time to touchdown; on another deck the sea axes are refused by name.
+#[test]
+fn campaign_sweep_over_the_sea() {
+    let out = tmp("sweep-sea");
+    let o = deckland(&[
+        "campaign",
+        "--scenario",
+        "full-scale-ss4",
+        "--runner",
+        "lockstep",
+        "--runs",
+        "1",
+        "--sweep",
+        "--amplitudes",
+        "0.5",
+        "--tp-from-hs",
+        "--wave-directions",
+        "0,90",
+        "--ship-speeds",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let cells = v["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 2);
+    for (c, dir) in cells.iter().zip([0.0, 90.0]) {
+        let sea = &c["sea"];
+        assert_eq!(sea["wave_direction_deg"], dir, "{c}");
+        assert_eq!(sea["ship_speed"], 2.0);
+        // Hs 0.95 m (0.5 × 1.9): Tp = 5·√0.95.
+        assert!((sea["hs"].as_f64().unwrap() - 0.95).abs() < 1e-12);
+        assert!((sea["tp"].as_f64().unwrap() - 5.0 * 0.95f64.sqrt()).abs() < 1e-12);
+        assert!(
+            c["time_to_touchdown_mean"].is_null()
+                || c["time_to_touchdown_mean"].as_f64().unwrap() > 0.0
+        );
+    }
+    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+    assert!(md.contains("waves 90°, ship 2 m/s"), "{md}");
+    let o = deckland(&[
+        "campaign",
+        "--scenario",
+        "paper-moving",
+        "--sweep",
+        "--wave-directions",
+        "90",
+        "--runs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("need an irregular-sea deck"),
+        "{}",
+        text(&o)
+    );
+}
+
 /// `campaign --sweep` over the vehicle's inner loop: a cell per inner loop × attitude time
 /// constant × delay, each flying that vehicle; a bad value names the axis.
 #[test]

@@ -25,13 +25,20 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-#[test]
-fn flight_core_steps_do_not_allocate() {
+/// The counter is global: one test at a time.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Flies `sc` to `warm_up` s, then steps a copy of its flight core alone on the next second of
+/// the world's sensor data and returns the heap allocations of those 200 steps.
+fn allocations_in_flight_core_steps(
+    sc: &deckland_models::world::scenario::Scenario,
+    warm_up: f64,
+) -> u64 {
     use deckland_models::flight::camera::BearingTracker;
+    use deckland_models::flight::deck_prediction::HEAVE;
     use deckland_models::world::runner::{Lockstep, RunOptions};
-    let sc = common::scenario("paper-moving");
     let mut ls = Lockstep::new(
-        &sc,
+        sc,
         RunOptions {
             seed: 2,
             record: false,
@@ -39,7 +46,7 @@ fn flight_core_steps_do_not_allocate() {
         },
     )
     .unwrap();
-    ls.advance(5.0);
+    ls.advance(warm_up);
     // Gather one second of the world's sensor data first (the world may allocate), then feed it
     // to the flight core alone.
     let mut imu = Vec::new();
@@ -78,6 +85,9 @@ fn flight_core_steps_do_not_allocate() {
         }
         let tick = core.tick(s.t);
         commands += u32::from(tick.command.thrust > 0.0);
+        if let Some(p) = core.guidance.predictor.as_ref() {
+            std::hint::black_box(p.forecast(HEAVE, s.t, 3.0));
+        }
     }
     let after = ALLOCS.load(Ordering::Relaxed);
     assert!(
@@ -85,9 +95,51 @@ fn flight_core_steps_do_not_allocate() {
         "frames {fi}, commands {commands}"
     );
     assert!(core.estimator.stats().frames_fused > 20);
+    if let Some(p) = core.guidance.predictor.as_ref() {
+        assert!(p.ready() && p.stats.fits > 20, "{:?}", p.stats);
+    }
+    after - before
+}
+
+#[test]
+fn flight_core_steps_do_not_allocate() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let sc = common::scenario("paper-moving");
     assert_eq!(
-        after - before,
+        allocations_in_flight_core_steps(&sc, 5.0),
         0,
         "heap allocations in 200 flight-core steps"
+    );
+}
+
+/// With the commit decision configured, guidance also samples, refits and tabulates the
+/// deck-motion forecast every 0.1 s: still no allocation.
+#[test]
+fn flight_core_steps_with_the_deck_forecast_do_not_allocate() {
+    use deckland_models::flight::deck_prediction::PredictionConfig;
+    use deckland_models::flight::phases::CommitConfig;
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sc = common::scenario("paper-moving");
+    sc.phases.commit = Some(CommitConfig {
+        height: 0.5,
+        descent_s: 3.0,
+        contact_s: 3.0,
+        window_s: 0.5,
+        max_heave_rate: 0.2,
+        max_tilt_deg: 8.0,
+        confidence: 0.99,
+        max_wait_s: 20.0,
+        prediction: PredictionConfig {
+            sample_hz: 10.0,
+            window_s: 20.0,
+            min_history_s: 4.0,
+            order: 8,
+            observation_noise: [0.01, 0.002, 0.002],
+        },
+    });
+    assert_eq!(
+        allocations_in_flight_core_steps(&sc, 8.0),
+        0,
+        "heap allocations in 200 flight-core steps with the deck forecast"
     );
 }

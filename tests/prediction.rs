@@ -39,6 +39,7 @@ fn commit_config() -> CommitConfig {
 struct Scores {
     err2: f64,
     still2: f64,
+    /// The channel's own variance (heave, or the tilt for a tilt channel).
     heave2: f64,
     z2: f64,
     n: usize,
@@ -111,19 +112,43 @@ fn forecast_errors(seed: u64, horizon: f64, channel: usize) -> Scores {
     s
 }
 
+/// Over 4 seeds, channel `c` 2 s ahead: forecasts, RMS error, RMS of "no motion", the channel's
+/// own RMS, and the errors' RMS in σ.
+struct Summary {
+    n: usize,
+    rms_err: f64,
+    rms_still: f64,
+    rms: f64,
+    z: f64,
+}
+
+fn two_seconds_ahead(c: usize) -> Summary {
+    let runs: Vec<Scores> = (0..4u64)
+        .into_par_iter()
+        .map(|k| forecast_errors(100 + k, 2.0, c))
+        .collect();
+    let n: usize = runs.iter().map(|s| s.n).sum();
+    let over_n = |f: fn(&Scores) -> f64| (runs.iter().map(f).sum::<f64>() / n as f64).sqrt();
+    Summary {
+        n,
+        rms_err: over_n(|s| s.err2),
+        rms_still: over_n(|s| s.still2),
+        rms: (runs.iter().map(|s| s.heave2).sum::<f64>() / runs.len() as f64).sqrt(),
+        z: over_n(|s| s.z2),
+    }
+}
+
 #[test]
 #[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: 58 % of the heave's RMS, \
             target 30 %); run with --ignored"]
 fn the_heave_two_seconds_ahead_in_sea_state_4() {
-    let runs: Vec<Scores> = (0..4u64)
-        .into_par_iter()
-        .map(|k| forecast_errors(100 + k, 2.0, HEAVE))
-        .collect();
-    let n: usize = runs.iter().map(|s| s.n).sum();
-    let rms_err = (runs.iter().map(|s| s.err2).sum::<f64>() / n as f64).sqrt();
-    let rms_still = (runs.iter().map(|s| s.still2).sum::<f64>() / n as f64).sqrt();
-    let rms_heave = (runs.iter().map(|s| s.heave2).sum::<f64>() / runs.len() as f64).sqrt();
-    let z = (runs.iter().map(|s| s.z2).sum::<f64>() / n as f64).sqrt();
+    let Summary {
+        n,
+        rms_err,
+        rms_still,
+        rms: rms_heave,
+        z,
+    } = two_seconds_ahead(HEAVE);
     println!(
         "SS4, 2 s ahead, {n} forecasts: RMS error {rms_err:.3} m, no-motion {rms_still:.3} m, \
          heave RMS {rms_heave:.3} m ({:.0} %), errors {z:.2} σ",
@@ -145,14 +170,9 @@ fn the_heave_two_seconds_ahead_in_sea_state_4() {
             target 30 %); run with --ignored"]
 fn the_deck_tilt_two_seconds_ahead_in_sea_state_4() {
     for (name, c) in [("roll", ROLL), ("pitch", PITCH)] {
-        let runs: Vec<Scores> = (0..4u64)
-            .into_par_iter()
-            .map(|k| forecast_errors(100 + k, 2.0, c))
-            .collect();
-        let n: usize = runs.iter().map(|s| s.n).sum();
-        let rms_err = (runs.iter().map(|s| s.err2).sum::<f64>() / n as f64).sqrt();
-        let rms = (runs.iter().map(|s| s.heave2).sum::<f64>() / runs.len() as f64).sqrt();
-        let z = (runs.iter().map(|s| s.z2).sum::<f64>() / n as f64).sqrt();
+        let Summary {
+            n, rms_err, rms, z, ..
+        } = two_seconds_ahead(c);
         println!(
             "SS4 {name}, 2 s ahead, {n} forecasts: RMS error {:.3}°, RMS {:.3}° ({:.0} %), \
              errors {z:.2} σ",

@@ -543,45 +543,45 @@ impl Controller {
         let measured = fresh
             .map(|r| -self.mass * r.specific_force().z)
             .filter(|f| f.is_finite() && *f > 0.0);
-        match st.last {
+        // The previous step, when it is close enough to integrate over (a gap, or time going
+        // back, starts the lag again from the present).
+        let previous = st
+            .last
+            .filter(|(t0, _, _)| t - t0 > 0.0 && t - t0 < CONTINUOUS_GAP_S);
+        match previous {
             None => {
                 st.thrust_lagged = measured.map_or(out.command.thrust, |f| f / st.thrust_scale);
             }
             Some((t0, thrust0, limited)) => {
                 let dt = t - t0;
-                if !(dt > 0.0 && dt < CONTINUOUS_GAP_S) {
-                    // A gap (or time going back): start the lag again from the present.
-                    st.thrust_lagged = measured.map_or(out.command.thrust, |f| f / st.thrust_scale);
+                let a = if self.cfg.thrust_lag_s > 0.0 {
+                    1.0 - (-dt / self.cfg.thrust_lag_s).exp()
                 } else {
-                    let a = if self.cfg.thrust_lag_s > 0.0 {
-                        1.0 - (-dt / self.cfg.thrust_lag_s).exp()
-                    } else {
-                        1.0
-                    };
-                    st.thrust_lagged += (thrust0 - st.thrust_lagged) * a;
-                    // The thrust scale learns until the landing (its weak push into the deck
-                    // stalls on a few percent of thrust error); the integral not in touchdown,
-                    // whose aim below the deck is an error on purpose.
-                    let integrating = !matches!(mode, ControlMode::Touchdown);
-                    let on_deck = matches!(mode, ControlMode::Touchdown) && rel.position.z >= 0.0;
-                    if self.cfg.thrust_scale_tau > 0.0
-                        && !on_deck
-                        && st.thrust_lagged > 0.0
-                        && let Some(f) = measured
-                    {
-                        let k = (dt / self.cfg.thrust_scale_tau).min(1.0);
-                        let ratio = (f / st.thrust_lagged).clamp(lo, hi);
-                        st.thrust_scale =
-                            (st.thrust_scale + (ratio - st.thrust_scale) * k).clamp(lo, hi);
-                    }
-                    // Anti-windup: no integration over an interval whose command, or the one
-                    // now, was limited.
-                    if integrating && !limited && !out.limits.any() {
-                        let ki = Vector3::from(self.cfg.ki) / self.mass;
-                        let e_ned = rel.r_id * ki.component_mul(&out.position_error);
-                        let m = self.cfg.integral_max;
-                        st.integral_ned = (st.integral_ned + e_ned * dt).map(|v| v.clamp(-m, m));
-                    }
+                    1.0
+                };
+                st.thrust_lagged += (thrust0 - st.thrust_lagged) * a;
+                // The thrust scale learns until the landing (its weak push into the deck
+                // stalls on a few percent of thrust error); the integral not in touchdown,
+                // whose aim below the deck is an error on purpose.
+                let integrating = !matches!(mode, ControlMode::Touchdown);
+                let on_deck = matches!(mode, ControlMode::Touchdown) && rel.position.z >= 0.0;
+                if self.cfg.thrust_scale_tau > 0.0
+                    && !on_deck
+                    && st.thrust_lagged > 0.0
+                    && let Some(f) = measured
+                {
+                    let k = (dt / self.cfg.thrust_scale_tau).min(1.0);
+                    let ratio = (f / st.thrust_lagged).clamp(lo, hi);
+                    st.thrust_scale =
+                        (st.thrust_scale + (ratio - st.thrust_scale) * k).clamp(lo, hi);
+                }
+                // Anti-windup: no integration over an interval whose command, or the one
+                // now, was limited.
+                if integrating && !limited && !out.limits.any() {
+                    let ki = Vector3::from(self.cfg.ki) / self.mass;
+                    let e_ned = rel.r_id * ki.component_mul(&out.position_error);
+                    let m = self.cfg.integral_max;
+                    st.integral_ned = (st.integral_ned + e_ned * dt).map(|v| v.clamp(-m, m));
                 }
             }
         }

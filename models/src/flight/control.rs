@@ -203,6 +203,13 @@ pub struct ControlConfig {
     /// the CG, m, ≥ 0; the paper uses 0.10 (default).
     #[serde(default = "default_touchdown_depth")]
     pub touchdown_depth: f64,
+    /// With it, the touchdown controller descends at this speed relative to the deck, m/s > 0,
+    /// instead of aiming `touchdown_depth` below it: its velocity loop follows the deck's heave
+    /// and the contact speed is this one whatever the gains (a spring to a point below the deck
+    /// meets it at `k/b` times the distance: 0.75 m/s at full scale's vertical gains). None (the
+    /// paper's controller) by default.
+    #[serde(default)]
+    pub touchdown_speed: Option<f64>,
     /// Optional clamp of the horizontal commanded acceleration, m/s², > 0; none by default.
     #[serde(default)]
     pub accel_max: Option<f64>,
@@ -269,6 +276,11 @@ impl ControlConfig {
                 self.touchdown_depth,
                 "must be finite and ≥ 0",
             );
+        }
+        if let Some(v) = self.touchdown_speed
+            && !(v.is_finite() && v > 0.0)
+        {
+            return bad("touchdown_speed", v, "must be finite and > 0");
         }
         if let Some(v) = self.accel_max
             && !(v.is_finite() && v > 0.0)
@@ -615,7 +627,8 @@ impl Controller {
 
     /// One control step. The reference is, by mode: `Follow`, the setpoint `sp` (without one, the
     /// current position at rest: pure damping); `Touchdown`, `(x, y, touchdown_gap_z)` with `x, y`
-    /// the current ones, at rest; `Hold`, `gap` at rest. (30)–(32) give the relative acceleration
+    /// the current ones, at rest (with `touchdown_speed`: the current position, descending at
+    /// that speed); `Hold`, `gap` at rest. (30)–(32) give the relative acceleration
     /// in deck axes, which is rotated to NED (`r_id`), then to the heading frame (`Rz(ψ)ᵀ`,
     /// erratum 7), limited ([`apply_limits`]) and solved exactly for thrust, roll and pitch.
     /// Any non-finite input gives [`Command::hold`] (the autopilot holds by itself).
@@ -635,11 +648,20 @@ impl Controller {
         let reference = match (mode, sp) {
             (ControlMode::Follow, Some(sp)) => *sp,
             (ControlMode::Follow, None) => at_rest(rel.position),
-            (ControlMode::Touchdown, _) => at_rest(Vector3::new(
-                rel.position.x,
-                rel.position.y,
-                self.touchdown_gap_z,
-            )),
+            (ControlMode::Touchdown, _) => match self.cfg.touchdown_speed {
+                // Down at the speed, relative to the deck: no position term on z.
+                Some(v) => Setpoint {
+                    t,
+                    position: rel.position,
+                    velocity: Vector3::new(0.0, 0.0, v),
+                    ..Setpoint::default()
+                },
+                None => at_rest(Vector3::new(
+                    rel.position.x,
+                    rel.position.y,
+                    self.touchdown_gap_z,
+                )),
+            },
             (ControlMode::Hold { gap }, _) => at_rest(*gap),
         };
         let reference_finite = reference
@@ -707,6 +729,7 @@ mod tests {
             thrust_max_n: 2.0 * MASS * G0,
             touchdown_switch_gap: 0.05,
             touchdown_depth: 0.10,
+            touchdown_speed: None,
             accel_max: None,
             ki: [0.0; 3],
             integral_max: 1.0,
@@ -843,6 +866,49 @@ mod tests {
         let v = Vector3::new(0.3, -0.6, 0.0);
         let out = c.solve(0.0, &ControlMode::Touchdown, Some(&sp), &level(p, v), 0.0);
         assert!((out.accel_deck.xy() - (-2.0 / MASS * v).xy()).norm() < 1e-15);
+    }
+
+    /// Why: with stiff vertical gains a spring to a point below the deck meets the deck at `k/b`
+    /// times the distance, so the contact speed follows the gains, not the criteria; a rising deck
+    /// adds its heave rate. What: with `touchdown_speed` the vertical command is the velocity
+    /// loop's alone, `b/m·(v − ż)` in deck axes, whatever the height (no position term), and it
+    /// is the same at any height; x and y are damped as before.
+    #[test]
+    fn touchdown_at_a_speed_relative_to_the_deck() {
+        let c = Controller::new(
+            ControlConfig {
+                touchdown_speed: Some(0.4),
+                ..cfg()
+            },
+            MASS,
+            &Vector3::new(0.0, 0.0, -0.15),
+        )
+        .unwrap();
+        let v = Vector3::new(0.3, -0.6, 0.1);
+        for z in [-0.5, -0.05, 0.0] {
+            let p = Vector3::new(0.2, -0.1, z);
+            let out = c.solve(0.0, &ControlMode::Touchdown, None, &level(p, v), 0.0);
+            assert!(
+                close(out.accel_deck.z, 2.0 / MASS * (0.4 - 0.1), 1e-15),
+                "z {z}"
+            );
+            assert!((out.accel_deck.xy() - (-2.0 / MASS * v).xy()).norm() < 1e-15);
+        }
+        // A deck rising at 0.5 m/s under the vehicle descending at 0.4 m/s in NED closes at 0.9:
+        // the loop brakes.
+        let out = c.solve(
+            0.0,
+            &ControlMode::Touchdown,
+            None,
+            &level(Vector3::new(0.0, 0.0, -0.3), Vector3::new(0.0, 0.0, 0.9)),
+            0.0,
+        );
+        assert!(out.accel_deck.z < 0.0 && out.command.thrust > MASS * G0);
+        let bad = ControlConfig {
+            touchdown_speed: Some(0.0),
+            ..cfg()
+        };
+        assert!(Controller::new(bad, MASS, &Vector3::zeros()).is_err());
     }
 
     /// After rejected IMU samples the controller is handed the last accepted one again, tick

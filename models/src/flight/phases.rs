@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use super::control::{ControlMode, RelativeKinematics};
 use super::deck_prediction::{DeckPredictor, HEAVE, PITCH, PredictionConfig, ROLL};
 use super::guidance::{GuidanceConfig, GuidanceConfigError, TauGuidance};
-use super::types::{ATT, DeckEstimate, POS, Setpoint};
+use super::types::{ATT, DeckEstimate, POS, RATE, Setpoint};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -79,6 +79,8 @@ pub enum Reason {
     Committed,
     /// No safe window came within `max_wait_s`: wave off.
     WaveOff,
+    /// The contact predicted in the last metres lies outside the check's limits: wave off.
+    ContactCheck,
 }
 
 /// A phase change and why.
@@ -121,6 +123,100 @@ pub struct PhaseConfig {
     /// Commit or wave off at a commit height (absent: the approach descends without waiting).
     #[serde(default)]
     pub commit: Option<CommitConfig>,
+    /// The last look before contact (absent: none).
+    #[serde(default)]
+    pub contact_check: Option<ContactCheck>,
+}
+
+/// The last look before contact: from the touchdown switch down to `final_gap`, the contact is
+/// predicted from the relative motion now and the deck's rates, held over the time left (the gap
+/// at `descent_speed`); outside these limits (the touchdown criteria less a margin) the touchdown
+/// waves off (abort: climb, hold, retry). A deck that tilts, heaves or sways too much at the
+/// moment of contact is met on a later approach or not at all, never flown into.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactCheck {
+    /// The touchdown controller's descent speed relative to the deck, m/s (it times the contact).
+    pub descent_speed: f64,
+    /// Below this gap above the touchdown target the touchdown goes on whatever the check says
+    /// (too late to climb away), m.
+    pub final_gap: f64,
+    /// Limits on the predicted contact: closing speed, horizontal speed (m/s), miss (m), deck
+    /// tilt from level (deg).
+    pub max_vertical_speed: f64,
+    pub max_horizontal_speed: f64,
+    pub max_miss: f64,
+    pub max_tilt_deg: f64,
+}
+
+impl ContactCheck {
+    fn validate(&self) -> Result<(), PhaseConfigError> {
+        for (k, v) in [
+            ("contact_check.descent_speed", self.descent_speed),
+            ("contact_check.max_vertical_speed", self.max_vertical_speed),
+            (
+                "contact_check.max_horizontal_speed",
+                self.max_horizontal_speed,
+            ),
+            ("contact_check.max_miss", self.max_miss),
+            ("contact_check.max_tilt_deg", self.max_tilt_deg),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(PhaseConfigError::Invalid(
+                    k,
+                    format!("must be > 0, got {v}"),
+                ));
+            }
+        }
+        if !(self.final_gap.is_finite() && self.final_gap >= 0.0) {
+            return Err(PhaseConfigError::Invalid(
+                "contact_check.final_gap",
+                format!("must be ≥ 0, got {}", self.final_gap),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The contact predicted from `r` (relative to the touchdown target, deck axes) and the deck's
+    /// angular rate `omega_d` (deck axes).
+    pub fn predict(&self, r: &RelativeKinematics, omega_d: &Vector3<f64>) -> ContactPrediction {
+        let gap = (-r.position.z).max(0.0);
+        let t_c = gap / self.descent_speed;
+        let vertical_speed = r.velocity.z.max(self.descent_speed);
+        let horizontal_speed = r.velocity.xy().norm();
+        let miss = (r.position.xy() + r.velocity.xy() * t_c).norm();
+        // The deck's normal in NED, turned at its rate over the time left.
+        let n = r.r_id.column(2).into_owned();
+        let n_c = n + (r.r_id * omega_d).cross(&n) * t_c;
+        let tilt_deg = (n_c.z.abs() / n_c.norm())
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees();
+        let pass = vertical_speed <= self.max_vertical_speed
+            && horizontal_speed <= self.max_horizontal_speed
+            && miss <= self.max_miss
+            && tilt_deg <= self.max_tilt_deg;
+        ContactPrediction {
+            t_c,
+            vertical_speed,
+            horizontal_speed,
+            miss,
+            tilt_deg,
+            pass,
+        }
+    }
+}
+
+/// A contact predicted by the [`ContactCheck`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ContactPrediction {
+    /// Time to contact, s.
+    pub t_c: f64,
+    pub vertical_speed: f64,
+    pub horizontal_speed: f64,
+    pub miss: f64,
+    pub tilt_deg: f64,
+    pub pass: bool,
 }
 
 /// The commit decision: at `height` above the touchdown target the approach holds (following the
@@ -375,6 +471,9 @@ pub struct Guidance {
     /// negative when failed.
     #[serde(default)]
     pub last_window: Option<WindowTest>,
+    /// The last contact check, when one ran.
+    #[serde(default)]
+    pub last_contact: Option<ContactPrediction>,
 }
 
 /// One test of the touchdown window: the worst predicted value plus its confidence bound over the
@@ -433,6 +532,9 @@ impl Guidance {
                 "must be in 1..=64".into(),
             ));
         }
+        if let Some(c) = &cfg.contact_check {
+            c.validate()?;
+        }
         let predictor = match &cfg.commit {
             Some(c) => {
                 c.validate()?;
@@ -461,6 +563,7 @@ impl Guidance {
             waiting_since: 0.0,
             committed: false,
             last_window: None,
+            last_contact: None,
         })
     }
 
@@ -521,6 +624,20 @@ impl Guidance {
         self.hold_gap = trusted.map(|r| self.hold_point(r));
         self.abort_since = t;
         self.go(events, t, Phase::Abort, reason);
+    }
+
+    /// The contact check on `r` (from the switch down to its final gap), recorded in
+    /// `last_contact`; true without a check, below its final gap, or when it passes.
+    fn contact_ok(&mut self, r: &RelativeKinematics, est: Option<&DeckEstimate>) -> bool {
+        let (Some(c), Some(e)) = (self.cfg.contact_check, est) else {
+            return true;
+        };
+        if -r.position.z <= c.final_gap {
+            return true;
+        }
+        let p = c.predict(r, &e.x.fixed_rows::<3>(RATE).into_owned());
+        self.last_contact = Some(p);
+        p.pass
     }
 
     /// The abort's hold: over the current position, at least `abort_height` above the target.
@@ -689,9 +806,19 @@ impl Guidance {
                         self.waiting_since = t;
                         self.go(events, t, Phase::Waiting, Reason::CommitHeight);
                     } else if gap_z <= self.switch_gap {
-                        self.tau.stop();
-                        self.go(events, t, Phase::Touchdown, Reason::TouchdownGap);
+                        if self.contact_ok(r, est) {
+                            self.tau.stop();
+                            self.go(events, t, Phase::Touchdown, Reason::TouchdownGap);
+                        } else {
+                            self.enter_abort(events, t, Some(r), Reason::ContactCheck);
+                        }
                     }
+                } else if self.phase == Phase::Touchdown
+                    && let Some(r) = rel
+                    && !self.contact_ok(r, est)
+                {
+                    // The estimate is consistent here (the checks above): its hold is flown.
+                    self.enter_abort(events, t, Some(r), Reason::ContactCheck);
                 } else if self.phase == Phase::Waiting
                     && let Some(c) = self.cfg.commit.as_ref()
                 {
@@ -792,6 +919,7 @@ mod tests {
             max_retries: 1,
             retry_settle_s: 2.0,
             commit: None,
+            contact_check: None,
         }
     }
 
@@ -1246,6 +1374,117 @@ mod tests {
         // Committed: the approach does not stop at the commit height again.
         let (o, _) = step(&mut g, 3.1, Some(&e), Some(&rel(-0.4)), 3.1);
         assert_eq!(o.phase, Phase::Approach);
+    }
+
+    fn contact_check() -> ContactCheck {
+        ContactCheck {
+            descent_speed: 0.5,
+            final_gap: 0.05,
+            max_vertical_speed: 1.2,
+            max_horizontal_speed: 0.45,
+            max_miss: 0.8,
+            max_tilt_deg: 8.5,
+        }
+    }
+
+    /// Why: the contact is what the criteria judge, so the check must predict it, not the state
+    /// at the switch. What: 0.5 m above the target at 0.5 m/s the contact is 1 s away; a sideways
+    /// drift of 0.6 m/s misses by its distance then, a deck rolling at 0.1 rad/s from 3° tilts
+    /// 3° + 5.7°, a closing speed above the descent speed is kept, each against its limit.
+    #[test]
+    fn the_contact_check_predicts_the_contact() {
+        let c = contact_check();
+        let mut r = rel(-0.5);
+        r.position.x = 0.1;
+        let still = c.predict(&r, &Vector3::zeros());
+        assert!((still.t_c - 1.0).abs() < 1e-12 && still.pass, "{still:?}");
+        assert!((still.miss - 0.1).abs() < 1e-12 && still.tilt_deg.abs() < 1e-9);
+        r.velocity = Vector3::new(0.0, 0.4, 1.3);
+        let p = c.predict(&r, &Vector3::zeros());
+        assert!((p.miss - (0.1f64.powi(2) + 0.4f64.powi(2)).sqrt()).abs() < 1e-12);
+        assert!((p.vertical_speed - 1.3).abs() < 1e-12 && !p.pass);
+        // A deck rolled 3° about its x axis, rolling on at 0.1 rad/s.
+        let mut r = rel(-0.5);
+        r.r_id = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 3f64.to_radians())
+            .into_inner();
+        let p = c.predict(&r, &Vector3::new(0.1, 0.0, 0.0));
+        let want = (3f64.to_radians() + 0.1f64).to_degrees();
+        assert!((p.tilt_deg - want).abs() < 0.1, "{p:?} against {want}");
+        assert!(!p.pass);
+        let mut bad = contact_check();
+        bad.descent_speed = 0.0;
+        let mut pc = cfg();
+        pc.contact_check = Some(bad);
+        let g = GuidanceConfig {
+            k: 0.3,
+            t_g: 8.0,
+            touchdown_point: [0.0; 3],
+            cg_height: 0.1,
+        };
+        assert!(
+            matches!(Guidance::new(&pc, &g, 0.1), Err(PhaseConfigError::Invalid(k, _)) if k == "contact_check.descent_speed")
+        );
+    }
+
+    /// Why: a touchdown into a deck that is about to tilt or sway beyond the criteria must be
+    /// waved off while climbing away is still possible, and only then. What: at the switch a
+    /// tilting deck sends the approach to abort (`contact-check`) with a hold; a level deck goes
+    /// to touchdown, and a check failing below `final_gap` does not stop it.
+    #[test]
+    fn a_failed_contact_check_waves_off_above_the_final_gap_only() {
+        let with_check = || {
+            let mut pc = cfg();
+            pc.contact_check = Some(contact_check());
+            let g = GuidanceConfig {
+                k: 0.3,
+                t_g: 8.0,
+                touchdown_point: [0.0; 3],
+                cg_height: 0.1,
+            };
+            let mut g = Guidance::new(&pc, &g, 0.1).unwrap();
+            g.set_autonomy(true);
+            prove(&mut g);
+            g
+        };
+        let mut e = estimate(0.0, 0.01);
+        // A deck rolling at 1 rad/s: 0.09 m above the target at 0.5 m/s is 0.18 s, 10.3°.
+        e.x[RATE] = 1.0;
+        let mut g = with_check();
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        let (o, ev) = step(&mut g, 0.2, Some(&e), Some(&rel(-0.09)), 0.2);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Abort, Reason::ContactCheck)
+        );
+        assert!(matches!(o.mode, Some(ControlMode::Hold { .. })), "{o:?}");
+        assert!(g.last_contact.is_some_and(|p| !p.pass && p.tilt_deg > 8.5));
+        // A level, still deck: touchdown.
+        let e = estimate(0.0, 0.01);
+        let mut g = with_check();
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        let (o, ev) = step(&mut g, 0.2, Some(&e), Some(&rel(-0.09)), 0.2);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Touchdown, Reason::TouchdownGap)
+        );
+        // In touchdown the deck starts rolling: above the final gap, wave off …
+        let mut rolling = estimate(0.0, 0.01);
+        rolling.x[RATE] = 1.0;
+        let (o, ev) = step(&mut g, 0.3, Some(&rolling), Some(&rel(-0.08)), 0.3);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Abort, Reason::ContactCheck)
+        );
+        // … below it, go on.
+        let mut g = with_check();
+        step(&mut g, 0.0, Some(&e), Some(&rel(-0.8)), 0.0);
+        step(&mut g, 0.1, Some(&e), Some(&rel(-0.8)), 0.1);
+        step(&mut g, 0.2, Some(&e), Some(&rel(-0.09)), 0.2);
+        let (o, ev) = step(&mut g, 0.3, Some(&rolling), Some(&rel(-0.04)), 0.3);
+        assert_eq!(o.phase, Phase::Touchdown);
+        assert!(ev.is_empty());
     }
 
     #[test]

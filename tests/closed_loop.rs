@@ -273,3 +273,49 @@ fn a_wrong_lock_in_clutter_is_never_flown() {
         }
     }
 }
+
+/// Why: at sea a landing that cannot be made safely must be waved off, never flown: issue 14's
+/// claim is 0 unsafe and 0 crashed in every cell of the envelope. What: full scale in sea state 5
+/// at its worst in the envelope (the SS4 deck's amplitudes × 2, Hs 3.8 m), 12 seeded runs with the
+/// stiff vertical loop, the touchdown at a speed and the contact check: none unsafe or crashed,
+/// and at least 9 safe (86 % of 50 in docs/results.md).
+#[test]
+fn a_high_sea_is_landed_or_waved_off_never_unsafe() {
+    let mut sc = scenario("full-scale-ss4");
+    sc.deck = sc.deck.scaled(2.0, 1.0);
+    let runs = fly_seeds(&sc, 14_001..14_013);
+    for s in &runs {
+        println!("{}", describe(s));
+        assert!(
+            s.safe || matches!(s.outcome, Outcome::Aborted | Outcome::Timeout),
+            "unsafe or crashed: {}",
+            describe(s)
+        );
+    }
+    let safe = runs.iter().filter(|s| s.safe).count();
+    assert!(safe >= 9, "{safe} of {} safe", runs.len());
+}
+
+/// Why: a deck livelier than the paper's (periods × 0.4, amplitudes × 2: tilted 7–12° at every
+/// moment) is only landed by timing the contact into a tilt window. What: the campaign file
+/// `docs/campaigns/paper-lively.toml` (the commit decision, the contact check, gains and process
+/// noise sized to the deck), 16 seeded runs: none unsafe, at least 14 landed (93.8 % of 80).
+#[test]
+fn a_lively_paper_deck_is_landed_in_its_windows() {
+    let sc = deckland::config::load_scenario(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/campaigns/paper-lively.toml"
+    ))
+    .expect("docs/campaigns/paper-lively.toml");
+    let runs = fly_seeds(&sc, 14_101..14_117);
+    for s in &runs {
+        println!("{}", describe(s));
+        assert!(
+            s.safe || s.outcome != Outcome::Landed && s.outcome != Outcome::Crashed,
+            "unsafe or crashed: {}",
+            describe(s)
+        );
+    }
+    let landed = runs.iter().filter(|s| s.safe).count();
+    assert!(landed >= 14, "{landed} of {} landed safely", runs.len());
+}

@@ -123,7 +123,7 @@ fn flight_core_steps_with_the_deck_forecast_do_not_allocate() {
     sc.phases.commit = Some(CommitConfig {
         height: 0.5,
         descent_s: 3.0,
-        contact_s: 3.0,
+        contact_s: Some(3.0),
         window_s: 0.5,
         max_heave_rate: 0.2,
         max_tilt_deg: 8.0,

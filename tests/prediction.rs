@@ -20,7 +20,7 @@ fn commit_config() -> CommitConfig {
     CommitConfig {
         height: 4.0,
         descent_s: 6.0,
-        contact_s: 6.0,
+        contact_s: Some(6.0),
         window_s: 2.0,
         max_heave_rate: 0.7,
         max_tilt_deg: 8.0,

@@ -17,6 +17,7 @@ use super::frames::{euler_to_r, heading_of, quat_to_r};
 use super::guidance::GuidanceConfig;
 use super::phases::{
     Guidance, GuidanceInput, GuidanceOutput, Phase, PhaseConfig, PhaseConfigError, PhaseEvent,
+    TouchdownModel,
 };
 use super::types::{
     AutopilotStatus, Command, CommandMode, DeckEstimate, Frame, ImuSample, OperatorCommand,
@@ -249,7 +250,12 @@ impl FlightCore {
         }
         let markers: Vec<Vector3<f64>> = cfg.markers.iter().map(|m| Vector3::from(*m)).collect();
         let estimator = DeckEstimator::new(&cfg.estimator, &markers, Mount::from(&cfg.mount))?;
-        let guidance = Guidance::new(&cfg.phases, &cfg.guidance, cfg.control.touchdown_switch_gap)?;
+        let touchdown = TouchdownModel {
+            switch_gap: cfg.control.touchdown_switch_gap,
+            speed: cfg.control.touchdown_speed,
+            damping_xy: cfg.control.b[0].min(cfg.control.b[1]) / cfg.vehicle_mass,
+        };
+        let guidance = Guidance::new(&cfg.phases, &cfg.guidance, touchdown)?;
         let controller =
             Controller::new(cfg.control, cfg.vehicle_mass, &cfg.guidance.target_point())?;
         Ok(FlightCore {

@@ -136,8 +136,6 @@ pub struct PhaseConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ContactCheck {
-    /// The touchdown controller's descent speed relative to the deck, m/s (it times the contact).
-    pub descent_speed: f64,
     /// Below this gap above the touchdown target the touchdown goes on whatever the check says
     /// (too late to climb away), m.
     pub final_gap: f64,
@@ -152,7 +150,6 @@ pub struct ContactCheck {
 impl ContactCheck {
     fn validate(&self) -> Result<(), PhaseConfigError> {
         for (k, v) in [
-            ("contact_check.descent_speed", self.descent_speed),
             ("contact_check.max_vertical_speed", self.max_vertical_speed),
             (
                 "contact_check.max_horizontal_speed",
@@ -178,13 +175,26 @@ impl ContactCheck {
     }
 
     /// The contact predicted from `r` (relative to the touchdown target, deck axes) and the deck's
-    /// angular rate `omega_d` (deck axes).
-    pub fn predict(&self, r: &RelativeKinematics, omega_d: &Vector3<f64>) -> ContactPrediction {
+    /// angular rate `omega_d` (deck axes), for the touchdown controller `td`: the gap closed at its
+    /// speed, the horizontal velocity decaying at its damping rate.
+    pub fn predict(
+        &self,
+        r: &RelativeKinematics,
+        omega_d: &Vector3<f64>,
+        td: &TouchdownModel,
+    ) -> ContactPrediction {
+        let speed = td.speed.unwrap_or(f64::NAN);
         let gap = (-r.position.z).max(0.0);
-        let t_c = gap / self.descent_speed;
-        let vertical_speed = r.velocity.z.max(self.descent_speed);
+        let t_c = gap / speed;
+        let vertical_speed = r.velocity.z.max(speed);
         let horizontal_speed = r.velocity.xy().norm();
-        let miss = (r.position.xy() + r.velocity.xy() * t_c).norm();
+        let lambda = td.damping_xy;
+        let travel = if lambda * t_c > 1e-9 {
+            (1.0 - (-lambda * t_c).exp()) / lambda
+        } else {
+            t_c
+        };
+        let miss = (r.position.xy() + r.velocity.xy() * travel).norm();
         // The deck's normal in NED, turned at its rate over the time left.
         let n = r.r_id.column(2).into_owned();
         let n_c = n + (r.r_id * omega_d).cross(&n) * t_c;
@@ -203,6 +213,29 @@ impl ContactCheck {
             miss,
             tilt_deg,
             pass,
+        }
+    }
+}
+
+/// What guidance knows of the touchdown controller: where it takes over, how fast it descends
+/// relative to the deck, and how fast it damps the horizontal motion.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TouchdownModel {
+    /// Vertical gap at which the approach hands over to the touchdown controller, m.
+    pub switch_gap: f64,
+    /// Its descent speed relative to the deck (`control.touchdown_speed`), m/s.
+    pub speed: Option<f64>,
+    /// Its horizontal velocity decay rate `b/m`, 1/s.
+    pub damping_xy: f64,
+}
+
+impl TouchdownModel {
+    /// A hand-over at `switch_gap` with no descent speed (no contact check possible).
+    pub fn at(switch_gap: f64) -> Self {
+        TouchdownModel {
+            switch_gap,
+            speed: None,
+            damping_xy: 0.0,
         }
     }
 }
@@ -231,8 +264,11 @@ pub struct CommitConfig {
     pub descent_s: f64,
     /// Predicted contact: this long after the commit (the descent and the touchdown
     /// controller's last part), s; the limits must hold from `contact_s − window_s` to
-    /// `contact_s + window_s`.
-    pub contact_s: f64,
+    /// `contact_s + window_s`. Absent: the descent's own, `T_g·√(1 − (g_s/h)^k)` to the touchdown
+    /// switch gap `g_s` on the tau trajectory (27) plus `g_s` at `control.touchdown_speed`
+    /// (which it then needs): a window tested at another time than the contact's is missed.
+    #[serde(default)]
+    pub contact_s: Option<f64>,
     pub window_s: f64,
     /// Largest heave rate of the touchdown spot at contact, m/s (the touchdown criteria's vertical
     /// speed less the touchdown controller's own descent rate and a margin).
@@ -253,7 +289,6 @@ impl CommitConfig {
         for (k, v) in [
             ("commit.height", self.height),
             ("commit.descent_s", self.descent_s),
-            ("commit.contact_s", self.contact_s),
             ("commit.max_heave_rate", self.max_heave_rate),
             ("commit.max_tilt_deg", self.max_tilt_deg),
             ("commit.max_wait_s", self.max_wait_s),
@@ -262,10 +297,12 @@ impl CommitConfig {
                 return bad(k, format!("must be finite and > 0, got {v}"));
             }
         }
-        if !(self.window_s.is_finite() && self.window_s >= 0.0 && self.window_s < self.contact_s) {
+        if let Some(v) = self.contact_s
+            && !(v.is_finite() && v > 0.0)
+        {
             return bad(
-                "commit.window_s",
-                format!("must be in [0, contact_s), got {}", self.window_s),
+                "commit.contact_s",
+                format!("must be finite and > 0, got {v}"),
             );
         }
         if !(self.confidence > 0.5 && self.confidence < 1.0) {
@@ -277,6 +314,33 @@ impl CommitConfig {
         self.prediction
             .validate()
             .map_err(|e| PhaseConfigError::Invalid("commit.prediction", e))
+    }
+
+    /// The contact's time after the commit (see `contact_s`), checked against the window.
+    fn contact_time(&self, k: f64, td: &TouchdownModel) -> Result<f64, PhaseConfigError> {
+        let t = match (self.contact_s, td.speed) {
+            (Some(t), _) => t,
+            (None, Some(v)) => {
+                let ratio = (td.switch_gap / self.height).clamp(0.0, 1.0);
+                self.descent_s * (1.0 - ratio.powf(k)).sqrt() + td.switch_gap / v
+            }
+            (None, None) => {
+                return Err(PhaseConfigError::Invalid(
+                    "commit.contact_s",
+                    "needed without control.touchdown_speed (the contact cannot be timed)".into(),
+                ));
+            }
+        };
+        if !(self.window_s.is_finite() && self.window_s >= 0.0 && self.window_s < t) {
+            return Err(PhaseConfigError::Invalid(
+                "commit.window_s",
+                format!(
+                    "must be in [0, {t:.2}) (the contact's time), got {}",
+                    self.window_s
+                ),
+            ));
+        }
+        Ok(t)
     }
 }
 
@@ -452,8 +516,8 @@ pub struct Guidance {
     hold_gap: Option<Vector3<f64>>,
     yaw_hold: f64,
     abort_since: f64,
-    /// Vertical gap at which the approach hands over to the touchdown controller, m.
-    switch_gap: f64,
+    /// The touchdown controller as guidance sees it.
+    touchdown: TouchdownModel,
     pub nis: NisMonitor,
     /// The estimator initialisation whose estimate has converged (seen through the NIS window's):
     /// only such an estimate is dropped for a covariance grown too large; a new one is given the
@@ -467,6 +531,8 @@ pub struct Guidance {
     waiting_since: f64,
     #[serde(default)]
     committed: bool,
+    /// The contact's time after a commit, s.
+    contact_time: f64,
     /// The last commit test's outcome (for logs): margins of heave rate (m/s) and tilt (deg),
     /// negative when failed.
     #[serde(default)]
@@ -498,7 +564,7 @@ impl Guidance {
     pub fn new(
         cfg: &PhaseConfig,
         guidance: &GuidanceConfig,
-        switch_gap: f64,
+        touchdown: TouchdownModel,
     ) -> Result<Self, PhaseConfigError> {
         for (name, v) in [
             ("converged_sigma_position", cfg.converged_sigma_position),
@@ -534,16 +600,27 @@ impl Guidance {
         }
         if let Some(c) = &cfg.contact_check {
             c.validate()?;
+            if touchdown.speed.is_none() {
+                return Err(PhaseConfigError::Invalid(
+                    "contact_check",
+                    "times the contact by the touchdown controller's descent: set \
+                     control.touchdown_speed"
+                        .into(),
+                ));
+            }
         }
-        let predictor = match &cfg.commit {
+        let (predictor, contact_time) = match &cfg.commit {
             Some(c) => {
                 c.validate()?;
-                Some(
-                    DeckPredictor::new(&c.prediction)
-                        .map_err(|e| PhaseConfigError::Invalid("commit.prediction", e))?,
+                (
+                    Some(
+                        DeckPredictor::new(&c.prediction)
+                            .map_err(|e| PhaseConfigError::Invalid("commit.prediction", e))?,
+                    ),
+                    c.contact_time(guidance.k, &touchdown)?,
                 )
             }
-            None => None,
+            None => (None, 0.0),
         };
         Ok(Guidance {
             cfg: cfg.clone(),
@@ -556,12 +633,13 @@ impl Guidance {
             hold_gap: None,
             yaw_hold: 0.0,
             abort_since: 0.0,
-            switch_gap,
+            touchdown,
             nis: NisMonitor::new(cfg.nis_window, cfg.nis_false_alarm, cfg.nis_max_ratio),
             converged_in: None,
             predictor,
             waiting_since: 0.0,
             committed: false,
+            contact_time,
             last_window: None,
             last_contact: None,
         })
@@ -635,7 +713,7 @@ impl Guidance {
         if -r.position.z <= c.final_gap {
             return true;
         }
-        let p = c.predict(r, &e.x.fixed_rows::<3>(RATE).into_owned());
+        let p = c.predict(r, &e.x.fixed_rows::<3>(RATE).into_owned(), &self.touchdown);
         self.last_contact = Some(p);
         p.pass
     }
@@ -657,8 +735,8 @@ impl Guidance {
         let step = 1.0 / c.prediction.sample_hz;
         let (mut rate, mut tilt) = (0.0_f64, 0.0_f64);
         let mut complete = p.ready();
-        let mut h = c.contact_s - c.window_s;
-        while complete && h <= c.contact_s + c.window_s + 1e-9 {
+        let mut h = self.contact_time - c.window_s;
+        while complete && h <= self.contact_time + c.window_s + 1e-9 {
             match (
                 p.forecast(HEAVE, t, h),
                 p.forecast(ROLL, t, h),
@@ -805,7 +883,7 @@ impl Guidance {
                         self.tau.stop();
                         self.waiting_since = t;
                         self.go(events, t, Phase::Waiting, Reason::CommitHeight);
-                    } else if gap_z <= self.switch_gap {
+                    } else if gap_z <= self.touchdown.switch_gap {
                         if self.contact_ok(r, est) {
                             self.tau.stop();
                             self.go(events, t, Phase::Touchdown, Reason::TouchdownGap);
@@ -930,7 +1008,7 @@ mod tests {
             touchdown_point: [0.0; 3],
             cg_height: 0.1,
         };
-        Guidance::new(&cfg(), &g, 0.1).unwrap()
+        Guidance::new(&cfg(), &g, TouchdownModel::at(0.1)).unwrap()
     }
 
     fn estimate(t: f64, sigma: f64) -> DeckEstimate {
@@ -1288,7 +1366,7 @@ mod tests {
         c.commit = Some(CommitConfig {
             height: 0.5,
             descent_s: 2.0,
-            contact_s: 2.0,
+            contact_s: Some(2.0),
             window_s: 0.5,
             max_heave_rate: 0.1,
             max_tilt_deg: 5.0,
@@ -1308,7 +1386,7 @@ mod tests {
             touchdown_point: [0.0; 3],
             cg_height: 0.1,
         };
-        Guidance::new(&c, &g, 0.1).unwrap()
+        Guidance::new(&c, &g, TouchdownModel::at(0.1)).unwrap()
     }
 
     /// Why: a touchdown is only committed into a window the deck-motion forecast says is safe;
@@ -1376,9 +1454,16 @@ mod tests {
         assert_eq!(o.phase, Phase::Approach);
     }
 
+    fn touchdown_at_half_a_metre_a_second() -> TouchdownModel {
+        TouchdownModel {
+            switch_gap: 0.1,
+            speed: Some(0.5),
+            damping_xy: 0.0,
+        }
+    }
+
     fn contact_check() -> ContactCheck {
         ContactCheck {
-            descent_speed: 0.5,
             final_gap: 0.05,
             max_vertical_speed: 1.2,
             max_horizontal_speed: 0.45,
@@ -1394,25 +1479,34 @@ mod tests {
     #[test]
     fn the_contact_check_predicts_the_contact() {
         let c = contact_check();
+        let td = touchdown_at_half_a_metre_a_second();
         let mut r = rel(-0.5);
         r.position.x = 0.1;
-        let still = c.predict(&r, &Vector3::zeros());
+        let still = c.predict(&r, &Vector3::zeros(), &td);
         assert!((still.t_c - 1.0).abs() < 1e-12 && still.pass, "{still:?}");
         assert!((still.miss - 0.1).abs() < 1e-12 && still.tilt_deg.abs() < 1e-9);
         r.velocity = Vector3::new(0.0, 0.4, 1.3);
-        let p = c.predict(&r, &Vector3::zeros());
+        let p = c.predict(&r, &Vector3::zeros(), &td);
         assert!((p.miss - (0.1f64.powi(2) + 0.4f64.powi(2)).sqrt()).abs() < 1e-12);
+        // A controller that damps the drift at 2/s travels (1 − e⁻²)/2 of it.
+        let damped = TouchdownModel {
+            damping_xy: 2.0,
+            ..td
+        };
+        let p = c.predict(&r, &Vector3::zeros(), &damped);
+        let travel = 0.4 * (1.0 - (-2.0f64).exp()) / 2.0;
+        assert!((p.miss - (0.1f64.powi(2) + travel * travel).sqrt()).abs() < 1e-12);
         assert!((p.vertical_speed - 1.3).abs() < 1e-12 && !p.pass);
         // A deck rolled 3° about its x axis, rolling on at 0.1 rad/s.
         let mut r = rel(-0.5);
         r.r_id = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 3f64.to_radians())
             .into_inner();
-        let p = c.predict(&r, &Vector3::new(0.1, 0.0, 0.0));
+        let p = c.predict(&r, &Vector3::new(0.1, 0.0, 0.0), &td);
         let want = (3f64.to_radians() + 0.1f64).to_degrees();
         assert!((p.tilt_deg - want).abs() < 0.1, "{p:?} against {want}");
         assert!(!p.pass);
         let mut bad = contact_check();
-        bad.descent_speed = 0.0;
+        bad.max_miss = 0.0;
         let mut pc = cfg();
         pc.contact_check = Some(bad);
         let g = GuidanceConfig {
@@ -1421,9 +1515,16 @@ mod tests {
             touchdown_point: [0.0; 3],
             cg_height: 0.1,
         };
-        assert!(
-            matches!(Guidance::new(&pc, &g, 0.1), Err(PhaseConfigError::Invalid(k, _)) if k == "contact_check.descent_speed")
-        );
+        assert!(matches!(
+            Guidance::new(&pc, &g, td),
+            Err(PhaseConfigError::Invalid("contact_check.max_miss", _))
+        ));
+        // The contact is timed by the touchdown controller's speed: none, no check.
+        pc.contact_check = Some(contact_check());
+        assert!(matches!(
+            Guidance::new(&pc, &g, TouchdownModel::at(0.1)),
+            Err(PhaseConfigError::Invalid("contact_check", _))
+        ));
     }
 
     /// Why: a touchdown into a deck that is about to tilt or sway beyond the criteria must be
@@ -1441,7 +1542,7 @@ mod tests {
                 touchdown_point: [0.0; 3],
                 cg_height: 0.1,
             };
-            let mut g = Guidance::new(&pc, &g, 0.1).unwrap();
+            let mut g = Guidance::new(&pc, &g, touchdown_at_half_a_metre_a_second()).unwrap();
             g.set_autonomy(true);
             prove(&mut g);
             g
@@ -1485,6 +1586,37 @@ mod tests {
         let (o, ev) = step(&mut g, 0.3, Some(&rolling), Some(&rel(-0.04)), 0.3);
         assert_eq!(o.phase, Phase::Touchdown);
         assert!(ev.is_empty());
+    }
+
+    /// Why: the window must be tested at the time the contact will come, or a safe window is
+    /// tested and an unsafe moment flown into. What: without `contact_s` the time is the tau
+    /// descent's to the switch gap plus the touchdown at its speed; with neither, the config is
+    /// refused by name.
+    #[test]
+    fn the_contact_time_is_the_descents_own() {
+        let mut c = committing_guidance().cfg.clone();
+        let commit = c.commit.as_mut().unwrap();
+        commit.contact_s = None;
+        commit.height = 0.5;
+        commit.descent_s = 2.0;
+        commit.window_s = 0.3;
+        let g = GuidanceConfig {
+            k: 0.3,
+            t_g: 8.0,
+            touchdown_point: [0.0; 3],
+            cg_height: 0.1,
+        };
+        let gd = Guidance::new(&c, &g, touchdown_at_half_a_metre_a_second()).unwrap();
+        let want = 2.0 * (1.0 - 0.2f64.powf(0.3)).sqrt() + 0.1 / 0.5;
+        assert!(
+            (gd.contact_time - want).abs() < 1e-12,
+            "{}",
+            gd.contact_time
+        );
+        assert!(matches!(
+            Guidance::new(&c, &g, TouchdownModel::at(0.1)),
+            Err(PhaseConfigError::Invalid("commit.contact_s", _))
+        ));
     }
 
     #[test]

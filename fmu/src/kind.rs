@@ -150,7 +150,11 @@ impl AnyModel {
                 let before = m.phase();
                 m.step(t)?;
                 let after = m.phase();
-                Ok((before != after).then(|| format!("t={t}: phase {before} -> {after}")))
+                // The reason as the flight log names it (`/phase`).
+                let why = m
+                    .last_reason
+                    .map_or(String::new(), |r| format!(" ({})", r.name()));
+                Ok((before != after).then(|| format!("t={t}: phase {before} -> {after}{why}")))
             }
             AnyModel::Ship(m) => m.step(t, h),
             AnyModel::Vehicle(m) => m.step(t, h),

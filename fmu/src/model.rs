@@ -9,7 +9,7 @@
 use arrayvec::ArrayVec;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use deckland_models::flight::phases::Phase;
+use deckland_models::flight::phases::{Phase, Reason};
 use deckland_models::flight::types::{
     AutopilotStatus, CommandMode, Detection, Frame, ImuSample, MAX_DETECTIONS as FRAME_MAX,
     OperatorCommand,
@@ -55,6 +55,8 @@ pub struct Model {
     base: FlightConfig,
     /// IMU samples the core rejected (non-finite, out of range, out of order).
     pub imu_rejected: u64,
+    /// The reason of the newest phase change, for the logger.
+    pub last_reason: Option<Reason>,
 }
 
 pub fn phase_index(p: Phase) -> i32 {
@@ -105,6 +107,7 @@ impl Model {
             refs,
             base,
             imu_rejected: 0,
+            last_reason: None,
         };
         m.values.reals[m.refs.nis] = f64::NAN;
         m
@@ -225,6 +228,9 @@ impl Model {
             landed: self.values.bools[rf.landed],
         });
         let tick = core.tick(t);
+        if let Some(e) = tick.events.last() {
+            self.last_reason = Some(e.reason);
+        }
         let valid = tick.estimate.is_some();
         self.values.bools[rf.estimate_valid] = valid;
         let n = STATE_NAMES.len();

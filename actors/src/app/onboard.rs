@@ -25,7 +25,7 @@ use anyhow::Context as _;
 use serde::Serialize;
 
 use deckland_models::flight::FlightCore;
-use deckland_models::flight::phases::Phase;
+use deckland_models::flight::phases::{Phase, Reason};
 use deckland_models::flight::vision::{CameraFrame, ImageFrame};
 use deckland_models::world::runner::RunOptions;
 use deckland_models::world::scenario::{CameraModel, Scenario};
@@ -271,6 +271,8 @@ struct GcsBridge {
     next_telemetry: f64,
     report: Shared<OnboardReport>,
     last_phase: Option<Phase>,
+    /// The reason of the newest phase change, for the ground station's STATUSTEXT.
+    last_reason: Option<Reason>,
     done: Shared<Option<tokio::sync::oneshot::Sender<()>>>,
     landed_at: Option<f64>,
     /// The ground station last heard from: a new one gets the current phase at once.
@@ -325,6 +327,9 @@ impl Handler<TickLogMsg> for GcsBridge {
     fn handle(&mut self, m: TickLogMsg, _: &mut Context<Self>) {
         let now = self.clock.now();
         let phase = m.guidance.g.phase;
+        if let Some(e) = m.guidance.events.last() {
+            self.last_reason = Some(e.reason);
+        }
         self.report.lock().expect("report").estimator = m.guidance.est.stats;
         if self.last_phase != Some(phase) {
             self.last_phase = Some(phase);
@@ -346,7 +351,10 @@ impl Handler<TickLogMsg> for GcsBridge {
         }
         self.next_telemetry = now + 0.05;
         let est = m.guidance.est.out.estimate;
-        for msg in self.link.telemetry(now, est.as_ref(), phase) {
+        for msg in self
+            .link
+            .telemetry(now, est.as_ref(), phase, self.last_reason)
+        {
             self.send(&msg);
         }
     }
@@ -542,6 +550,7 @@ pub fn run_onboard(
             next_telemetry: 0.0,
             report: report.clone(),
             last_phase: None,
+            last_reason: None,
             done: done.clone(),
             landed_at: None,
             known_peer: None,

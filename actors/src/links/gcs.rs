@@ -23,7 +23,7 @@ use mavlink::dialects::common::{
 };
 use serde::Serialize;
 
-use deckland_models::flight::phases::Phase;
+use deckland_models::flight::phases::{Phase, Reason};
 use deckland_models::flight::types::{DeckEstimate, OperatorCommand};
 
 use super::codec::Received;
@@ -97,12 +97,14 @@ impl GcsLink {
     }
 
     /// Telemetry at `now` for the latest estimate and phase: a heartbeat when due, the landing
-    /// target and estimate when there is one, a STATUSTEXT when the phase changed.
+    /// target and estimate when there is one, a STATUSTEXT when the phase changed, with the
+    /// `reason` of the change when given (a wave-off says why).
     pub fn telemetry(
         &mut self,
         now: f64,
         estimate: Option<&DeckEstimate>,
         phase: Phase,
+        reason: Option<Reason>,
     ) -> ArrayVec<MavMessage, 4> {
         let mut out = ArrayVec::new();
         if now >= self.next_heartbeat {
@@ -112,7 +114,8 @@ impl GcsLink {
         if self.last_phase != Some(phase) {
             let from = self.last_phase.map_or("start", |p| p.name());
             self.last_phase = Some(phase);
-            let text = format!("deckland: {from} -> {}", phase.name());
+            let why = reason.map_or(String::new(), |r| format!(" ({})", r.name()));
+            let text = format!("deckland: {from} -> {}{why}", phase.name());
             out.push(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                 severity: MavSeverity::MAV_SEVERITY_NOTICE,
                 text: text.as_str().into(),
@@ -234,7 +237,7 @@ mod tests {
             x,
             p: SMatrix::<f64, 12, 12>::identity() * 0.01,
         };
-        let out = g.telemetry(0.0, Some(&e), Phase::Tracking);
+        let out = g.telemetry(0.0, Some(&e), Phase::Tracking, None);
         assert!(matches!(out[0], MavMessage::HEARTBEAT(_)));
         let MavMessage::STATUSTEXT(s) = &out[1] else {
             panic!()
@@ -251,7 +254,16 @@ mod tests {
         assert_eq!(d.data[2], 1.2);
         assert!((d.data[12] - 0.1).abs() < 1e-6);
         // No heartbeat or status text again within the second.
-        let again = g.telemetry(0.5, Some(&e), Phase::Tracking);
+        let again = g.telemetry(0.5, Some(&e), Phase::Tracking, None);
         assert_eq!(again.len(), 2);
+        // A wave-off says why.
+        let out = g.telemetry(0.6, None, Phase::Abort, Some(Reason::ContactCheck));
+        let MavMessage::STATUSTEXT(s) = &out[0] else {
+            panic!("{out:?}")
+        };
+        assert_eq!(
+            s.text.to_str().unwrap(),
+            "deckland: tracking -> abort (contact-check)"
+        );
     }
 }

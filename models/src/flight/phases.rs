@@ -83,6 +83,32 @@ pub enum Reason {
     ContactCheck,
 }
 
+impl Reason {
+    /// The name the flight log, the ground station and the FMU's logger give it (serde's).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Reason::Converged => "converged",
+            Reason::EstimateLost => "estimate-lost",
+            Reason::AutonomyEnabled => "autonomy-enabled",
+            Reason::AutonomyDisabled => "autonomy-disabled",
+            Reason::TouchdownGap => "touchdown-gap",
+            Reason::Contact => "contact",
+            Reason::LostTrack => "lost-track",
+            Reason::Inconsistent => "inconsistent",
+            Reason::CovarianceTooLarge => "covariance-too-large",
+            Reason::Implausible => "implausible",
+            Reason::OperatorAbort => "operator-abort",
+            Reason::EstimatorReset => "estimator-reset",
+            Reason::Retry => "retry",
+            Reason::Escalation => "escalation",
+            Reason::CommitHeight => "commit-height",
+            Reason::Committed => "committed",
+            Reason::WaveOff => "wave-off",
+            Reason::ContactCheck => "contact-check",
+        }
+    }
+}
+
 /// A phase change and why.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PhaseEvent {
@@ -1617,6 +1643,34 @@ mod tests {
             Guidance::new(&c, &g, TouchdownModel::at(0.1)),
             Err(PhaseConfigError::Invalid("commit.contact_s", _))
         ));
+    }
+
+    /// The logs' names are serde's (the flight log writes the serialised reason).
+    #[test]
+    fn reason_names_are_the_serialised_ones() {
+        for r in [
+            Reason::Converged,
+            Reason::EstimateLost,
+            Reason::AutonomyEnabled,
+            Reason::AutonomyDisabled,
+            Reason::TouchdownGap,
+            Reason::Contact,
+            Reason::LostTrack,
+            Reason::Inconsistent,
+            Reason::CovarianceTooLarge,
+            Reason::Implausible,
+            Reason::OperatorAbort,
+            Reason::EstimatorReset,
+            Reason::Retry,
+            Reason::Escalation,
+            Reason::CommitHeight,
+            Reason::Committed,
+            Reason::WaveOff,
+            Reason::ContactCheck,
+        ] {
+            let v = toml::Value::try_from(std::collections::BTreeMap::from([("r", r)])).unwrap();
+            assert_eq!(v["r"].as_str(), Some(r.name()), "{r:?}");
+        }
     }
 
     #[test]

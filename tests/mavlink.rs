@@ -417,7 +417,7 @@ fn pymavlink_ground_station_interop() {
                 x,
                 p: SMatrix::<f64, 12, 12>::identity() * 1e-4,
             };
-            for m in gcs.telemetry(now, Some(&e), phase) {
+            for m in gcs.telemetry(now, Some(&e), phase, None) {
                 enc.encode(&m, &mut buf);
                 link.send(&buf).unwrap();
             }
@@ -534,7 +534,7 @@ fn fuzzed_messages_through_the_protocol_components() {
         }
         if i % 100 == 0 {
             let _ = ap.periodic(now);
-            let _ = gcs.telemetry(now, None, Phase::Idle);
+            let _ = gcs.telemetry(now, None, Phase::Idle, None);
         }
     }
     println!("{passed} IMU samples passed on; {:?}", ap.stats);

@@ -175,7 +175,7 @@ pub struct ContactCheck {
 
 impl ContactCheck {
     fn validate(&self) -> Result<(), PhaseConfigError> {
-        for (k, v) in [
+        all_positive(&[
             ("contact_check.max_vertical_speed", self.max_vertical_speed),
             (
                 "contact_check.max_horizontal_speed",
@@ -183,14 +183,7 @@ impl ContactCheck {
             ),
             ("contact_check.max_miss", self.max_miss),
             ("contact_check.max_tilt_deg", self.max_tilt_deg),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(PhaseConfigError::Invalid(
-                    k,
-                    format!("must be > 0, got {v}"),
-                ));
-            }
-        }
+        ])?;
         if !(self.final_gap.is_finite() && self.final_gap >= 0.0) {
             return Err(PhaseConfigError::Invalid(
                 "contact_check.final_gap",
@@ -312,25 +305,15 @@ pub struct CommitConfig {
 impl CommitConfig {
     fn validate(&self) -> Result<(), PhaseConfigError> {
         let bad = |k: &'static str, why: String| Err(PhaseConfigError::Invalid(k, why));
-        for (k, v) in [
+        all_positive(&[
             ("commit.height", self.height),
             ("commit.descent_s", self.descent_s),
             ("commit.max_heave_rate", self.max_heave_rate),
             ("commit.max_tilt_deg", self.max_tilt_deg),
             ("commit.max_wait_s", self.max_wait_s),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(k, format!("must be finite and > 0, got {v}"));
-            }
-        }
-        if let Some(v) = self.contact_s
-            && !(v.is_finite() && v > 0.0)
-        {
-            return bad(
-                "commit.contact_s",
-                format!("must be finite and > 0, got {v}"),
-            );
-        }
+            // Absent: derived, checked against the window in `contact_time`.
+            ("commit.contact_s", self.contact_s.unwrap_or(1.0)),
+        ])?;
         if !(self.confidence > 0.5 && self.confidence < 1.0) {
             return bad(
                 "commit.confidence",
@@ -367,6 +350,17 @@ impl CommitConfig {
             ));
         }
         Ok(t)
+    }
+}
+
+/// Each named value must be a finite number above 0: the first that is not is named.
+fn all_positive(values: &[(&'static str, f64)]) -> Result<(), PhaseConfigError> {
+    match values.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        Some(&(k, v)) => Err(PhaseConfigError::Invalid(
+            k,
+            format!("must be a positive number, got {v}"),
+        )),
+        None => Ok(()),
     }
 }
 
@@ -592,7 +586,7 @@ impl Guidance {
         guidance: &GuidanceConfig,
         touchdown: TouchdownModel,
     ) -> Result<Self, PhaseConfigError> {
-        for (name, v) in [
+        all_positive(&[
             ("converged_sigma_position", cfg.converged_sigma_position),
             (
                 "converged_sigma_attitude_deg",
@@ -604,14 +598,7 @@ impl Guidance {
             ("abort_height", cfg.abort_height),
             ("retry_settle_s", cfg.retry_settle_s),
             ("nis_max_ratio", cfg.nis_max_ratio),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(PhaseConfigError::Invalid(
-                    name,
-                    format!("must be a positive number, got {v}"),
-                ));
-            }
-        }
+        ])?;
         if !(cfg.nis_false_alarm > 0.0 && cfg.nis_false_alarm < 0.5) {
             return Err(PhaseConfigError::Invalid(
                 "nis_false_alarm",

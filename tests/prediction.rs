@@ -188,3 +188,4 @@ fn the_deck_tilt_two_seconds_ahead_in_sea_state_4() {
         );
     }
 }
+

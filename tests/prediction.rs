@@ -188,4 +188,3 @@ fn the_deck_tilt_two_seconds_ahead_in_sea_state_4() {
         );
     }
 }
-

@@ -150,14 +150,14 @@ pub fn guidance_step(
     ArrayVec<PhaseEvent, 4>,
 ) {
     if inp.estimate.is_none() {
-        guidance.nis.clear();
+        guidance.forget_fusions();
         *last_fusion_seen = None;
     }
     if let Some(f) = inp.fusion
         && *last_fusion_seen != Some(f.t_capture)
     {
         *last_fusion_seen = Some(f.t_capture);
-        guidance.nis.push_fusion(f.initialisation, f.nis, f.rows);
+        guidance.on_fusion(&f);
     }
     let target = guidance.tau().target_point();
     let rel = match (&inp.estimate, &inp.imu) {
@@ -204,7 +204,7 @@ pub fn operator_step(
         OperatorCommand::EnableAutonomy => guidance.set_autonomy(true),
         OperatorCommand::DisableAutonomy => guidance.set_autonomy(false),
         OperatorCommand::ResetEstimator => {
-            guidance.nis.clear();
+            guidance.forget_fusions();
             *last_fusion_seen = None;
         }
         OperatorCommand::Abort => guidance.request_abort(),

@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use super::control::{ControlMode, RelativeKinematics};
 use super::deck_prediction::{DeckPredictor, HEAVE, PITCH, PredictionConfig, ROLL};
+use super::estimator::FusionReport;
 use super::guidance::{GuidanceConfig, GuidanceConfigError, TauGuidance};
 use super::types::{ATT, DeckEstimate, POS, RATE, Setpoint};
 
@@ -149,6 +150,11 @@ pub struct PhaseConfig {
     /// Commit or wave off at a commit height (absent: the approach descends without waiting).
     #[serde(default)]
     pub commit: Option<CommitConfig>,
+    /// Vision is fresh only while a fusion of at least this many lights came within
+    /// `lost_track_s`: with fewer the pose is not observable (one light gives neither range nor
+    /// attitude) and the estimate drifts on the IMU while it still looks fresh. Default 1.
+    #[serde(default = "default_min_fused_markers")]
+    pub min_fused_markers: usize,
     /// The last look before contact (absent: none).
     #[serde(default)]
     pub contact_check: Option<ContactCheck>,
@@ -364,6 +370,10 @@ fn all_positive(values: &[(&'static str, f64)]) -> Result<(), PhaseConfigError> 
     }
 }
 
+fn default_min_fused_markers() -> usize {
+    1
+}
+
 fn default_max_deck_tilt_deg() -> f64 {
     30.0
 }
@@ -553,6 +563,8 @@ pub struct Guidance {
     committed: bool,
     /// The contact's time after a commit, s.
     contact_time: f64,
+    /// The newest capture fused with at least `min_fused_markers` lights.
+    well_fused: Option<f64>,
     /// The last commit test's outcome (for logs): margins of heave rate (m/s) and tilt (deg),
     /// negative when failed.
     #[serde(default)]
@@ -653,6 +665,7 @@ impl Guidance {
             waiting_since: 0.0,
             committed: false,
             contact_time,
+            well_fused: None,
             last_window: None,
             last_contact: None,
         })
@@ -660,6 +673,21 @@ impl Guidance {
 
     pub fn phase(&self) -> Phase {
         self.phase
+    }
+
+    /// A fusion of the estimate flown on: into the consistency window, and its capture time when
+    /// it had lights enough.
+    pub fn on_fusion(&mut self, f: &FusionReport) {
+        self.nis.push_fusion(f.initialisation, f.nis, f.rows);
+        if f.markers >= self.cfg.min_fused_markers {
+            self.well_fused = Some(f.t_capture);
+        }
+    }
+
+    /// A new estimate (or none): its fusions start again.
+    pub fn forget_fusions(&mut self) {
+        self.nis.clear();
+        self.well_fused = None;
     }
     pub fn autonomy(&self) -> bool {
         self.autonomy
@@ -785,9 +813,12 @@ impl Guidance {
         let t = inp.t;
         let est = inp.estimate.filter(|e| e.x.iter().all(|v| v.is_finite()));
         let rel = inp.rel.filter(|r| r.is_finite() && est.is_some());
-        let vision_fresh = inp
-            .last_fused_capture
-            .is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
+        let fresh_capture = if self.cfg.min_fused_markers > 1 {
+            self.well_fused
+        } else {
+            inp.last_fused_capture
+        };
+        let vision_fresh = fresh_capture.is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
         let converged = est.is_some_and(|e| self.converged(e));
         let sigma_ok = est
             .is_some_and(|e| e.sigma().fixed_rows::<3>(POS).max() <= self.cfg.max_sigma_position);
@@ -974,7 +1005,7 @@ impl Guidance {
             _ => None,
         };
         if reset_estimator {
-            self.nis.clear();
+            self.forget_fusions();
         }
         GuidanceOutput {
             phase: self.phase,
@@ -1011,6 +1042,7 @@ mod tests {
             retry_settle_s: 2.0,
             commit: None,
             contact_check: None,
+            min_fused_markers: 1,
         }
     }
 
@@ -1630,6 +1662,50 @@ mod tests {
             Guidance::new(&c, &g, TouchdownModel::at(0.1)),
             Err(PhaseConfigError::Invalid("commit.contact_s", _))
         ));
+    }
+
+    /// Why: one light fused gives neither range nor attitude; an estimate fed only such fusions
+    /// drifts on the IMU while its vision still looks fresh (an unsafe contact on the lively paper
+    /// deck). What: with `min_fused_markers = 2`, fusions of one light do not keep vision fresh:
+    /// the approach aborts on a lost track `lost_track_s` after the last fusion of two; with the
+    /// default (1) the same fusions keep it going.
+    #[test]
+    fn fusions_of_too_few_lights_do_not_keep_vision_fresh() {
+        use crate::flight::estimator::FusionReport;
+        let fusion = |t: f64, markers: usize| FusionReport {
+            initialisation: 1,
+            t_capture: t,
+            markers,
+            rows: 4 * markers,
+            nis: 4.0 * markers as f64,
+        };
+        for (min, aborts) in [(2, true), (1, false)] {
+            let mut c = cfg();
+            c.min_fused_markers = min;
+            let g = GuidanceConfig {
+                k: 0.3,
+                t_g: 8.0,
+                touchdown_point: [0.0; 3],
+                cg_height: 0.1,
+            };
+            let mut g = Guidance::new(&c, &g, TouchdownModel::at(0.1)).unwrap();
+            g.set_autonomy(true);
+            let e = estimate(0.0, 0.01);
+            for k in 0..4 {
+                g.on_fusion(&fusion(0.1 * k as f64, 4));
+            }
+            step(&mut g, 0.3, Some(&e), Some(&rel(-0.8)), 0.3);
+            step(&mut g, 0.35, Some(&e), Some(&rel(-0.8)), 0.3);
+            assert_eq!(g.phase(), Phase::Approach);
+            // From here on one light a frame, every 0.1 s, for 2 s.
+            let mut phase = g.phase();
+            for k in 4..24 {
+                let t = 0.1 * k as f64;
+                g.on_fusion(&fusion(t, 1));
+                phase = step(&mut g, t, Some(&e), Some(&rel(-0.8)), t).0.phase;
+            }
+            assert_eq!(phase == Phase::Abort, aborts, "min_fused_markers {min}");
+        }
     }
 
     /// The logs' names are serde's (the flight log writes the serialised reason).

@@ -19,6 +19,12 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// A JSON file the command wrote.
+fn json(path: &Path) -> serde_json::Value {
+    let s = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&s).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 fn text(o: &Output) -> String {
     format!(
         "status {:?}\nstdout:\n{}\nstderr:\n{}",
@@ -349,8 +355,7 @@ fn campaign_sweep_writes_a_row_per_cell() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let v: serde_json::Value = json(&out.join("sweep.json"));
     let cells = v["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 4);
     assert_eq!(cells[0]["amplitude"], 0.0);
@@ -405,8 +410,7 @@ fn campaign_sweep_over_the_sea() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let v: serde_json::Value = json(&out.join("sweep.json"));
     let cells = v["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 2);
     for (c, dir) in cells.iter().zip([0.0, 90.0]) {
@@ -467,8 +471,7 @@ fn campaign_sweep_over_the_inner_loop() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let v: serde_json::Value = json(&out.join("sweep.json"));
     let cells = v["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 4);
     assert_eq!(cells[2]["vehicle"]["inner_loop"], "attitude-lag");
@@ -794,8 +797,7 @@ fn report_renders_a_campaign() {
     };
     let c = d.join("campaign");
     fly(&c, &["--series"]);
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(c.join("campaign.json")).unwrap()).unwrap();
+    let v: serde_json::Value = json(&c.join("campaign.json"));
     assert_eq!(v["series"], true);
     for i in 0..6 {
         let f = c.join(format!("series/run-{i:06}.csv"));

@@ -317,9 +317,11 @@ impl CommitConfig {
             ("commit.max_heave_rate", self.max_heave_rate),
             ("commit.max_tilt_deg", self.max_tilt_deg),
             ("commit.max_wait_s", self.max_wait_s),
-            // Absent: derived, checked against the window in `contact_time`.
-            ("commit.contact_s", self.contact_s.unwrap_or(1.0)),
         ])?;
+        // Absent, it is derived and checked against the window in `contact_time`.
+        if let Some(t) = self.contact_s {
+            all_positive(&[("commit.contact_s", t)])?;
+        }
         if !(self.confidence > 0.5 && self.confidence < 1.0) {
             return bad(
                 "commit.confidence",
@@ -813,6 +815,8 @@ impl Guidance {
         let t = inp.t;
         let est = inp.estimate.filter(|e| e.x.iter().all(|v| v.is_finite()));
         let rel = inp.rel.filter(|r| r.is_finite() && est.is_some());
+        // An initialisation sets the estimator's capture time but reports no fusion: with any
+        // number of lights enough, the estimator's time is the one that also counts it.
         let fresh_capture = if self.cfg.min_fused_markers > 1 {
             self.well_fused
         } else {

@@ -102,6 +102,10 @@ pub enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The deck-motion forecast against the simulated truth: hover (autonomy off) per sea state
+    /// and seed while the commit decision's predictor runs, and score each channel's forecast
+    /// (heave, roll, pitch) at each horizon; writes forecast.json (`deckland report` draws it).
+    Forecast(ForecastArgs),
     /// List the built-in scenarios.
     Scenarios,
     /// Load and validate a scenario file (or a built-in name).
@@ -109,6 +113,39 @@ pub enum Command {
         /// A TOML scenario file or a built-in scenario name.
         file: String,
     },
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ForecastArgs {
+    /// A scenario with an irregular-sea deck and `[phases.commit]` (its predictor is checked).
+    #[arg(long, default_value = "full-scale-commit")]
+    pub scenario: String,
+    /// Significant wave heights, m (the scenario's if none).
+    #[arg(long, value_delimiter = ',')]
+    pub hs: Vec<f64>,
+    /// The peak period from each significant height, Tp = 5.0·√Hs s (Pierson–Moskowitz).
+    #[arg(long)]
+    pub tp_from_hs: bool,
+    /// Forecast horizons, s.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0])]
+    pub horizons: Vec<f64>,
+    /// Flights per sea (seeds `seed·100000 + k`).
+    #[arg(long, default_value_t = 4)]
+    pub seeds: u64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Hover length, s.
+    #[arg(long, default_value_t = 300.0)]
+    pub duration: f64,
+    /// First forecast checked, s (the predictor needs its history first).
+    #[arg(long, default_value_t = 100.0)]
+    pub start: f64,
+    /// Forecasts checked this often, s.
+    #[arg(long, default_value_t = 0.5)]
+    pub every: f64,
+    /// Output directory (created if missing).
+    #[arg(long, default_value = "out/forecast")]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -444,6 +481,27 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Replay { log, config, out } => {
             crate::replay::run(&log, config.as_deref(), out.as_deref())
+        }
+        Command::Forecast(a) => {
+            let sc = config::load_scenario(&a.scenario)?;
+            let r = crate::forecast::run(&crate::forecast::ForecastSpec {
+                scenario: &sc,
+                hs: &a.hs,
+                tp_from_hs: a.tp_from_hs,
+                seeds: a.seeds,
+                seed: a.seed,
+                plan: deckland_models::world::forecast_check::CheckPlan {
+                    horizons: a.horizons.clone(),
+                    start: a.start,
+                    duration: a.duration,
+                    every: a.every,
+                },
+            })?;
+            let path = crate::forecast::write(&a.out, &r)?;
+            println!("RMS forecast error as a share of the channel's RMS (of assuming no motion):");
+            print!("{}", crate::forecast::table(&r));
+            println!("wrote {}", path.display());
+            Ok(())
         }
         Command::Margins { scenario, json } => {
             use deckland_models::world::margins::{Channel, default_amplitude, loop_margins};

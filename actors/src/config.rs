@@ -43,6 +43,11 @@ pub const BUILTIN: &[(&str, &str, &str)] = &[
         include_str!("../../config/scenarios/full-scale-ss4.toml"),
     ),
     (
+        "full-scale-commit",
+        "config/scenarios/full-scale-commit.toml",
+        include_str!("../../config/scenarios/full-scale-commit.toml"),
+    ),
+    (
         "paper-base",
         "config/paper-base.toml",
         include_str!("../../config/paper-base.toml"),

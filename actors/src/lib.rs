@@ -6,6 +6,7 @@ pub mod campaign;
 pub mod cli;
 pub mod config;
 pub mod flightlog;
+pub mod forecast;
 pub mod links;
 pub mod replay;
 pub mod report;

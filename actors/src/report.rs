@@ -1238,6 +1238,86 @@ fn report_campaign(dir: &Path, out: &Path) -> anyhow::Result<Written> {
     finish(out, md, figures)
 }
 
+/// The forecast check's report: error against horizon per sea state and channel.
+fn report_forecast(dir: &Path, out: &Path) -> anyhow::Result<Written> {
+    let r = crate::forecast::read(&dir.join("forecast.json"))?;
+    let fig = out.join("forecast_error.png");
+    forecast_figure(&fig, &r)?;
+    let p = &r.prediction;
+    let md = format!(
+        "# deckland report: the deck-motion forecast of `{}`\n\nFrom `{}` (`deckland forecast`): \
+         the vehicle hovers, autonomy off, while the commit decision's predictor runs (AR({}) \
+         at {} Hz on {} s); every {} s from {} s to {} s, each channel's forecast is set beside \
+         the truth, as the motion from the newest sample on; {} flights a sea (seeds {:?}).\n\n\
+         ## RMS error as a share of the channel's RMS (of assuming no motion)\n\n{}\n\
+         ## Figure\n\n![forecast error](forecast_error.png)\n\n*RMS forecast error against \
+         horizon (the motion from the newest sample on), one colour a sea; the pale line of \
+         each colour is the channel's own RMS.*\n",
+        r.scenario,
+        dir.display(),
+        p.order,
+        p.sample_hz,
+        p.window_s,
+        r.every_s,
+        r.start_s,
+        r.duration_s,
+        r.seeds.len(),
+        r.seeds,
+        crate::forecast::table(&r)
+    );
+    finish(out, md, vec![fig])
+}
+
+fn forecast_figure(path: &Path, r: &crate::forecast::ForecastReport) -> anyhow::Result<()> {
+    use deckland_models::world::forecast_check::CHANNEL_NAMES;
+    let n = r.seas.len();
+    let panels: Vec<Panel> = CHANNEL_NAMES
+        .iter()
+        .enumerate()
+        .map(|(c, name)| {
+            let (k, unit) = if c == 0 {
+                (1.0, "m")
+            } else {
+                (1f64.to_degrees(), "deg")
+            };
+            let mut p = Panel {
+                title: (*name).into(),
+                x_desc: "horizon, s".into(),
+                y_desc: format!("RMS error, {unit}"),
+                log_y: true,
+                ..Default::default()
+            };
+            for (i, sea) in r.seas.iter().enumerate() {
+                let hz = &sea.scores.horizons;
+                let color = run_color(i, n);
+                p.lines.push(Line {
+                    pts: hz
+                        .iter()
+                        .zip(&sea.scores.sums[c])
+                        .map(|(&h, x)| (h, if x.n > 0 { k * x.rms_error() } else { f64::NAN }))
+                        .collect(),
+                    style: color.stroke_width(2),
+                    label: Some(format!("Hs {} m, Tp {:.1} s", sea.hs, sea.tp)),
+                });
+                let rms = k * sea.scores.rms(c);
+                p.lines.push(Line {
+                    pts: vec![(hz[0], rms), (hz[hz.len() - 1], rms)],
+                    style: color.mix(0.7).stroke_width(1),
+                    label: None,
+                });
+            }
+            p
+        })
+        .collect();
+    figure(
+        path,
+        (1500, 550),
+        &format!("Deck-motion forecast against the truth: {}", r.scenario),
+        (1, CHANNEL_NAMES.len()),
+        &panels,
+    )
+}
+
 fn finish(out: &Path, md: String, figures: Vec<PathBuf>) -> anyhow::Result<Written> {
     let markdown = out.join("report.md");
     std::fs::write(&markdown, md)
@@ -1253,6 +1333,8 @@ pub fn report(dir: &Path, out: &Path) -> anyhow::Result<Written> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     if dir.join("campaign.json").exists() {
         report_campaign(dir, out)
+    } else if dir.join("forecast.json").exists() {
+        report_forecast(dir, out)
     } else if dir.join("summary.json").exists() || dir.join("timeseries.csv").exists() {
         report_run(dir, out)
     } else if dir.join("sweep.json").exists() {
@@ -1263,7 +1345,8 @@ pub fn report(dir: &Path, out: &Path) -> anyhow::Result<Written> {
     } else {
         bail!(
             "{}: neither a run directory (summary.json, timeseries.csv from `deckland sim`) nor a \
-             campaign directory (campaign.json from `deckland campaign`)",
+             campaign directory (campaign.json from `deckland campaign`) nor a forecast check \
+             (forecast.json from `deckland forecast`)",
             dir.display()
         )
     }

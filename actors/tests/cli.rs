@@ -878,3 +878,62 @@ fn report_renders_a_campaign() {
     assert!(!o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("recorded with --series"), "{}", text(&o));
 }
+
+/// Why: the commit decision rests on the deck-motion forecast, and a user judging it for their
+/// sea needs its error against the horizon measured against the truth, not a self-reported σ.
+/// What: `deckland forecast` on two sea states writes forecast.json with a score per sea,
+/// channel and horizon; `deckland report` draws it. Claim: a short-horizon heave forecast beats
+/// assuming no motion, the error grows from 1 s to 4 s, and a scenario without a predictor is
+/// refused by name.
+#[test]
+fn forecast_check_scores_the_predictor_and_report_draws_it() {
+    let d = tmp("forecast");
+    let o = deckland(&[
+        "forecast",
+        "--hs",
+        "0.95,1.9",
+        "--tp-from-hs",
+        "--seeds",
+        "2",
+        "--horizons",
+        "1,4",
+        "--duration",
+        "200",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let j = json(&d.join("forecast.json"));
+    let seas = j["seas"].as_array().unwrap();
+    assert_eq!(seas.len(), 2);
+    for sea in seas {
+        let tp = sea["tp"].as_f64().unwrap();
+        let hs = sea["hs"].as_f64().unwrap();
+        assert!((tp - 5.0 * hs.sqrt()).abs() < 1e-9, "Tp {tp} for Hs {hs}");
+        let heave = &sea["scores"]["sums"][0];
+        let rms = |k: usize, key: &str| {
+            let n = heave[k]["n"].as_f64().unwrap();
+            assert!(n > 100.0, "{n} forecasts");
+            (heave[k][key].as_f64().unwrap() / n).sqrt()
+        };
+        let (e1, e4) = (rms(0, "err2"), rms(1, "err2"));
+        assert!(e1 < 0.8 * rms(0, "still2"), "Hs {hs}: 1 s error {e1:.3} m");
+        assert!(e4 > e1, "Hs {hs}: error 1 s {e1:.3} m, 4 s {e4:.3} m");
+    }
+    let md = report_with_figures(&d, &d.join("report"), &["forecast_error.png"]);
+    assert!(md.contains("| 1.9 | 6.9 | heave |"), "{md}");
+
+    let o = deckland(&[
+        "forecast",
+        "--scenario",
+        "full-scale-ss4",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("full-scale-ss4") && e.contains("[phases.commit]"),
+        "{e}"
+    );
+}

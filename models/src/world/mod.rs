@@ -3,6 +3,7 @@
 
 pub mod camera;
 pub mod deck;
+pub mod forecast_check;
 pub mod imu;
 pub mod margins;
 pub mod runner;

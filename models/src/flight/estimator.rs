@@ -124,6 +124,18 @@ pub struct EstimatorStats {
     pub detections_unassociated: u64,
     pub detections_nonfinite: u64,
     pub init_attempts: u64,
+    /// Initialisation attempts with no pose: no assignment supported and fitted, or two with
+    /// different poses fitted nearly as well (`pose::NoPose`).
+    #[serde(default)]
+    pub init_no_fit: u64,
+    #[serde(default)]
+    pub init_ambiguous: u64,
+    /// Frames whose association failed the layout's joint consistency test and had a light
+    /// dropped from it, and frames rejected because no consistent subset was left.
+    #[serde(default)]
+    pub associations_pruned: u64,
+    #[serde(default)]
+    pub frames_rejected_layout: u64,
     pub initialisations: u64,
     pub resets: u64,
     pub filter_errors: u64,
@@ -678,19 +690,17 @@ impl DeckEstimator {
         dets: &[(f64, f64, Option<[f64; 2]>)],
         r_ih: &Matrix3<f64>,
     ) -> Option<Ukf<NF>> {
-        // In clutter (sun glint) a frame carries more lights than the assignment search takes:
-        // then only the lights tracked from the previous frame (those with rates) are tried, as
-        // clutter rarely persists from frame to frame.
-        let tracked = dets.iter().filter(|d| d.2.is_some()).count();
-        let use_all = dets.len() <= MAX_INIT_DETECTIONS;
-        let n = if use_all { dets.len() } else { tracked };
-        if n < self.cfg.init_min_markers || n > MAX_INIT_DETECTIONS {
+        // The pose search takes at most MAX_INIT_DETECTIONS lights: those tracked from the
+        // previous frame (with rates) first, as clutter rarely persists from frame to frame.
+        if dets.len() < self.cfg.init_min_markers {
             return None;
         }
         self.stats.init_attempts += 1;
         let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> = dets
             .iter()
-            .filter(|d| use_all || d.2.is_some())
+            .filter(|d| d.2.is_some())
+            .chain(dets.iter().filter(|d| d.2.is_none()))
+            .take(MAX_INIT_DETECTIONS)
             .map(|d| (d.0, d.1))
             .collect();
         let pattern = self.cfg.init_markers.unwrap_or(self.markers.len());
@@ -705,7 +715,17 @@ impl DeckEstimator {
             sigma_tilt_prior: self.cfg.init_tilt_prior_deg.to_radians(),
             miss_cost: self.cfg.gate_chi2,
         };
-        let sol = pose::solve(&prob, self.cfg.init_min_markers)?;
+        let sol = match pose::solve(&prob, self.cfg.init_min_markers) {
+            Ok(s) => s,
+            Err(pose::NoPose::Ambiguous) => {
+                self.stats.init_ambiguous += 1;
+                return None;
+            }
+            Err(_) => {
+                self.stats.init_no_fit += 1;
+                return None;
+            }
+        };
         if sol.rms > self.cfg.init_max_rms || sol.matched < self.cfg.init_min_markers {
             return None;
         }

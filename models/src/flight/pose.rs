@@ -1,6 +1,14 @@
-//! Initial pose of the deck from one frame of unlabelled detections: search the assignments of
-//! detections to markers, seed each with a level-deck hypothesis over a grid of headings (the
-//! translation then follows linearly), refine by Gauss–Newton on the bearings, keep the best.
+//! Initial pose of the deck from one frame of unlabelled detections, in a fixed budget whatever
+//! the clutter. Hypotheses first: the deck is taken level (the vehicle's attitude is known), so
+//! each detection's ray meets the deck plane at a point known up to the unknown height, and two
+//! detections matched to two pattern markers fix a 2-D similarity (heading, scale = 1/height,
+//! offset), under which every light of the whole layout is predicted and counted if a detection
+//! lies near it (the consensus of RANSAC, Fischler & Bolles 1981, over all minimal pairs: at most
+//! `MAX_INIT_DETECTIONS²` × `MAX_MARKERS²` hypotheses, each `MAX_MARKERS × MAX_INIT_DETECTIONS`
+//! distance tests). Then the `REFINED` assignments with the most support are each seeded with a
+//! level-deck hypothesis over a grid of headings (the translation then follows linearly) and
+//! refined by Gauss–Newton on the bearings; the best wins, unless another assignment with a
+//! different pose fits nearly as well (an ambiguous frame: no pose).
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
@@ -9,8 +17,14 @@ use super::deck_model::bearings;
 use super::frames::{euler_to_r, r_to_euler, rz, skew, wrap_pi};
 use super::types::{ATT, MAX_MARKERS, POS};
 
-/// Detections considered for the assignment search; more than this and the frame is skipped.
-pub const MAX_INIT_DETECTIONS: usize = 8;
+/// Detections a pose is searched over (the caller picks which when a frame has more).
+pub const MAX_INIT_DETECTIONS: usize = 12;
+/// Assignments refined by Gauss–Newton, the best supported first.
+pub const REFINED: usize = 4;
+/// A hypothesis's tolerance for a light's predicted ground-plane point, as a share of the
+/// layout's smallest spacing at the hypothesis's scale (the level-deck and small-offset
+/// approximations: a 10° deck tilt seen from a height of the layout's size is about 18 %).
+const SUPPORT_TOLERANCE: f64 = 0.35;
 const MAXR: usize = 2 * MAX_MARKERS + 2;
 
 /// A solved pose.
@@ -214,53 +228,174 @@ fn layout_credit(prob: &PoseProblem, pairs: &[(usize, usize)], q: &SVector<f64, 
     credit
 }
 
-/// Searches assignments of detections to markers (each marker to a distinct detection or none,
-/// at least `min_matched` matched) and returns the best-fitting pose.
-pub fn solve(prob: &PoseProblem, min_matched: usize) -> Option<PoseSolution> {
+/// Why `solve` gave no pose, for the estimator's counters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NoPose {
+    /// Too few detections, or a problem out of the solver's sizes.
+    Unsolvable,
+    /// No assignment with enough support fitted.
+    NoFit,
+    /// Two assignments with different poses fit nearly as well.
+    Ambiguous,
+}
+
+/// The best-supported assignments of detections to the pattern markers (`REFINED` at most, each
+/// with at least `min_matched` markers), from the level-deck similarity hypotheses.
+fn hypotheses(
+    prob: &PoseProblem,
+    min_matched: usize,
+) -> arrayvec::ArrayVec<([Option<usize>; MAX_MARKERS], usize, f64), REFINED> {
+    let nm = prob.markers.len();
+    let nd = prob.bearings.len();
+    let mut out = arrayvec::ArrayVec::<([Option<usize>; MAX_MARKERS], usize, f64), REFINED>::new();
+    // Each detection's ray on the level plane one unit below the camera (NED axes).
+    let mut q = [(f64::NAN, f64::NAN); MAX_INIT_DETECTIONS];
+    for (j, &(az, dep)) in prob.bearings.iter().enumerate() {
+        let u = prob.r_ih * ray_of(az, dep, prob.mount);
+        if u.z > 0.05 {
+            q[j] = (u.x / u.z, u.y / u.z);
+        }
+    }
+    let all: arrayvec::ArrayVec<Vector3<f64>, { 2 * MAX_MARKERS }> = prob
+        .markers
+        .iter()
+        .chain(prob.layout_markers.iter())
+        .take(2 * MAX_MARKERS)
+        .copied()
+        .collect();
+    let mut spacing = f64::INFINITY;
+    for (i, a) in all.iter().enumerate() {
+        for b in &all[i + 1..] {
+            spacing = spacing.min(((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt());
+        }
+    }
+    if !(spacing.is_finite() && spacing > 0.0) {
+        return out;
+    }
+    for j in 0..nd {
+        for k in 0..nd {
+            if j == k || q[j].0.is_nan() || q[k].0.is_nan() {
+                continue;
+            }
+            let dq = (q[k].0 - q[j].0, q[k].1 - q[j].1);
+            for a in 0..nm {
+                for b in 0..nm {
+                    if a == b {
+                        continue;
+                    }
+                    let (ma, mb) = (prob.markers[a], prob.markers[b]);
+                    let db = (mb.x - ma.x, mb.y - ma.y);
+                    let n2 = db.0 * db.0 + db.1 * db.1;
+                    if n2 <= 0.0 {
+                        continue;
+                    }
+                    // s·e^{iψ} = dq / db as complex numbers.
+                    let (c, sn) = (
+                        (dq.0 * db.0 + dq.1 * db.1) / n2,
+                        (dq.1 * db.0 - dq.0 * db.1) / n2,
+                    );
+                    let scale = (c * c + sn * sn).sqrt();
+                    if !(scale.is_finite() && scale > 0.0) {
+                        continue;
+                    }
+                    let t = (
+                        q[j].0 - (c * ma.x - sn * ma.y),
+                        q[j].1 - (sn * ma.x + c * ma.y),
+                    );
+                    let tol2 = (SUPPORT_TOLERANCE * spacing * scale).powi(2);
+                    let mut used = [false; MAX_INIT_DETECTIONS];
+                    let mut assign = [None; MAX_MARKERS];
+                    let (mut matched, mut support, mut cost) = (0usize, 0usize, 0.0);
+                    for (m, mk) in all.iter().enumerate() {
+                        let p = (c * mk.x - sn * mk.y + t.0, sn * mk.x + c * mk.y + t.1);
+                        let mut near: Option<(usize, f64)> = None;
+                        for (d, qd) in q.iter().enumerate().take(nd) {
+                            if used[d] || qd.0.is_nan() {
+                                continue;
+                            }
+                            let e2 = (qd.0 - p.0).powi(2) + (qd.1 - p.1).powi(2);
+                            if e2 < tol2 && near.is_none_or(|n| e2 < n.1) {
+                                near = Some((d, e2));
+                            }
+                        }
+                        if let Some((d, e2)) = near {
+                            used[d] = true;
+                            support += 1;
+                            cost += e2 / tol2;
+                            if m < nm {
+                                assign[m] = Some(d);
+                                matched += 1;
+                            }
+                        }
+                    }
+                    if matched < min_matched || assign[a] != Some(j) || assign[b] != Some(k) {
+                        continue;
+                    }
+                    if let Some(e) = out.iter_mut().find(|e| e.0 == assign) {
+                        e.2 = e.2.min(cost);
+                        continue;
+                    }
+                    let better = |o: &([Option<usize>; MAX_MARKERS], usize, f64)| {
+                        support > o.1 || (support == o.1 && cost < o.2)
+                    };
+                    if out.is_full() {
+                        let worst = (0..out.len())
+                            .min_by(|&x, &y| {
+                                let (ox, oy) = (&out[x], &out[y]);
+                                ox.1.cmp(&oy.1).then(oy.2.total_cmp(&ox.2))
+                            })
+                            .expect("full");
+                        if better(&out[worst]) {
+                            out[worst] = (assign, support, cost);
+                        }
+                    } else {
+                        out.push((assign, support, cost));
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The best-fitting pose over the best-supported assignments of detections to markers (each
+/// marker to a distinct detection or none, at least `min_matched` matched), or why there is none.
+pub fn solve(prob: &PoseProblem, min_matched: usize) -> Result<PoseSolution, NoPose> {
     let nm = prob.markers.len();
     let nd = prob.bearings.len();
     if nm == 0
         || nd < min_matched
         || nd > MAX_INIT_DETECTIONS
         || nm > MAX_MARKERS
+        || prob.layout_markers.len() > MAX_MARKERS
         || min_matched < 3
     {
-        return None;
+        return Err(NoPose::Unsolvable);
     }
-    let mut best: Option<PoseSolution> = None;
-    let mut assign = [None; MAX_MARKERS];
-    let mut used = [false; MAX_INIT_DETECTIONS];
-    search(prob, 0, &mut assign, &mut used, min_matched, &mut best);
-    best
-}
-
-fn search(
-    prob: &PoseProblem,
-    marker: usize,
-    assign: &mut [Option<usize>; MAX_MARKERS],
-    used: &mut [bool; MAX_INIT_DETECTIONS],
-    min_matched: usize,
-    best: &mut Option<PoseSolution>,
-) {
-    let nm = prob.markers.len();
-    let matched = assign.iter().take(marker).filter(|a| a.is_some()).count();
-    if matched + (nm - marker) < min_matched {
-        return;
-    }
-    if marker == nm {
-        evaluate(prob, assign, best);
-        return;
-    }
-    for d in 0..prob.bearings.len() {
-        if !used[d] {
-            used[d] = true;
-            assign[marker] = Some(d);
-            search(prob, marker + 1, assign, used, min_matched, best);
-            used[d] = false;
+    let mut sols = arrayvec::ArrayVec::<PoseSolution, REFINED>::new();
+    for (assign, _, _) in hypotheses(prob, min_matched) {
+        let mut one = None;
+        evaluate(prob, &assign, &mut one);
+        if let Some(s) = one {
+            sols.push(s);
         }
     }
-    assign[marker] = None;
-    search(prob, marker + 1, assign, used, min_matched, best);
+    let best = sols
+        .iter()
+        .min_by(|a, b| a.score.total_cmp(&b.score))
+        .copied()
+        .ok_or(NoPose::NoFit)?;
+    // Another assignment whose pose differs and whose fit is within one missed light's cost.
+    let rival = sols.iter().any(|s| {
+        s.assignment != best.assignment
+            && s.score < best.score + prob.miss_cost
+            && ((s.r - best.r).norm() > 0.1 * best.r.norm()
+                || wrap_pi(s.euler.z - best.euler.z).abs() > 0.35)
+    });
+    if rival {
+        return Err(NoPose::Ambiguous);
+    }
+    Ok(best)
 }
 
 fn evaluate(

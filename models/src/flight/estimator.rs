@@ -22,7 +22,7 @@ use super::deck_model::{
     ACCEL_BIAS, FilterMatrix, FilterVector, NF, NW, NoiseVector, ProcessInput, ROTATION_FIRST,
     StructuredStep, VEL_INERTIAL, paper_covariance, paper_state, predict_markers,
 };
-use super::frames::{gravity_ned, quat_to_r};
+use super::frames::{gravity_ned, quat_to_r, wrap_pi};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
 use super::types::{DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, RATE};
 use super::ukf::{Innovation, Ukf, UkfError, UkfParams, UkfStats};
@@ -726,7 +726,13 @@ impl DeckEstimator {
                 return None;
             }
         };
-        if sol.rms > self.cfg.init_max_rms || sol.matched < self.cfg.init_min_markers {
+        // The fit must be within the configured limit and the bearings' own noise (the same
+        // test as a fusion's: clutter lights in a pattern-like shape fit only loosely).
+        if sol.rms > self.cfg.init_max_rms
+            || (sol.rms / self.cfg.sigma_bearing).powi(2) > POSTERIOR_FIT_MAX
+            || sol.matched < self.cfg.init_min_markers
+        {
+            self.stats.init_no_fit += 1;
             return None;
         }
         let mut x = FilterVector::zeros();
@@ -767,7 +773,6 @@ impl DeckEstimator {
                 predict_markers(x, &omega, &markers, &s_c, &r_ch, out.as_mut_slice());
             })?;
         let r_b = self.cfg.sigma_bearing.powi(2);
-        let r_r = self.cfg.sigma_bearing_rate.powi(2);
         // Squared Mahalanobis distances of each detection's bearings to each marker.
         let mut d2 = [[f64::INFINITY; MAX_DETECTIONS]; MAX_MARKERS];
         for (i, row) in d2.iter_mut().enumerate().take(nm) {
@@ -789,12 +794,84 @@ impl DeckEstimator {
             }
         }
         let assignment = associate(&d2, nm, dets.len(), self.cfg.gate_chi2);
+        let matched_all = assignment.iter().take(nm).filter(|a| a.is_some()).count();
+        self.stats.detections_associated += matched_all as u64;
+        self.stats.detections_unassociated += (dets.len() - matched_all) as u64;
+        if matched_all == 0 {
+            return Ok(false);
+        }
+        // The whole layout's consistency: the matched lights must be explained by one pose
+        // within their noise, judged at the posterior (the prior's gates can be wide enough for
+        // clutter to fit one light each). Failing that, each light is left out in turn (bounded:
+        // at most 1 + MAX_MARKERS corrections); with nothing consistent the frame is rejected.
+        let prior = *f;
+        let mut tries = 0;
+        let mut fused = None;
+        for leave_out in std::iter::once(None).chain((0..nm).map(Some)) {
+            if let Some(i) = leave_out
+                && (assignment[i].is_none() || matched_all <= LAYOUT_CHECK_MIN_MARKERS)
+            {
+                continue;
+            }
+            let (rows, z, r, matched) = self.rows_of(&assignment, leave_out, dets, nm);
+            if matched == 0 {
+                continue;
+            }
+            *f = prior;
+            tries += 1;
+            let sel = inn.select(&rows)?;
+            let c = f.correct(&sel, &z, &r)?;
+            if matched < LAYOUT_CHECK_MIN_MARKERS
+                || self.posterior_fits(f, &omega, &assignment, leave_out, dets, nm)
+            {
+                fused = Some((c, matched));
+                break;
+            }
+        }
+        let Some((c, matched)) = fused else {
+            *f = prior;
+            self.stats.frames_rejected_layout += 1;
+            return Ok(false);
+        };
+        if tries > 1 {
+            self.stats.associations_pruned += 1;
+        }
+        self.last_report = Some(FusionReport {
+            initialisation: self.stats.initialisations,
+            t_capture: t,
+            markers: matched,
+            rows: c.m,
+            nis: c.nis,
+        });
+        Ok(true)
+    }
+
+    /// The measurement rows of an assignment (bearings, and the rates when used), without
+    /// marker `leave_out`: row indices into the predicted measurement, values, variances, and
+    /// the markers matched.
+    fn rows_of(
+        &self,
+        assignment: &[Option<usize>; MAX_MARKERS],
+        leave_out: Option<usize>,
+        dets: &[(f64, f64, Option<[f64; 2]>)],
+        nm: usize,
+    ) -> (
+        ArrayVec<usize, MZ>,
+        SVector<f64, MZ>,
+        SVector<f64, MZ>,
+        usize,
+    ) {
+        let r_b = self.cfg.sigma_bearing.powi(2);
+        let r_r = self.cfg.sigma_bearing_rate.powi(2);
         let mut rows: ArrayVec<usize, MZ> = ArrayVec::new();
         let mut z = SVector::<f64, MZ>::zeros();
         let mut r = SVector::<f64, MZ>::zeros();
         let mut matched = 0;
         for (i, a) in assignment.iter().enumerate().take(nm) {
             let Some(j) = *a else { continue };
+            if leave_out == Some(i) {
+                continue;
+            }
             matched += 1;
             let d = &dets[j];
             for (k, (val, var)) in [(d.0, r_b), (d.1, r_b)].into_iter().enumerate() {
@@ -810,21 +887,41 @@ impl DeckEstimator {
                 }
             }
         }
-        self.stats.detections_associated += matched as u64;
-        self.stats.detections_unassociated += (dets.len() - matched) as u64;
-        if matched == 0 {
-            return Ok(false);
+        (rows, z, r, matched)
+    }
+
+    /// Whether the posterior state explains the fused lights' bearings within their noise: the
+    /// mean squared normalised residual at most `POSTERIOR_FIT_MAX`.
+    fn posterior_fits(
+        &self,
+        f: &Ukf<NF>,
+        omega: &Vector3<f64>,
+        assignment: &[Option<usize>; MAX_MARKERS],
+        leave_out: Option<usize>,
+        dets: &[(f64, f64, Option<[f64; 2]>)],
+        nm: usize,
+    ) -> bool {
+        let mut out = [0.0; MZ];
+        predict_markers(
+            &f.x,
+            omega,
+            &self.markers,
+            &self.mount.s_c,
+            &self.mount.r_ch,
+            &mut out[..4 * nm],
+        );
+        let (mut ss, mut n) = (0.0, 0usize);
+        for (i, a) in assignment.iter().enumerate().take(nm) {
+            let Some(j) = *a else { continue };
+            if leave_out == Some(i) {
+                continue;
+            }
+            let d = &dets[j];
+            ss += (wrap_pi(d.0 - out[4 * i]).powi(2) + wrap_pi(d.1 - out[4 * i + 1]).powi(2))
+                / self.cfg.sigma_bearing.powi(2);
+            n += 2;
         }
-        let sel = inn.select(&rows)?;
-        let c = f.correct(&sel, &z, &r)?;
-        self.last_report = Some(FusionReport {
-            initialisation: self.stats.initialisations,
-            t_capture: t,
-            markers: matched,
-            rows: c.m,
-            nis: c.nis,
-        });
-        Ok(true)
+        n > 0 && ss / n as f64 <= POSTERIOR_FIT_MAX
     }
 }
 
@@ -840,6 +937,13 @@ pub enum ImuRejection {
     #[error("a step from the previous sample beyond the spike gate")]
     Spike,
 }
+
+/// Fewest lights whose fit at the posterior is tested (fewer, any pose fits them).
+const LAYOUT_CHECK_MIN_MARKERS: usize = 4;
+/// Largest mean squared normalised bearing residual at the posterior for a consistent
+/// association: about 3σ RMS per bearing (a wrong light is off by the gate's width, 4σ and more,
+/// and the pose cannot follow it without pulling the others off).
+const POSTERIOR_FIT_MAX: f64 = 9.0;
 
 /// Global nearest-neighbour assignment of detections to markers: each marker takes at most one
 /// gated detection and each detection at most one marker; the assignment with the most matches

@@ -874,7 +874,18 @@ impl Guidance {
             };
             self.go(events, t, to, Reason::AutonomyDisabled);
         }
-        if est.is_some() && !plausible && matches!(self.phase, Phase::Idle | Phase::Tracking) {
+        // Not yet flying: an estimate that is implausible, has gone without the lights for
+        // `lost_track_s`, or whose covariance grew past its limit after converging is dropped,
+        // so that the estimator initialises afresh (a wrong initialisation whose predictions
+        // match no light would otherwise coast for the rest of the flight).
+        let grown = !sigma_ok && has_converged;
+        let lights_seen = inp
+            .last_fused_capture
+            .is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
+        if est.is_some()
+            && (!plausible || !lights_seen || grown)
+            && matches!(self.phase, Phase::Idle | Phase::Tracking)
+        {
             reset_estimator = true;
         }
         match self.phase {
@@ -964,7 +975,6 @@ impl Guidance {
                 // Holding on an estimate that has lost the lights or failed its check drifts
                 // into the deck: drop it and let the autopilot hold until vision re-acquires. A new
                 // estimate still converging is kept (it is not flown before it has converged).
-                let grown = !sigma_ok && has_converged;
                 if est.is_some() && (!consistent || grown || !vision_fresh || !plausible) {
                     reset_estimator = true;
                 }

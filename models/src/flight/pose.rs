@@ -20,7 +20,7 @@ use super::types::{ATT, MAX_MARKERS, POS};
 /// Detections a pose is searched over (the caller picks which when a frame has more).
 pub const MAX_INIT_DETECTIONS: usize = 12;
 /// Assignments refined by Gauss–Newton, the best supported first.
-pub const REFINED: usize = 4;
+pub const REFINED: usize = 12;
 /// A hypothesis's tolerance for a light's predicted ground-plane point, as a share of the
 /// layout's smallest spacing at the hypothesis's scale (the level-deck and small-offset
 /// approximations: a 10° deck tilt seen from a height of the layout's size is about 18 %).
@@ -239,15 +239,29 @@ pub enum NoPose {
     Ambiguous,
 }
 
+/// An assignment of detections to the pattern markers with its support (lights of the whole
+/// layout explained), the sum of their squared distances in tolerances, and the deck's heading
+/// in NED under it.
+#[derive(Clone, Copy, Debug)]
+struct Hypothesis {
+    assign: [Option<usize>; MAX_MARKERS],
+    support: usize,
+    cost: f64,
+    heading: f64,
+}
+
+impl Hypothesis {
+    fn better_than(&self, o: &Hypothesis) -> bool {
+        self.support > o.support || (self.support == o.support && self.cost < o.cost)
+    }
+}
+
 /// The best-supported assignments of detections to the pattern markers (`REFINED` at most, each
 /// with at least `min_matched` markers), from the level-deck similarity hypotheses.
-fn hypotheses(
-    prob: &PoseProblem,
-    min_matched: usize,
-) -> arrayvec::ArrayVec<([Option<usize>; MAX_MARKERS], usize, f64), REFINED> {
+fn hypotheses(prob: &PoseProblem, min_matched: usize) -> arrayvec::ArrayVec<Hypothesis, REFINED> {
     let nm = prob.markers.len();
     let nd = prob.bearings.len();
-    let mut out = arrayvec::ArrayVec::<([Option<usize>; MAX_MARKERS], usize, f64), REFINED>::new();
+    let mut out = arrayvec::ArrayVec::<Hypothesis, REFINED>::new();
     // Each detection's ray on the level plane one unit below the camera (NED axes).
     let mut q = [(f64::NAN, f64::NAN); MAX_INIT_DETECTIONS];
     for (j, &(az, dep)) in prob.bearings.iter().enumerate() {
@@ -331,25 +345,33 @@ fn hypotheses(
                     if matched < min_matched || assign[a] != Some(j) || assign[b] != Some(k) {
                         continue;
                     }
-                    if let Some(e) = out.iter_mut().find(|e| e.0 == assign) {
-                        e.2 = e.2.min(cost);
+                    let h = Hypothesis {
+                        assign,
+                        support,
+                        cost,
+                        heading: sn.atan2(c),
+                    };
+                    if let Some(e) = out.iter_mut().find(|e| e.assign == assign) {
+                        if h.better_than(e) {
+                            *e = h;
+                        }
                         continue;
                     }
-                    let better = |o: &([Option<usize>; MAX_MARKERS], usize, f64)| {
-                        support > o.1 || (support == o.1 && cost < o.2)
-                    };
                     if out.is_full() {
                         let worst = (0..out.len())
                             .min_by(|&x, &y| {
-                                let (ox, oy) = (&out[x], &out[y]);
-                                ox.1.cmp(&oy.1).then(oy.2.total_cmp(&ox.2))
+                                if out[y].better_than(&out[x]) {
+                                    std::cmp::Ordering::Less
+                                } else {
+                                    std::cmp::Ordering::Greater
+                                }
                             })
                             .expect("full");
-                        if better(&out[worst]) {
-                            out[worst] = (assign, support, cost);
+                        if h.better_than(&out[worst]) {
+                            out[worst] = h;
                         }
                     } else {
-                        out.push((assign, support, cost));
+                        out.push(h);
                     }
                 }
             }
@@ -373,9 +395,9 @@ pub fn solve(prob: &PoseProblem, min_matched: usize) -> Result<PoseSolution, NoP
         return Err(NoPose::Unsolvable);
     }
     let mut sols = arrayvec::ArrayVec::<PoseSolution, REFINED>::new();
-    for (assign, _, _) in hypotheses(prob, min_matched) {
+    for h in hypotheses(prob, min_matched) {
         let mut one = None;
-        evaluate(prob, &assign, &mut one);
+        evaluate(prob, &h.assign, Some(h.heading), &mut one);
         if let Some(s) = one {
             sols.push(s);
         }
@@ -398,9 +420,12 @@ pub fn solve(prob: &PoseProblem, min_matched: usize) -> Result<PoseSolution, NoP
     Ok(best)
 }
 
+/// Refines the pose of an assignment from a level-deck seed at `heading` (NED), or over a grid of
+/// eight headings without one, into `best` if it scores better.
 fn evaluate(
     prob: &PoseProblem,
     assign: &[Option<usize>; MAX_MARKERS],
+    heading: Option<f64>,
     best: &mut Option<PoseSolution>,
 ) {
     let mut pairs = arrayvec::ArrayVec::<(usize, usize), MAX_MARKERS>::new();
@@ -410,8 +435,9 @@ fn evaluate(
         }
     }
     let mut local: Option<(SVector<f64, 6>, f64, SMatrix<f64, 6, 6>)> = None;
-    for k in 0..8 {
-        let psi = k as f64 * std::f64::consts::FRAC_PI_4;
+    let grid = |k: usize| k as f64 * std::f64::consts::FRAC_PI_4;
+    for psi in (0..8).map(grid).take(if heading.is_some() { 1 } else { 8 }) {
+        let psi = heading.unwrap_or(psi);
         let Some(seed) = level_seed(prob, &pairs, psi) else {
             continue;
         };

@@ -136,6 +136,9 @@ pub struct EstimatorStats {
     pub associations_pruned: u64,
     #[serde(default)]
     pub frames_rejected_layout: u64,
+    /// Matched lights whose bearing rates failed their own gate (the bearings were fused).
+    #[serde(default)]
+    pub rates_rejected: u64,
     pub initialisations: u64,
     pub resets: u64,
     pub filter_errors: u64,
@@ -794,6 +797,31 @@ impl DeckEstimator {
             }
         }
         let assignment = associate(&d2, nm, dets.len(), self.cfg.gate_chi2);
+        // Each matched light's rates are gated on their own: a tracker pairing a light with a
+        // clutter light of the previous frame (the light itself dropped there) gives a rate far
+        // off, which would be fused beside a good bearing.
+        let r_r = self.cfg.sigma_bearing_rate.powi(2);
+        let mut rates_ok = [true; MAX_MARKERS];
+        for (i, a) in assignment.iter().enumerate().take(nm) {
+            let Some(rate) = a.and_then(|j| dets[j].2) else {
+                continue;
+            };
+            let k = 4 * i + 2;
+            let s = Matrix2::new(
+                inn.s[(k, k)] + r_r,
+                inn.s[(k, k + 1)],
+                inn.s[(k + 1, k)],
+                inn.s[(k + 1, k + 1)] + r_r,
+            );
+            let nu = Vector2::new(rate[0] - inn.z_hat[k], rate[1] - inn.z_hat[k + 1]);
+            let ok = s
+                .try_inverse()
+                .is_some_and(|s_inv| (nu.transpose() * s_inv * nu)[0] <= self.cfg.gate_chi2);
+            if !ok {
+                rates_ok[i] = false;
+                self.stats.rates_rejected += 1;
+            }
+        }
         let matched_all = assignment.iter().take(nm).filter(|a| a.is_some()).count();
         self.stats.detections_associated += matched_all as u64;
         self.stats.detections_unassociated += (dets.len() - matched_all) as u64;
@@ -813,7 +841,7 @@ impl DeckEstimator {
             {
                 continue;
             }
-            let (rows, z, r, matched) = self.rows_of(&assignment, leave_out, dets, nm);
+            let (rows, z, r, matched) = self.rows_of(&assignment, &rates_ok, leave_out, dets, nm);
             if matched == 0 {
                 continue;
             }
@@ -852,6 +880,7 @@ impl DeckEstimator {
     fn rows_of(
         &self,
         assignment: &[Option<usize>; MAX_MARKERS],
+        rates_ok: &[bool; MAX_MARKERS],
         leave_out: Option<usize>,
         dets: &[(f64, f64, Option<[f64; 2]>)],
         nm: usize,
@@ -879,7 +908,7 @@ impl DeckEstimator {
                 r[rows.len()] = var;
                 rows.push(4 * i + k);
             }
-            if let (true, Some(rate)) = (self.cfg.use_bearing_rates, d.2) {
+            if let (true, true, Some(rate)) = (self.cfg.use_bearing_rates, rates_ok[i], d.2) {
                 for (k, val) in rate.into_iter().enumerate() {
                     z[rows.len()] = val;
                     r[rows.len()] = r_r;

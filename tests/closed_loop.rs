@@ -320,3 +320,25 @@ fn a_lively_paper_deck_is_landed_in_its_windows() {
     let landed = runs.iter().filter(|s| s.safe).count();
     assert!(landed >= 12, "{landed} of {} landed safely", runs.len());
 }
+
+/// Why: a deck at sea shows lights that are not the landing lights, and the landing lights drop
+/// out; a wrong association flown is a crash. What: paper-moving with 10 spurious lights a frame
+/// (uniform over the image) and a fifth of the lights missed in each frame, 24 seeded runs: none
+/// crashed or unsafe, at least 23 landed safely (1000 of 1000 landed, 999 safe in
+/// docs/results.md; 8 aborted, 4 timed out and 1 crashed of 100 before the layout checks).
+#[test]
+fn spurious_lights_and_dropouts_do_not_take_the_lock() {
+    let mut sc = scenario("paper-moving");
+    sc.camera.spurious_per_frame = 10.0;
+    sc.camera.dropout_prob = 0.2;
+    let runs = fly_seeds(&sc, 15_001..15_025);
+    for s in &runs {
+        assert!(
+            s.outcome != Outcome::Crashed && (s.safe || s.outcome != Outcome::Landed),
+            "crashed or unsafe: {}",
+            describe(s)
+        );
+    }
+    let safe = runs.iter().filter(|s| s.safe).count();
+    assert!(safe >= 23, "{safe} of {} safe", runs.len());
+}

@@ -1,5 +1,8 @@
 //! Flight-core benchmarks: UKF predict for one IMU step, UKF update with 4 markers (bearings and
-//! rates), one full FlightCore tick, and the lockstep runner's real-time factor on paper-moving.
+//! rates), one full FlightCore tick, the lockstep runner's real-time factor on paper-moving clean
+//! and with 10 spurious lights a frame (issue 15: within 2× of clean), and the pose search at its
+//! budget's bound (`MAX_INIT_DETECTIONS` detections, four of them lights: the worst per-frame
+//! association work).
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use deckland::config::load_scenario;
@@ -136,8 +139,74 @@ fn bench_core(c: &mut Criterion) {
             black_box(res.summary.sim_time)
         })
     });
+    let mut cluttered = sc.clone();
+    cluttered.camera.spurious_per_frame = 10.0;
+    cluttered.camera.dropout_prob = 0.2;
+    g.bench_function("lockstep_paper_moving_10_spurious_full_run", |b| {
+        b.iter(|| {
+            let res = deckland_models::world::runner::run(
+                &cluttered,
+                RunOptions {
+                    seed: 1,
+                    record: false,
+                    keep_commands: false,
+                },
+            )
+            .unwrap();
+            black_box(res.summary.sim_time)
+        })
+    });
     g.finish();
 }
 
-criterion_group!(benches, bench_ukf, bench_core);
+fn bench_pose(c: &mut Criterion) {
+    use deckland_models::flight::camera::{Mount, MountConfig};
+    use deckland_models::flight::deck_model::predict_marker;
+    use deckland_models::flight::frames::euler_to_r;
+    use deckland_models::flight::pose::{MAX_INIT_DETECTIONS, PoseProblem, solve};
+    let mount = Mount::from(&MountConfig {
+        position: [0.0, 0.0, 0.05],
+        tilt_deg: [0.0; 3],
+    });
+    // The paper's layout (Table 3).
+    let markers = [
+        Vector3::new(-0.128, 0.0, 0.0),
+        Vector3::new(0.052, 0.0, 0.0),
+        Vector3::new(0.0, 0.102, 0.0),
+        Vector3::new(0.0, -0.102, 0.0),
+    ];
+    let (x, _) = state();
+    let r_ih = euler_to_r(0.02, -0.01, 0.4);
+    let mut bearings: Vec<(f64, f64)> = markers
+        .iter()
+        .map(|b| {
+            let z = predict_marker(&x, &Vector3::zeros(), b, &mount.s_c, &mount.r_ch);
+            (z[0], z[1])
+        })
+        .collect();
+    // Clutter spread over the view, deterministic.
+    let mut k = 0u64;
+    while bearings.len() < MAX_INIT_DETECTIONS {
+        k += 1;
+        let u = ((k * 2654435761) % 1000) as f64 / 1000.0 - 0.5;
+        let v = ((k * 40503 + 17) % 1000) as f64 / 1000.0 - 0.5;
+        bearings.push((0.8 * u, 0.6 * v));
+    }
+    let prob = PoseProblem {
+        markers: &markers,
+        layout_markers: &[],
+        bearings: &bearings,
+        mount: &mount,
+        r_ih: &r_ih,
+        sigma_bearing: 0.0017,
+        sigma_tilt_prior: 5f64.to_radians(),
+        miss_cost: 16.0,
+    };
+    assert!(solve(&prob, 4).is_ok(), "the bench's frame solves");
+    c.bench_function("pose_solve_4_lights_8_clutter", |b| {
+        b.iter(|| black_box(solve(&prob, 4).map(|s| s.matched)))
+    });
+}
+
+criterion_group!(benches, bench_ukf, bench_core, bench_pose);
 criterion_main!(benches);

@@ -558,6 +558,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 loaded.scenario.name,
                 loaded.files.join(" <- ")
             );
+            for w in config::layout_warnings(&loaded.scenario) {
+                println!("warning: {w}");
+            }
             Ok(())
         }
     }
@@ -568,6 +571,9 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
     loaded.scenario.sim.camera = args.camera;
     let sc = &loaded.scenario;
     tracing::info!(scenario = %sc.name, seed = args.seed, files = %loaded.files.join(" <- "), "flying");
+    for w in config::layout_warnings(sc) {
+        tracing::warn!("{w}");
+    }
     let started = std::time::Instant::now();
     let faults = match &args.faults {
         Some(p) => sim::load_faults(p)?,

@@ -59,6 +59,48 @@ pub const BUILTIN: &[(&str, &str, &str)] = &[
     ),
 ];
 
+/// What a scenario's light layout cannot tell apart: a (near-)symmetry of the whole layout, or
+/// of the pattern the estimator initialises from (`estimator.init_markers`), under a rotation.
+pub fn layout_warnings(sc: &Scenario) -> Vec<String> {
+    use deckland_models::flight::pose::{AMBIGUITY_SHARE, layout_ambiguity};
+    let markers: Vec<nalgebra::Vector3<f64>> = sc
+        .markers
+        .iter()
+        .map(|m| nalgebra::Vector3::from(*m))
+        .collect();
+    let pattern = sc
+        .estimator
+        .init_markers
+        .unwrap_or(markers.len())
+        .min(markers.len());
+    let mut out = Vec::new();
+    let mut check = |what: &str, m: &[nalgebra::Vector3<f64>]| {
+        if let Some(a) = layout_ambiguity(m, AMBIGUITY_SHARE) {
+            out.push(format!(
+                "markers: {what} is {} under a rotation of {:.0}° about the deck's z axis \
+                 (every light lands within {:.3} m, {:.0} % of the smallest spacing, of another): \
+                 the deck's heading and pose are ambiguous; move a light to break the symmetry",
+                if a.worst_miss < 1e-6 {
+                    "symmetric"
+                } else {
+                    "nearly symmetric"
+                },
+                a.rotation_deg,
+                a.worst_miss,
+                100.0 * a.share_of_spacing
+            ));
+        }
+    };
+    check("the light layout", &markers);
+    if pattern < markers.len() {
+        check(
+            "the initialisation pattern (estimator.init_markers)",
+            &markers[..pattern],
+        );
+    }
+    out
+}
+
 /// The scenario the CLI flies when none is given.
 pub const DEFAULT_SCENARIO: &str = "paper-moving";
 
@@ -859,7 +901,7 @@ mod tests {
             assert!(!l.scenario.name.is_empty(), "{}", b.name);
             n += 1;
         }
-        assert_eq!(n, 3);
+        assert_eq!(n, 4);
         for b in builtins() {
             assert!(builtin_by_path(b.path).is_some());
             b.contents

@@ -937,3 +937,31 @@ fn forecast_check_scores_the_predictor_and_report_draws_it() {
         "{e}"
     );
 }
+
+/// Why: a symmetric light layout gives the same image from two poses (no estimator can tell
+/// them apart), and a user drawing their own deck should hear it before flying. What:
+/// `check-config` on a square layout names the rotation; on the paper's layout it is silent.
+#[test]
+fn check_config_warns_of_a_symmetric_layout() {
+    let d = tmp("symmetric");
+    let f = d.join("square.toml");
+    std::fs::write(
+        &f,
+        "base = \"paper-moving\"\nname = \"square\"\nmarkers = [[0.1, 0.1, 0.0], [-0.1, 0.1, 0.0], \
+         [-0.1, -0.1, 0.0], [0.1, -0.1, 0.0]]\n",
+    )
+    .unwrap();
+    let o = deckland(&["check-config", f.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("warning: markers: the light layout is symmetric under a rotation of"),
+        "{out}"
+    );
+    let o = deckland(&["check-config", "paper-moving"]);
+    assert!(
+        !String::from_utf8_lossy(&o.stdout).contains("warning"),
+        "{}",
+        text(&o)
+    );
+}

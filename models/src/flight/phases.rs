@@ -567,6 +567,12 @@ pub struct Guidance {
     contact_time: f64,
     /// The newest capture fused with at least `min_fused_markers` lights.
     well_fused: Option<f64>,
+    /// Capture time of the newest fusion of at least `POSE_LIGHTS` lights (a pose's worth).
+    #[serde(default)]
+    posed: Option<f64>,
+    /// When the current estimate appeared (its initialisation, as guidance saw it).
+    #[serde(default)]
+    estimate_since: Option<f64>,
     /// The last commit test's outcome (for logs): margins of heave rate (m/s) and tilt (deg),
     /// negative when failed.
     #[serde(default)]
@@ -575,6 +581,9 @@ pub struct Guidance {
     #[serde(default)]
     pub last_contact: Option<ContactPrediction>,
 }
+
+/// Lights whose fusion holds the estimate to a pose (three bearings pairs give the six of a pose).
+pub const POSE_LIGHTS: usize = 3;
 
 /// One test of the touchdown window: the worst predicted value plus its confidence bound over the
 /// window, against the limit.
@@ -668,6 +677,8 @@ impl Guidance {
             committed: false,
             contact_time,
             well_fused: None,
+            posed: None,
+            estimate_since: None,
             last_window: None,
             last_contact: None,
         })
@@ -684,12 +695,17 @@ impl Guidance {
         if f.markers >= self.cfg.min_fused_markers {
             self.well_fused = Some(f.t_capture);
         }
+        if f.markers >= POSE_LIGHTS {
+            self.posed = Some(f.t_capture);
+        }
     }
 
     /// A new estimate (or none): its fusions start again.
     pub fn forget_fusions(&mut self) {
         self.nis.clear();
         self.well_fused = None;
+        self.posed = None;
+        self.estimate_since = None;
     }
     pub fn autonomy(&self) -> bool {
         self.autonomy
@@ -879,9 +895,19 @@ impl Guidance {
         // so that the estimator initialises afresh (a wrong initialisation whose predictions
         // match no light would otherwise coast for the rest of the flight).
         let grown = !sigma_ok && has_converged;
-        let lights_seen = inp
-            .last_fused_capture
-            .is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
+        // Before flight the estimate must be held to a pose by fusions of a pose's worth of
+        // lights: fusions of one or two lights keep any pose, a wrong initialisation's (from
+        // clutter) among them, since clutter near one predicted light is always found.
+        if est.is_none() {
+            self.estimate_since = None;
+        } else if self.estimate_since.is_none() {
+            self.estimate_since = Some(t);
+        }
+        let newest = match (self.posed, self.estimate_since) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        };
+        let lights_seen = newest.is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
         if est.is_some()
             && (!plausible || !lights_seen || grown)
             && matches!(self.phase, Phase::Idle | Phase::Tracking)

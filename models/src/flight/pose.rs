@@ -476,6 +476,92 @@ fn evaluate(
     });
 }
 
+/// A rotation of the deck that maps its light layout onto itself, or nearly: seen from above,
+/// the two poses give (nearly) the same image, so the pose and the heading are ambiguous.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LayoutAmbiguity {
+    /// The rotation about the deck's z axis, deg.
+    pub rotation_deg: f64,
+    /// The farthest any light lands from a light of the layout under it, m.
+    pub worst_miss: f64,
+    /// That distance as a share of the layout's smallest spacing.
+    pub share_of_spacing: f64,
+}
+
+/// The worst rotational near-symmetry of a planar layout (the deck's x, y): over every rigid
+/// motion that takes one pair of lights onto another, the one that brings every light nearest a
+/// distinct light; reported when its worst miss is within `share` of the smallest spacing (the
+/// pose search's hypotheses tell poses apart only beyond `SUPPORT_TOLERANCE`).
+pub fn layout_ambiguity(markers: &[Vector3<f64>], share: f64) -> Option<LayoutAmbiguity> {
+    let n = markers.len();
+    let mut spacing = f64::INFINITY;
+    for i in 0..n {
+        for j in i + 1..n {
+            spacing = spacing.min((markers[i] - markers[j]).xy().norm());
+        }
+    }
+    if n < 2 || !(spacing.is_finite() && spacing > 0.0) {
+        return None;
+    }
+    let mut worst_best: Option<LayoutAmbiguity> = None;
+    for a in 0..n {
+        for b in 0..n {
+            for c in 0..n {
+                for d in 0..n {
+                    if a == b || c == d || (a == c && b == d) {
+                        continue;
+                    }
+                    let (pa, pb) = (markers[a].xy(), markers[b].xy());
+                    let (pc, pd) = (markers[c].xy(), markers[d].xy());
+                    let (u, v) = (pb - pa, pd - pc);
+                    // A rigid motion only: the pair's lengths must agree.
+                    if (u.norm() - v.norm()).abs() > share * spacing {
+                        continue;
+                    }
+                    let ang = v.y.atan2(v.x) - u.y.atan2(u.x);
+                    let (sn, cs) = ang.sin_cos();
+                    let rot = |p: nalgebra::Vector2<f64>| {
+                        nalgebra::Vector2::new(cs * p.x - sn * p.y, sn * p.x + cs * p.y)
+                    };
+                    let t = pc - rot(pa);
+                    let mut used = [false; 2 * MAX_MARKERS];
+                    let mut worst = 0.0f64;
+                    let mut identity = true;
+                    for (i, m) in markers.iter().enumerate().take(2 * MAX_MARKERS) {
+                        let q = rot(m.xy()) + t;
+                        let near = (0..n.min(2 * MAX_MARKERS))
+                            .filter(|&k| !used[k])
+                            .map(|k| (k, (markers[k].xy() - q).norm()))
+                            .min_by(|x, y| x.1.total_cmp(&y.1));
+                        let Some((k, e)) = near else {
+                            worst = f64::INFINITY;
+                            break;
+                        };
+                        used[k] = true;
+                        identity &= k == i;
+                        worst = worst.max(e);
+                    }
+                    if identity || worst > share * spacing {
+                        continue;
+                    }
+                    let cand = LayoutAmbiguity {
+                        rotation_deg: wrap_pi(ang).to_degrees(),
+                        worst_miss: worst,
+                        share_of_spacing: worst / spacing,
+                    };
+                    if worst_best.is_none_or(|w| cand.worst_miss < w.worst_miss) {
+                        worst_best = Some(cand);
+                    }
+                }
+            }
+        }
+    }
+    worst_best
+}
+
+/// The share of the smallest spacing within which `layout_ambiguity` warns.
+pub const AMBIGUITY_SHARE: f64 = SUPPORT_TOLERANCE;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -631,5 +717,33 @@ mod tests {
             sol.r
         );
         assert!((sol.euler.z - -1.0).abs() < 0.02, "heading {}", sol.euler.z);
+    }
+
+    /// Why: a symmetric light layout gives the same image from two poses, so no estimator can
+    /// tell them apart; `check-config` warns. What: a square is ambiguous under 90°, an
+    /// equilateral triangle under 120°, a nearly square layout nearly so, and the paper's
+    /// asymmetric layout not at all.
+    #[test]
+    fn symmetric_layouts_are_named() {
+        let v = |x: f64, y: f64| Vector3::new(x, y, 0.0);
+        let square = [v(1.0, 1.0), v(-1.0, 1.0), v(-1.0, -1.0), v(1.0, -1.0)];
+        let a = layout_ambiguity(&square, AMBIGUITY_SHARE).expect("a square");
+        assert!(
+            (a.rotation_deg.abs() - 90.0).abs() < 1e-6
+                || (a.rotation_deg.abs() - 180.0).abs() < 1e-6,
+            "{a:?}"
+        );
+        assert!(a.worst_miss < 1e-9);
+        let h = 3f64.sqrt() / 2.0;
+        let tri = [v(1.0, 0.0), v(-0.5, h), v(-0.5, -h)];
+        let a = layout_ambiguity(&tri, AMBIGUITY_SHARE).expect("a triangle");
+        assert!((a.rotation_deg.abs() - 120.0).abs() < 1e-6, "{a:?}");
+        let nearly = [v(1.0, 1.0), v(-1.0, 1.05), v(-1.0, -1.0), v(1.05, -1.0)];
+        let a = layout_ambiguity(&nearly, AMBIGUITY_SHARE).expect("nearly a square");
+        assert!(
+            a.worst_miss > 0.0 && a.share_of_spacing < AMBIGUITY_SHARE,
+            "{a:?}"
+        );
+        assert_eq!(layout_ambiguity(&table3(), AMBIGUITY_SHARE), None);
     }
 }

@@ -6,6 +6,7 @@ use common::*;
 use deckland_models::flight::phases::chi2_quantile;
 use deckland_models::world::runner::{Lockstep, Outcome, RunOptions, Summary};
 use deckland_models::world::scenario::Scenario;
+use rayon::prelude::*;
 
 /// The paper's 64 stationary-deck approaches, from randomised starts: all safe.
 #[test]
@@ -341,4 +342,73 @@ fn spurious_lights_and_dropouts_do_not_take_the_lock() {
     }
     let safe = runs.iter().filter(|s| s.safe).count();
     assert!(safe >= 23, "{safe} of {} safe", runs.len());
+}
+
+/// Why: a deck light fails, and the landing must not depend on every light (three give a pose).
+/// What: paper-moving with each of its four lights failed for the whole flight (an occlusion from
+/// 0 s), 6 seeded runs each: every run lands safely (1000 of 1000 in docs/results.md; none
+/// initialised before `init_min_markers` went from 4 to 3).
+#[test]
+fn one_failed_deck_light_is_landed_on_the_other_three() {
+    let sc = scenario("paper-moving");
+    for light in 0..4 {
+        let plan: deckland_models::world::faults::FaultPlan = toml::from_str(&format!(
+            "[[faults]]\nat = 0.0\ntarget = \"camera\"\nkind = \"occlusion\"\nduration = 1.0e6\n\
+             markers = [{light}]\n"
+        ))
+        .unwrap();
+        let runs: Vec<Summary> = (15_101..15_107u64)
+            .into_par_iter()
+            .map(|seed| {
+                let o = RunOptions {
+                    seed,
+                    record: false,
+                    keep_commands: false,
+                };
+                deckland::sensing::lockstep(&sc, o, &plan)
+                    .unwrap()
+                    .run()
+                    .summary
+            })
+            .collect();
+        for s in &runs {
+            assert!(s.safe, "light {light} failed: {}", describe(s));
+        }
+    }
+}
+
+/// Why: at sea the landing lights are seen beside their reflections in the water and the ship's
+/// own lights, which move with the deck and persist from frame to frame (the tracker gives them
+/// rates). What: `docs/campaigns/paper-sea-clutter.toml` (reflections, three ship lights, flicker,
+/// glints, spurious lights), 16 runs with the geometric camera and 4 with rendered frames through
+/// the OpenCV pipeline: every run lands safely (200 of 200 geometric, 199 of 200 rendered in
+/// docs/results.md).
+#[test]
+fn reflections_and_ship_lights_do_not_take_the_lock() {
+    let mut sc = deckland::config::load_scenario(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../docs/campaigns/paper-sea-clutter.toml"
+    ))
+    .expect("docs/campaigns/paper-sea-clutter.toml");
+    for s in fly_seeds(&sc, 15_201..15_217) {
+        assert!(s.safe, "geometric: {}", describe(&s));
+    }
+    sc.sim.camera = deckland_models::world::scenario::CameraModel::Rendered;
+    let runs: Vec<Summary> = (15_301..15_305u64)
+        .into_par_iter()
+        .map(|seed| {
+            let o = RunOptions {
+                seed,
+                record: false,
+                keep_commands: false,
+            };
+            deckland::sensing::lockstep(&sc, o, &Default::default())
+                .unwrap()
+                .run()
+                .summary
+        })
+        .collect();
+    for s in &runs {
+        assert!(s.safe, "rendered: {}", describe(s));
+    }
 }

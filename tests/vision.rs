@@ -79,6 +79,7 @@ fn scene(rng: &mut ChaCha8Rng, intr: &Intrinsics, n: usize, apart: f64) -> Vec<L
             pixel: p,
             range_m: rng.random_range(1.0..1.5),
             velocity_px: [0.0; 2],
+            gain: 1.0,
         });
     }
     lights
@@ -184,7 +185,7 @@ fn bearings_within_the_configured_noise_of_the_geometric_truth() {
             omega: Vector3::zeros(),
             thrust: 0.0,
         };
-        let views = light_views(&camera, &vehicle, &deck, &markers, 0.0);
+        let views = light_views(&camera, &vehicle, &deck, &markers, None, 0.0);
         let inside: Vec<_> = views
             .iter()
             .filter(|v| {
@@ -400,6 +401,7 @@ fn bad_frames_are_rejected_or_flagged() {
         pixel: [x, y],
         range_m: 0.5,
         velocity_px: [0.0; 2],
+        gain: 1.0,
     };
     let lights = [
         edge(-2.0, 100.0),

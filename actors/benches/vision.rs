@@ -47,6 +47,7 @@ fn main() {
                     &start.vehicle,
                     &start.deck,
                     &sim.world.markers,
+                    None,
                     sc.render.exposure_s,
                 ));
             }

@@ -669,6 +669,7 @@ fn deserialize(chain: &[Layer], merged: Table) -> Result<Scenario, ConfigError> 
 /// Top-level sections of a scenario, for naming the section of a semantic error.
 const SECTIONS: &[&str] = &[
     "sim",
+    "clutter",
     "start",
     "criteria",
     "deck",
@@ -808,6 +809,7 @@ fn validate(scenario: &Scenario, chain: &[Layer]) -> Result<(), ConfigError> {
         ("imu", scenario.imu.validate()),
         ("camera", scenario.camera.validate()),
         ("render", scenario.render.validate()),
+        ("clutter", scenario.clutter.validate()),
     ];
     for (section, r) in world_checks {
         if let Err(e) = r {

@@ -2,6 +2,7 @@
 //! scenarios and the lockstep runner.
 
 pub mod camera;
+pub mod clutter;
 pub mod deck;
 pub mod forecast_check;
 pub mod imu;

@@ -145,6 +145,8 @@ pub struct LightView {
     pub range_m: f64,
     /// Motion of the pixel over the exposure, px per exposure (the blur segment).
     pub velocity_px: [f64; 2],
+    /// Brightness relative to a deck light at the same range (a reflection's is below 1).
+    pub gain: f64,
 }
 
 /// Renders frames of the deck lights; the config is assumed valid ([`RenderConfig::validate`]).
@@ -246,14 +248,16 @@ impl Renderer {
             let ok = light.pixel.iter().all(|v| v.is_finite())
                 && light.velocity_px.iter().all(|v| v.is_finite())
                 && light.range_m.is_finite()
-                && light.range_m > 0.0;
+                && light.range_m > 0.0
+                && light.gain.is_finite()
+                && light.gain >= 0.0;
             if !ok {
                 self.rejected_lights += 1;
                 continue;
             }
             let [rx, ry] = self.blob_radius_px(light.range_m);
             let sigma = [0.5 * rx, 0.5 * ry];
-            let peak = self.peak_dn(light.range_m);
+            let peak = self.peak_dn(light.range_m) * light.gain;
             let flux = peak * std::f64::consts::TAU * sigma[0] * sigma[1];
             let [vx, vy] = light.velocity_px;
             let speed = vx.hypot(vy);
@@ -388,6 +392,7 @@ pub fn light_views(
     vehicle: &VehicleState,
     deck: &DeckState,
     markers_deck: &[Vector3<f64>],
+    gains: Option<&[f64]>,
     exposure_s: f64,
 ) -> ArrayVec<LightView, MAX_DETECTIONS> {
     let intr = camera.config().intrinsics;
@@ -403,7 +408,8 @@ pub fn light_views(
         (s.x > 1e-3).then(|| intr.project_normalized(s.y / s.x, s.z / s.x))
     };
     let mut views = ArrayVec::new();
-    for b in markers_deck {
+    for (k, b) in markers_deck.iter().enumerate() {
+        let gain = gains.and_then(|g| g.get(k)).copied().unwrap_or(1.0);
         let Some([x, y]) = camera.true_normalized(vehicle, deck, b) else {
             continue;
         };
@@ -420,6 +426,7 @@ pub fn light_views(
             pixel,
             range_m,
             velocity_px,
+            gain,
         };
         if views.try_push(view).is_err() {
             break;
@@ -454,11 +461,12 @@ impl RenderedCamera {
         vehicle: &VehicleState,
         deck: &DeckState,
         markers_deck: &[Vector3<f64>],
+        gains: Option<&[f64]>,
         edit: impl FnOnce(&mut PixelFrame),
     ) -> Image {
         let cfg = camera.config();
         let exposure_s = self.renderer.config().exposure_s;
-        let mut views = light_views(camera, vehicle, deck, markers_deck, exposure_s);
+        let mut views = light_views(camera, vehicle, deck, markers_deck, gains, exposure_s);
         if cfg.dropout_prob > 0.0 {
             views.retain(|_| !self.rng.random_bool(cfg.dropout_prob));
         }
@@ -476,6 +484,7 @@ impl RenderedCamera {
                     pixel,
                     range_m: spurious_range,
                     velocity_px: [0.0; 2],
+                    gain: 1.0,
                 };
                 if views.try_push(spurious).is_err() {
                     break;
@@ -500,6 +509,7 @@ impl RenderedCamera {
                     pixel: *p,
                     range_m: spurious_range,
                     velocity_px: [0.0; 2],
+                    gain: 1.0,
                 });
             drawn.push(view);
         }
@@ -571,6 +581,7 @@ mod tests {
             pixel: [x, y],
             range_m: RANGE,
             velocity_px: [0.0, 0.0],
+            gain: 1.0,
         }
     }
 
@@ -1043,7 +1054,7 @@ mod tests {
         let cam = camera([-0.28, 0.09, 0.001, -0.0005, -0.012]);
         let deck = still_deck();
         let vehicle = VehicleState::at_rest(Vector3::new(0.1, -0.05, -1.5), 0.3);
-        let views = light_views(&cam, &vehicle, &deck, &markers(), 0.01);
+        let views = light_views(&cam, &vehicle, &deck, &markers(), None, 0.01);
         assert_eq!(views.len(), 4);
         for (v, b) in views.iter().zip(markers()) {
             assert_eq!(Some(v.pixel), cam.true_pixel(&vehicle, &deck, &b));
@@ -1064,7 +1075,7 @@ mod tests {
                 0.0,
             )
         };
-        let views = light_views(&cam, &moving, &deck, &[b], 0.01);
+        let views = light_views(&cam, &moving, &deck, &[b], None, 0.01);
         let v = views[0];
         assert!((v.pixel[0] - 375.5).abs() < 1e-9 && (v.pixel[1] - 239.5).abs() < 1e-9);
         assert!(v.velocity_px[0].abs() < 1e-9, "{:?}", v.velocity_px);
@@ -1079,15 +1090,15 @@ mod tests {
             omega: Vector3::new(0.0, 0.0, 1.0),
             ..VehicleState::at_rest(Vector3::new(-0.5, 0.0, -2.0), 0.0)
         };
-        let v = light_views(&cam, &yawing, &deck, &[Vector3::zeros()], 0.01)[0];
+        let v = light_views(&cam, &yawing, &deck, &[Vector3::zeros()], None, 0.01)[0];
         assert!(
             v.velocity_px[0].abs() > 0.5 && v.velocity_px[1].abs() < 0.05,
             "{v:?}"
         );
         // Invisible markers are left out; no exposure, no motion.
         let far = VehicleState::at_rest(Vector3::new(0.0, 0.0, -40.0), 0.0);
-        assert!(light_views(&cam, &far, &deck, &markers(), 0.01).is_empty());
-        let v = light_views(&cam, &moving, &deck, &[b], 0.0)[0];
+        assert!(light_views(&cam, &far, &deck, &markers(), None, 0.01).is_empty());
+        let v = light_views(&cam, &moving, &deck, &[b], None, 0.0)[0];
         assert_eq!(v.velocity_px, [0.0, 0.0]);
     }
 
@@ -1098,7 +1109,7 @@ mod tests {
         let cam = camera([-0.28, 0.09, 0.001, -0.0005, -0.012]);
         let deck = still_deck();
         let vehicle = VehicleState::at_rest(Vector3::new(0.4, 0.2, -2.5), 0.3);
-        let views = light_views(&cam, &vehicle, &deck, &markers(), 0.01);
+        let views = light_views(&cam, &vehicle, &deck, &markers(), None, 0.01);
         // Unsaturated (≈150 DN peak) blobs of about 3 px radius at the lights' ≈2.5 m.
         let cfg = RenderConfig {
             noise_sigma_dn: 0.0,

@@ -24,6 +24,7 @@ use crate::flight::vision::{CameraFrame, ImageFrame, LightDetector, Vision, Visi
 use crate::flight::{FlightConfig, FlightCore};
 
 use super::camera::GeometricCamera;
+use super::clutter;
 use super::deck::{DeckMotion, DeckState};
 use super::faults::{FaultPlan, SensorFaultStats, SensorFaults};
 use super::imu::Imu;
@@ -368,6 +369,8 @@ pub struct WorldSim {
     touchdown: Option<Touchdown>,
     ended: Option<Outcome>,
     faults: Option<SensorFaults>,
+    /// The scene's clutter (reflections, ship lights, flicker): its own random stream.
+    clutter_rng: ChaCha8Rng,
 }
 
 impl WorldSim {
@@ -402,6 +405,7 @@ impl WorldSim {
             touchdown: None,
             ended: None,
             faults: None,
+            clutter_rng: ChaCha8Rng::seed_from_u64(stream_seed(seed, 8)),
         })
     }
 
@@ -498,6 +502,25 @@ impl WorldSim {
                     .collect::<Vec<_>>();
                 &occluded[..]
             };
+            // Reflections, ship lights and flicker (`[clutter]`), over the unoccluded markers.
+            let scene = (!self.scenario.clutter.is_empty()).then(|| {
+                clutter::scene_lights(
+                    &self.scenario.clutter,
+                    &deck,
+                    visible,
+                    &mut self.clutter_rng,
+                )
+            });
+            let scene_points: arrayvec::ArrayVec<
+                Vector3<f64>,
+                { crate::flight::types::MAX_DETECTIONS },
+            > = scene.iter().flatten().map(|l| l.b_d).collect();
+            let scene_gains: arrayvec::ArrayVec<f64, { crate::flight::types::MAX_DETECTIONS }> =
+                scene.iter().flatten().map(|l| l.gain).collect();
+            let (visible, gains) = match &scene {
+                Some(_) => (&scene_points[..], Some(&scene_gains[..])),
+                None => (visible, None),
+            };
             let intr = &self.scenario.camera.intrinsics;
             let size = (intr.width, intr.height);
             let seq = self.frame_seq;
@@ -511,7 +534,7 @@ impl WorldSim {
                     CameraFrame::Pixels(px)
                 }
                 Some(cam) => {
-                    let image = cam.capture(&self.world.camera, &vs, &deck, visible, |px| {
+                    let image = cam.capture(&self.world.camera, &vs, &deck, visible, gains, |px| {
                         if let Some(f) = faults {
                             f.apply_frame(t, px, size);
                         }

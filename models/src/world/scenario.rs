@@ -42,6 +42,9 @@ pub struct Scenario {
     /// The light detector that runs on images.
     #[serde(default)]
     pub vision: DetectorConfig,
+    /// Lights besides the markers, and markers that flicker (both cameras).
+    #[serde(default)]
+    pub clutter: super::clutter::ClutterConfig,
     pub estimator: EstimatorConfig,
     pub guidance: GuidanceConfig,
     pub control: ControlConfig,

@@ -44,6 +44,9 @@ pub struct CameraSimConfig {
     /// Probability that a visible light is missed.
     #[serde(default)]
     pub dropout_prob: f64,
+    /// Probability that a whole frame is lost (never delivered).
+    #[serde(default)]
+    pub frame_drop_prob: f64,
 }
 
 fn default_rate_hz() -> f64 {
@@ -70,6 +73,12 @@ impl CameraSimConfig {
             "camera.dropout_prob",
             self.dropout_prob,
             "must be in [0, 1]",
+        )?;
+        check(
+            (0.0..1.0).contains(&self.frame_drop_prob),
+            "camera.frame_drop_prob",
+            self.frame_drop_prob,
+            "must be in [0, 1)",
         )?;
         let i = &self.intrinsics;
         check(
@@ -275,6 +284,7 @@ mod tests {
             max_range: 30.0,
             spurious_per_frame: 0.0,
             dropout_prob: 0.0,
+            frame_drop_prob: 0.0,
         }
     }
 

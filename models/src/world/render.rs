@@ -1042,6 +1042,7 @@ mod tests {
                 max_range: 30.0,
                 spurious_per_frame: 0.0,
                 dropout_prob: 0.0,
+                frame_drop_prob: 0.0,
             },
             0,
         )

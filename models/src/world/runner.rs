@@ -371,6 +371,9 @@ pub struct WorldSim {
     faults: Option<SensorFaults>,
     /// The scene's clutter (reflections, ship lights, flicker): its own random stream.
     clutter_rng: ChaCha8Rng,
+    /// Whole frames lost on the way (`camera.frame_drop_prob`): their stream and count.
+    drop_rng: ChaCha8Rng,
+    pub frames_dropped: u64,
 }
 
 impl WorldSim {
@@ -406,6 +409,8 @@ impl WorldSim {
             ended: None,
             faults: None,
             clutter_rng: ChaCha8Rng::seed_from_u64(stream_seed(seed, 8)),
+            drop_rng: ChaCha8Rng::seed_from_u64(stream_seed(seed, 9)),
+            frames_dropped: 0,
         })
     }
 
@@ -547,8 +552,13 @@ impl WorldSim {
                 }
             };
             self.frame_seq += 1;
-            self.in_flight
-                .push_back((t + self.scenario.camera.latency_s, frame));
+            let p_drop = self.scenario.camera.frame_drop_prob;
+            if p_drop > 0.0 && self.drop_rng.random_bool(p_drop) {
+                self.frames_dropped += 1;
+            } else {
+                self.in_flight
+                    .push_back((t + self.scenario.camera.latency_s, frame));
+            }
         }
         let wind = self.world.wind.step(dt);
         self.world.vehicle.step(dt, &self.input, &wind);

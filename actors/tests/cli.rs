@@ -179,6 +179,7 @@ fn detect_reports_the_lights_of_an_image_and_annotates_it() {
         pixel,
         range_m: 1.0,
         velocity_px: [0.0; 2],
+        gain: 1.0,
     })
     .collect();
     let img = d.join("frame.pgm");

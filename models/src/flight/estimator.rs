@@ -24,7 +24,7 @@ use super::deck_model::{
 };
 use super::frames::{gravity_ned, quat_to_r, wrap_pi};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
-use super::types::{DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, RATE};
+use super::types::{ATT, DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, POS, RATE};
 use super::ukf::{Innovation, Ukf, UkfError, UkfParams, UkfStats};
 
 /// Rows of the stacked measurement (21): four per marker.
@@ -139,6 +139,12 @@ pub struct EstimatorStats {
     /// Matched lights whose bearing rates failed their own gate (the bearings were fused).
     #[serde(default)]
     pub rates_rejected: u64,
+    /// Locks challenged by a fresh pose search (held by fewer lights than the layout has), and
+    /// those given up for the challenger: a pose within the noise that explains more lights.
+    #[serde(default)]
+    pub lock_challenges: u64,
+    #[serde(default)]
+    pub relocks: u64,
     pub initialisations: u64,
     pub resets: u64,
     pub filter_errors: u64,
@@ -242,6 +248,11 @@ pub struct DeckEstimator {
     /// sample starts from it.
     anchor: Option<(FilterVector, FilterMatrix)>,
     last_report: Option<FusionReport>,
+    /// Tracking frames since the lock was last challenged by a fresh pose search, the most
+    /// lights one of them fused, and how many challenges in a row found a better pose.
+    since_challenge: u32,
+    held_max: usize,
+    challenger_wins: u32,
     stats: EstimatorStats,
     ukf_stats: UkfStats,
 }
@@ -348,6 +359,9 @@ impl DeckEstimator {
             last_fused_capture: f64::NEG_INFINITY,
             anchor: None,
             last_report: None,
+            since_challenge: 0,
+            held_max: 0,
+            challenger_wins: 0,
             stats: EstimatorStats::default(),
             ukf_stats: UkfStats::default(),
         })
@@ -418,6 +432,9 @@ impl DeckEstimator {
         self.last_fused_capture = f64::NEG_INFINITY;
         self.anchor = None;
         self.last_report = None;
+        self.since_challenge = 0;
+        self.held_max = 0;
+        self.challenger_wins = 0;
         self.stats.resets += 1;
     }
 
@@ -626,6 +643,44 @@ impl DeckEstimator {
                     .mean_gyro(frame.t_capture - dt, frame.t_capture)
             })
             .unwrap_or(u_c.omega);
+        // The nearer sample's attitude: the pose search only needs it for its seeds.
+        let r_ih_frame = match &next {
+            Some(n) if s_c > 0.5 => n.r_hi.transpose(),
+            _ => entry.r_hi.transpose(),
+        };
+        // A lock that fused fewer lights than the layout has in every one of the last
+        // `CHALLENGE_EVERY` frames is challenged: three lights that persist (ship lights moving
+        // with the deck) can hold a wrong pose that no fusion contradicts, while the landing
+        // lights stand unexplained elsewhere in the frame. A fresh search that finds a pose
+        // within the noise explaining more lights, away from the lock, in `CHALLENGE_WINS`
+        // challenges in a row (a coincidence of clutter does not persist) replaces it: an
+        // initialisation afresh.
+        let mut start = start;
+        if let Some((x, _, _)) = &start {
+            self.since_challenge += 1;
+            if self.since_challenge >= CHALLENGE_EVERY {
+                let held = self.held_max;
+                self.since_challenge = 0;
+                self.held_max = 0;
+                let mut won = false;
+                if held < self.markers.len() {
+                    self.stats.lock_challenges += 1;
+                    if let Some(sol) = self.search_pose(&dets, &r_ih_frame)
+                        && sol.matched > held
+                    {
+                        let r = x.fixed_rows::<3>(POS).into_owned();
+                        won = (sol.r - r).norm() > 0.1 * r.norm().max(1e-3)
+                            || wrap_pi(sol.euler.z - x[ATT + 2]).abs() > 0.35;
+                    }
+                }
+                self.challenger_wins = if won { self.challenger_wins + 1 } else { 0 };
+                if self.challenger_wins >= CHALLENGE_WINS {
+                    self.challenger_wins = 0;
+                    self.stats.relocks += 1;
+                    start = None;
+                }
+            }
+        }
         let result = match start {
             Some((x, p, t0)) => {
                 let mut f = Ukf::new(x, p, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST);
@@ -640,12 +695,9 @@ impl DeckEstimator {
                 r
             }
             None => {
-                // The nearer sample's attitude: the pose solve only needs it for its seeds.
-                let r_ih = match &next {
-                    Some(n) if s_c > 0.5 => n.r_hi.transpose(),
-                    _ => entry.r_hi.transpose(),
-                };
-                match self.initialise(&dets, &r_ih) {
+                self.since_challenge = 0;
+                self.held_max = 0;
+                match self.initialise(&dets, &r_ih_frame) {
                     Some(f) => Ok((f, true)),
                     None => return,
                 }
@@ -688,17 +740,18 @@ impl DeckEstimator {
         self.stats.frames_fused += 1;
     }
 
-    fn initialise(
+    /// The pose of one frame's detections from the pose search, if it is unambiguous, within
+    /// the bearings' noise and the configured limit, with `init_min_markers` lights at least.
+    fn search_pose(
         &mut self,
         dets: &[(f64, f64, Option<[f64; 2]>)],
         r_ih: &Matrix3<f64>,
-    ) -> Option<Ukf<NF>> {
+    ) -> Option<pose::PoseSolution> {
         // The pose search takes at most MAX_INIT_DETECTIONS lights: those tracked from the
         // previous frame (with rates) first, as clutter rarely persists from frame to frame.
         if dets.len() < self.cfg.init_min_markers {
             return None;
         }
-        self.stats.init_attempts += 1;
         let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> = dets
             .iter()
             .filter(|d| d.2.is_some())
@@ -738,6 +791,19 @@ impl DeckEstimator {
             self.stats.init_no_fit += 1;
             return None;
         }
+        Some(sol)
+    }
+
+    fn initialise(
+        &mut self,
+        dets: &[(f64, f64, Option<[f64; 2]>)],
+        r_ih: &Matrix3<f64>,
+    ) -> Option<Ukf<NF>> {
+        if dets.len() < self.cfg.init_min_markers {
+            return None;
+        }
+        self.stats.init_attempts += 1;
+        let sol = self.search_pose(dets, r_ih)?;
         let mut x = FilterVector::zeros();
         let mut p = FilterMatrix::zeros();
         sol.write_state(&mut x, &mut p);
@@ -864,6 +930,7 @@ impl DeckEstimator {
         if tries > 1 {
             self.stats.associations_pruned += 1;
         }
+        self.held_max = self.held_max.max(matched);
         self.last_report = Some(FusionReport {
             initialisation: self.stats.initialisations,
             t_capture: t,
@@ -967,6 +1034,10 @@ pub enum ImuRejection {
     Spike,
 }
 
+/// Tracking frames between challenges of a lock held by fewer lights than the layout has, and
+/// the challenges in a row a better pose must win to replace it.
+const CHALLENGE_EVERY: u32 = 10;
+const CHALLENGE_WINS: u32 = 3;
 /// Fewest lights whose fit at the posterior is tested (fewer, any pose fits them).
 const LAYOUT_CHECK_MIN_MARKERS: usize = 4;
 /// Largest mean squared normalised bearing residual at the posterior for a consistent

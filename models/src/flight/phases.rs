@@ -567,7 +567,8 @@ pub struct Guidance {
     contact_time: f64,
     /// The newest capture fused with at least `min_fused_markers` lights.
     well_fused: Option<f64>,
-    /// Capture time of the newest fusion of at least `POSE_LIGHTS` lights (a pose's worth).
+    /// Capture time of the newest fusion of at least `POSE_LIGHTS` lights (a pose's worth) since
+    /// the estimate appeared: it confirms the estimate before flight.
     #[serde(default)]
     posed: Option<f64>,
     /// When the current estimate appeared (its initialisation, as guidance saw it).
@@ -890,24 +891,28 @@ impl Guidance {
             };
             self.go(events, t, to, Reason::AutonomyDisabled);
         }
-        // Not yet flying: an estimate that is implausible, has gone without the lights for
-        // `lost_track_s`, or whose covariance grew past its limit after converging is dropped,
-        // so that the estimator initialises afresh (a wrong initialisation whose predictions
-        // match no light would otherwise coast for the rest of the flight).
+        // Not yet flying: an estimate that is implausible, unconfirmed, has gone without the
+        // lights for `lost_track_s`, or whose covariance grew past its limit after converging is
+        // dropped, so that the estimator initialises afresh (a wrong initialisation whose
+        // predictions match no light would otherwise coast for the rest of the flight).
         let grown = !sigma_ok && has_converged;
-        // Before flight the estimate must be held to a pose by fusions of a pose's worth of
-        // lights: fusions of one or two lights keep any pose, a wrong initialisation's (from
-        // clutter) among them, since clutter near one predicted light is always found.
+        // Before flight a new estimate must be confirmed, within `lost_track_s`, by a fusion of
+        // a pose's worth of lights: fusions of one or two keep any pose, a wrong
+        // initialisation's (from clutter) among them, since clutter near one predicted light is
+        // always found. Once confirmed it may go on with fewer (lights leave the view).
         if est.is_none() {
             self.estimate_since = None;
         } else if self.estimate_since.is_none() {
             self.estimate_since = Some(t);
         }
-        let newest = match (self.posed, self.estimate_since) {
-            (Some(a), Some(b)) => Some(a.max(b)),
-            (a, b) => a.or(b),
-        };
-        let lights_seen = newest.is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
+        let unconfirmed = self.posed.is_none()
+            && self
+                .estimate_since
+                .is_some_and(|t0| t - t0 > self.cfg.lost_track_s);
+        let lights_seen = !unconfirmed
+            && inp
+                .last_fused_capture
+                .is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
         if est.is_some()
             && (!plausible || !lights_seen || grown)
             && matches!(self.phase, Phase::Idle | Phase::Tracking)

@@ -574,6 +574,9 @@ pub struct Guidance {
     /// When the current estimate appeared (its initialisation, as guidance saw it).
     #[serde(default)]
     estimate_since: Option<f64>,
+    /// The initialisation of the estimate the current approach started on.
+    #[serde(default)]
+    flown_initialisation: Option<u64>,
     /// The last commit test's outcome (for logs): margins of heave rate (m/s) and tilt (deg),
     /// negative when failed.
     #[serde(default)]
@@ -680,6 +683,7 @@ impl Guidance {
             well_fused: None,
             posed: None,
             estimate_since: None,
+            flown_initialisation: None,
             last_window: None,
             last_contact: None,
         })
@@ -738,6 +742,10 @@ impl Guidance {
     }
 
     fn go(&mut self, events: &mut ArrayVec<PhaseEvent, 4>, t: f64, to: Phase, reason: Reason) {
+        if to == Phase::Approach && !matches!(self.phase, Phase::Waiting) {
+            // The estimate an approach is flown on: another one (a relock) is not flown on.
+            self.flown_initialisation = self.nis.initialisation();
+        }
         if self.phase != to {
             if !events.is_full() {
                 events.push(PhaseEvent {
@@ -938,7 +946,9 @@ impl Guidance {
                 }
             }
             Phase::Approach | Phase::Touchdown | Phase::Waiting => {
-                let reason = if est.is_none() {
+                let relocked = self.nis.initialisation().is_some()
+                    && self.nis.initialisation() != self.flown_initialisation;
+                let reason = if est.is_none() || relocked {
                     Some(Reason::EstimatorReset)
                 } else if !vision_fresh && self.phase != Phase::Touchdown {
                     // Close to the deck the lights leave the view: the touchdown controller goes on

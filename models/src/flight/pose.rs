@@ -407,9 +407,12 @@ pub fn solve(prob: &PoseProblem, min_matched: usize) -> Result<PoseSolution, NoP
         .min_by(|a, b| a.score.total_cmp(&b.score))
         .copied()
         .ok_or(NoPose::NoFit)?;
-    // Another assignment whose pose differs and whose fit is within one missed light's cost.
+    // Another assignment that explains as many lights, whose pose differs and whose fit is
+    // within one missed light's cost (one that explains fewer is a worse explanation, not a
+    // rival: three persistent ship lights fit exactly beside the four landing lights).
     let rival = sols.iter().any(|s| {
         s.assignment != best.assignment
+            && s.matched >= best.matched
             && s.score < best.score + prob.miss_cost
             && ((s.r - best.r).norm() > 0.1 * best.r.norm()
                 || wrap_pi(s.euler.z - best.euler.z).abs() > 0.35)

@@ -6,7 +6,6 @@ use common::*;
 use deckland_models::flight::phases::chi2_quantile;
 use deckland_models::world::runner::{Lockstep, Outcome, RunOptions, Summary};
 use deckland_models::world::scenario::Scenario;
-use rayon::prelude::*;
 
 /// The paper's 64 stationary-deck approaches, from randomised starts: all safe.
 #[test]
@@ -333,14 +332,7 @@ fn spurious_lights_and_dropouts_do_not_take_the_lock() {
     sc.camera.spurious_per_frame = 10.0;
     sc.camera.dropout_prob = 0.2;
     let runs = fly_seeds(&sc, 15_001..15_025);
-    for s in &runs {
-        assert!(
-            s.outcome != Outcome::Crashed && (s.safe || s.outcome != Outcome::Landed),
-            "crashed or unsafe: {}",
-            describe(s)
-        );
-    }
-    let safe = runs.iter().filter(|s| s.safe).count();
+    let safe = none_unsafe(&runs);
     assert!(safe >= 23, "{safe} of {} safe", runs.len());
 }
 
@@ -357,20 +349,7 @@ fn one_failed_deck_light_is_landed_on_the_other_three() {
              markers = [{light}]\n"
         ))
         .unwrap();
-        let runs: Vec<Summary> = (15_101..15_107u64)
-            .into_par_iter()
-            .map(|seed| {
-                let o = RunOptions {
-                    seed,
-                    record: false,
-                    keep_commands: false,
-                };
-                deckland::sensing::lockstep(&sc, o, &plan)
-                    .unwrap()
-                    .run()
-                    .summary
-            })
-            .collect();
+        let runs = fly_seeds_with(&sc, 15_101..15_107u64, &plan);
         for s in &runs {
             assert!(s.safe, "light {light} failed: {}", describe(s));
         }
@@ -394,20 +373,7 @@ fn reflections_and_ship_lights_do_not_take_the_lock() {
         assert!(s.safe, "geometric: {}", describe(&s));
     }
     sc.sim.camera = deckland_models::world::scenario::CameraModel::Rendered;
-    let runs: Vec<Summary> = (15_301..15_305u64)
-        .into_par_iter()
-        .map(|seed| {
-            let o = RunOptions {
-                seed,
-                record: false,
-                keep_commands: false,
-            };
-            deckland::sensing::lockstep(&sc, o, &Default::default())
-                .unwrap()
-                .run()
-                .summary
-        })
-        .collect();
+    let runs = fly_seeds_with(&sc, 15_301..15_305u64, &Default::default());
     for s in &runs {
         assert!(s.safe, "rendered: {}", describe(s));
     }

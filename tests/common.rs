@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use deckland::config::load_scenario;
-use deckland_models::world::runner::{RunOptions, Summary, run};
+use deckland_models::world::runner::{Outcome, RunOptions, Summary, run};
 use deckland_models::world::scenario::Scenario;
 use rayon::prelude::*;
 
@@ -61,6 +61,46 @@ pub fn fly_seeds(sc: &Scenario, seeds: impl IntoParallelIterator<Item = u64>) ->
         .collect();
     out.sort_by_key(|s| s.seed);
     out
+}
+
+/// Flies `sc` once per seed through the vision pipeline of its camera model (rendered frames
+/// through the detector) with the sensor faults of `plan`, in parallel, summaries in seed order.
+#[allow(dead_code)]
+pub fn fly_seeds_with(
+    sc: &Scenario,
+    seeds: impl IntoParallelIterator<Item = u64>,
+    plan: &deckland_models::world::faults::FaultPlan,
+) -> Vec<Summary> {
+    let mut out: Vec<Summary> = seeds
+        .into_par_iter()
+        .map(|seed| {
+            let o = RunOptions {
+                seed,
+                record: false,
+                keep_commands: false,
+            };
+            deckland::sensing::lockstep(sc, o, plan)
+                .expect("runs")
+                .run()
+                .summary
+        })
+        .collect();
+    out.sort_by_key(|s| s.seed);
+    out
+}
+
+/// Asserts that no run touched down unsafely or crashed (a wave-off or a timeout may be), and
+/// returns how many were safe.
+#[allow(dead_code)]
+pub fn none_unsafe(runs: &[Summary]) -> usize {
+    for s in runs {
+        assert!(
+            s.safe || matches!(s.outcome, Outcome::Aborted | Outcome::Timeout),
+            "unsafe or crashed: {}",
+            describe(s)
+        );
+    }
+    runs.iter().filter(|s| s.safe).count()
 }
 
 pub fn median(mut v: Vec<f64>) -> f64 {

@@ -125,36 +125,22 @@ fn bench_core(c: &mut Criterion) {
     });
     let mut g = c.benchmark_group("runner");
     g.sample_size(10);
-    g.bench_function("lockstep_paper_moving_full_run", |b| {
-        b.iter(|| {
-            let res = deckland_models::world::runner::run(
-                &sc,
-                RunOptions {
-                    seed: 1,
-                    record: false,
-                    keep_commands: false,
-                },
-            )
-            .unwrap();
-            black_box(res.summary.sim_time)
-        })
-    });
+    // One whole flight, seed 1.
+    let fly = |sc: &deckland_models::world::scenario::Scenario| {
+        let opts = RunOptions {
+            seed: 1,
+            record: false,
+            keep_commands: false,
+        };
+        let res = deckland_models::world::runner::run(sc, opts).unwrap();
+        black_box(res.summary.sim_time)
+    };
+    g.bench_function("lockstep_paper_moving_full_run", |b| b.iter(|| fly(&sc)));
     let mut cluttered = sc.clone();
     cluttered.camera.spurious_per_frame = 10.0;
     cluttered.camera.dropout_prob = 0.2;
     g.bench_function("lockstep_paper_moving_10_spurious_full_run", |b| {
-        b.iter(|| {
-            let res = deckland_models::world::runner::run(
-                &cluttered,
-                RunOptions {
-                    seed: 1,
-                    record: false,
-                    keep_commands: false,
-                },
-            )
-            .unwrap();
-            black_box(res.summary.sim_time)
-        })
+        b.iter(|| fly(&cluttered))
     });
     g.finish();
 }

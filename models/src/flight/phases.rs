@@ -1763,6 +1763,70 @@ mod tests {
         }
     }
 
+    /// Why: fusions of one or two lights keep any pose, a wrong initialisation's from clutter
+    /// among them; before flight such an estimate must not linger. What: an estimate fused one
+    /// light a frame from its start is dropped once `lost_track_s` (1 s) has passed; one
+    /// confirmed by a fusion of three lights is kept when it goes on with fewer.
+    #[test]
+    fn an_estimate_not_confirmed_by_three_lights_is_dropped_before_flight() {
+        use crate::flight::estimator::FusionReport;
+        let fusion = |t: f64, markers: usize| FusionReport {
+            initialisation: 1,
+            t_capture: t,
+            markers,
+            rows: 4 * markers,
+            nis: 4.0 * markers as f64,
+        };
+        for (first, dropped) in [(1, true), (3, false)] {
+            let mut g = guidance();
+            let e = estimate(0.0, 0.01);
+            let mut reset_at = None;
+            for k in 0..30 {
+                let t = 0.1 * k as f64;
+                g.on_fusion(&fusion(t, if k == 0 { first } else { 1 }));
+                let (o, _) = step(&mut g, t, Some(&e), Some(&rel(-0.8)), t);
+                if o.reset_estimator && reset_at.is_none() {
+                    reset_at = Some(t);
+                }
+            }
+            match (dropped, reset_at) {
+                (true, Some(t)) => assert!((1.0..1.3).contains(&t), "dropped at {t}"),
+                (false, None) => {}
+                _ => panic!("first fusion of {first} lights: reset at {reset_at:?}"),
+            }
+        }
+    }
+
+    /// Why: a relock replaces the estimate an approach was flown on by an unproven one. What:
+    /// in an approach, fusions of a newer initialisation wave off with `estimator-reset`.
+    #[test]
+    fn an_approach_waves_off_when_its_estimate_is_replaced() {
+        use crate::flight::estimator::FusionReport;
+        let fusion = |t: f64, initialisation: u64| FusionReport {
+            initialisation,
+            t_capture: t,
+            markers: 4,
+            rows: 16,
+            nis: 16.0,
+        };
+        let mut g = guidance();
+        g.set_autonomy(true);
+        let e = estimate(0.0, 0.01);
+        for k in 0..4 {
+            g.on_fusion(&fusion(0.1 * k as f64, 1));
+        }
+        step(&mut g, 0.3, Some(&e), Some(&rel(-0.8)), 0.3);
+        step(&mut g, 0.35, Some(&e), Some(&rel(-0.8)), 0.3);
+        assert_eq!(g.phase(), Phase::Approach);
+        g.on_fusion(&fusion(0.4, 1));
+        step(&mut g, 0.4, Some(&e), Some(&rel(-0.8)), 0.4);
+        assert_eq!(g.phase(), Phase::Approach);
+        g.on_fusion(&fusion(0.45, 2));
+        let (o, ev) = step(&mut g, 0.45, Some(&e), Some(&rel(-0.8)), 0.45);
+        assert_eq!(o.phase, Phase::Abort);
+        assert_eq!(ev[0].reason, Reason::EstimatorReset);
+    }
+
     /// The logs' names are serde's (the flight log writes the serialised reason).
     #[test]
     fn reason_names_are_the_serialised_ones() {

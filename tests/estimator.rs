@@ -424,3 +424,88 @@ fn the_imu_gate_takes_real_rate_steps_and_vibration_and_refuses_spikes() {
     assert_eq!(taken, 1, "refused {max} times, then taken");
     assert_finite_estimate(&ls);
 }
+
+/// Why: a light missed in one frame is paired by the bearing tracker in the next with whatever
+/// lit the missed frame nearby, a clutter light: its rate is then off by about 1 rad/s, and fused
+/// beside the light's good bearing it pulls the estimate and trips the NIS monitor (every abort
+/// of 100 cluttered landings before the fix). What: two estimators over a still deck fed the
+/// same frames with bearing rates, one of them with light 0's rate 1 rad/s off in every fourth
+/// frame. Claim: those rates are rejected and counted, the good ones never, and the two
+/// estimates stay within 2 mm and 0.2° of each other.
+#[test]
+fn a_bearing_rate_from_a_wrong_pairing_is_rejected() {
+    use deckland_models::flight::camera::Mount;
+    use deckland_models::flight::estimator::DeckEstimator;
+    use deckland_models::flight::frames::G0;
+    use nalgebra::UnitQuaternion;
+
+    let sc = scenario("paper-moving");
+    let flight = sc.flight_config();
+    let markers: Vec<Vector3<f64>> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
+    let mount = Mount::from(&flight.mount);
+    let mut good = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
+    let mut bad = good.clone();
+    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    truth[0] = 0.1;
+    truth[1] = 0.05;
+    truth[2] = 1.1;
+    truth[5] = -0.4;
+    let imu = |t: f64| ImuSample {
+        t,
+        specific_force: Vector3::new(0.0, 0.0, -G0),
+        gyro: Vector3::zeros(),
+        attitude: UnitQuaternion::identity(),
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut wrong = 0;
+    for k in 0..900u64 {
+        let t = k as f64 * 0.005;
+        good.on_imu(&imu(t)).unwrap();
+        bad.on_imu(&imu(t)).unwrap();
+        if k % 7 != 3 {
+            continue;
+        }
+        let mut f = Frame {
+            t_capture: t,
+            seq: k,
+            detections: Default::default(),
+            rate_interval: (k > 7).then_some(0.035),
+        };
+        for b in &markers {
+            let z = deckland_models::flight::deck_model::predict_marker(
+                &filter_state(&truth, &Vector3::zeros(), &Vector3::zeros()),
+                &Vector3::zeros(),
+                b,
+                &mount.s_c,
+                &mount.r_ch,
+            );
+            let n: f64 = rng.random_range(-0.002..0.002);
+            f.detections.push(Detection {
+                azimuth: z[0] + n,
+                depression: z[1] - n,
+                rate: (k > 7).then_some([0.0, 0.0]),
+            });
+        }
+        good.on_frame(&f);
+        if k > 7 && (k / 7) % 4 == 0 {
+            // The first light is the first detection: paired with a clutter light.
+            f.detections[0].rate = Some([1.0, -1.0]);
+            wrong += 1;
+        }
+        bad.on_frame(&f);
+    }
+    assert_eq!(good.stats().rates_rejected, 0);
+    assert!(
+        bad.stats().rates_rejected >= wrong - 1 && bad.stats().rates_rejected <= wrong,
+        "{} of {wrong} wrong rates rejected",
+        bad.stats().rates_rejected
+    );
+    let (a, b) = (good.estimate().unwrap(), bad.estimate().unwrap());
+    assert!(
+        (a.r() - b.r()).norm() < 0.002,
+        "{} m apart",
+        (a.r() - b.r()).norm()
+    );
+    let dpsi = (a.x[5] - b.x[5]).abs().to_degrees();
+    assert!(dpsi < 0.2, "{dpsi}° apart");
+}

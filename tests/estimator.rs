@@ -16,6 +16,73 @@ fn opts(seed: u64) -> RunOptions {
     }
 }
 
+/// The paper's estimator with its lights and camera mount, for the tests that feed it by hand.
+struct Bench {
+    markers: Vec<Vector3<f64>>,
+    mount: deckland_models::flight::camera::Mount,
+    estimator: deckland_models::flight::estimator::DeckEstimator,
+}
+
+fn bench() -> Bench {
+    let flight = scenario("paper-moving").flight_config();
+    let markers: Vec<Vector3<f64>> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
+    let mount = deckland_models::flight::camera::Mount::from(&flight.mount);
+    let estimator =
+        deckland_models::flight::estimator::DeckEstimator::new(&flight.estimator, &markers, mount)
+            .unwrap();
+    Bench {
+        markers,
+        mount,
+        estimator,
+    }
+}
+
+/// A level, unrotating vehicle at rest: gravity alone.
+fn hover_imu(t: f64) -> ImuSample {
+    ImuSample {
+        t,
+        specific_force: Vector3::new(0.0, 0.0, -deckland_models::flight::frames::G0),
+        gyro: Vector3::zeros(),
+        attitude: nalgebra::UnitQuaternion::identity(),
+    }
+}
+
+impl Bench {
+    /// A frame of the lights' true bearings from the relative state `truth` (deck at rest),
+    /// each with ±2 mrad of uniform noise and the given rates.
+    fn frame(
+        &self,
+        truth: &deckland_models::flight::types::StateVector,
+        t_capture: f64,
+        seq: u64,
+        rate: Option<[f64; 2]>,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> Frame {
+        let mut f = Frame {
+            t_capture,
+            seq,
+            detections: Default::default(),
+            rate_interval: rate.map(|_| 0.035),
+        };
+        for b in &self.markers {
+            let z = deckland_models::flight::deck_model::predict_marker(
+                &filter_state(truth, &Vector3::zeros(), &Vector3::zeros()),
+                &Vector3::zeros(),
+                b,
+                &self.mount.s_c,
+                &self.mount.r_ch,
+            );
+            let n: f64 = rng.random_range(-0.002..0.002);
+            f.detections.push(Detection {
+                azimuth: z[0] + n,
+                depression: z[1] - n,
+                rate,
+            });
+        }
+        f
+    }
+}
+
 fn assert_finite_estimate(ls: &Lockstep) {
     let e = ls.core.estimator.estimate().expect("estimate");
     assert!(e.x.iter().all(|v| v.is_finite()) && e.p.iter().all(|v| v.is_finite()));
@@ -235,16 +302,8 @@ fn same_seed_same_commands() {
 /// stored history and the stored IMU samples are replayed after it.
 #[test]
 fn late_frames_are_fused_at_their_capture_time() {
-    use deckland_models::flight::camera::Mount;
-    use deckland_models::flight::estimator::DeckEstimator;
-    use deckland_models::flight::frames::G0;
-    use nalgebra::UnitQuaternion;
-
-    let sc = scenario("paper-moving");
-    let flight = sc.flight_config();
-    let markers: Vec<Vector3<f64>> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
-    let mount = Mount::from(&flight.mount);
-    let mut now = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
+    let b = bench();
+    let mut now = b.estimator.clone();
     let mut late = now.clone();
     // A hovering vehicle over a still deck 1.2 m below, slightly yawed.
     let mut truth = deckland_models::flight::types::StateVector::zeros();
@@ -253,44 +312,14 @@ fn late_frames_are_fused_at_their_capture_time() {
     truth[2] = 1.2;
     truth[5] = 0.3;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-    let imu = |t: f64| ImuSample {
-        t,
-        specific_force: Vector3::new(0.0, 0.0, -G0),
-        gyro: Vector3::zeros(),
-        attitude: UnitQuaternion::identity(),
-    };
-    let frame_at = |t_c: f64, seq: u64, rng: &mut rand_chacha::ChaCha8Rng| {
-        let mut f = Frame {
-            t_capture: t_c,
-            seq,
-            detections: Default::default(),
-            rate_interval: None,
-        };
-        for b in &markers {
-            let z = deckland_models::flight::deck_model::predict_marker(
-                &filter_state(&truth, &Vector3::zeros(), &Vector3::zeros()),
-                &Vector3::zeros(),
-                b,
-                &mount.s_c,
-                &mount.r_ch,
-            );
-            let n: f64 = rng.random_range(-0.002..0.002);
-            f.detections.push(Detection {
-                azimuth: z[0] + n,
-                depression: z[1] - n,
-                rate: None,
-            });
-        }
-        f
-    };
     let mut queue: Vec<(f64, Frame)> = Vec::new();
     for k in 0..600u64 {
         let t = k as f64 * 0.005;
-        now.on_imu(&imu(t)).unwrap();
-        late.on_imu(&imu(t)).unwrap();
+        now.on_imu(&hover_imu(t)).unwrap();
+        late.on_imu(&hover_imu(t)).unwrap();
         if k % 7 == 3 {
             // Captured between two IMU samples.
-            let f = frame_at(t - 0.0021, k, &mut rng);
+            let f = b.frame(&truth, t - 0.0021, k, None, &mut rng);
             now.on_frame(&f);
             queue.push((t + 0.12, f));
         }
@@ -434,58 +463,24 @@ fn the_imu_gate_takes_real_rate_steps_and_vibration_and_refuses_spikes() {
 /// estimates stay within 2 mm and 0.2° of each other.
 #[test]
 fn a_bearing_rate_from_a_wrong_pairing_is_rejected() {
-    use deckland_models::flight::camera::Mount;
-    use deckland_models::flight::estimator::DeckEstimator;
-    use deckland_models::flight::frames::G0;
-    use nalgebra::UnitQuaternion;
-
-    let sc = scenario("paper-moving");
-    let flight = sc.flight_config();
-    let markers: Vec<Vector3<f64>> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
-    let mount = Mount::from(&flight.mount);
-    let mut good = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
+    let b = bench();
+    let mut good = b.estimator.clone();
     let mut bad = good.clone();
     let mut truth = deckland_models::flight::types::StateVector::zeros();
     truth[0] = 0.1;
     truth[1] = 0.05;
     truth[2] = 1.1;
     truth[5] = -0.4;
-    let imu = |t: f64| ImuSample {
-        t,
-        specific_force: Vector3::new(0.0, 0.0, -G0),
-        gyro: Vector3::zeros(),
-        attitude: UnitQuaternion::identity(),
-    };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     let mut wrong = 0;
     for k in 0..900u64 {
         let t = k as f64 * 0.005;
-        good.on_imu(&imu(t)).unwrap();
-        bad.on_imu(&imu(t)).unwrap();
+        good.on_imu(&hover_imu(t)).unwrap();
+        bad.on_imu(&hover_imu(t)).unwrap();
         if k % 7 != 3 {
             continue;
         }
-        let mut f = Frame {
-            t_capture: t,
-            seq: k,
-            detections: Default::default(),
-            rate_interval: (k > 7).then_some(0.035),
-        };
-        for b in &markers {
-            let z = deckland_models::flight::deck_model::predict_marker(
-                &filter_state(&truth, &Vector3::zeros(), &Vector3::zeros()),
-                &Vector3::zeros(),
-                b,
-                &mount.s_c,
-                &mount.r_ch,
-            );
-            let n: f64 = rng.random_range(-0.002..0.002);
-            f.detections.push(Detection {
-                azimuth: z[0] + n,
-                depression: z[1] - n,
-                rate: (k > 7).then_some([0.0, 0.0]),
-            });
-        }
+        let mut f = b.frame(&truth, t, k, (k > 7).then_some([0.0, 0.0]), &mut rng);
         good.on_frame(&f);
         if k > 7 && (k / 7) % 4 == 0 {
             // The first light is the first detection: paired with a clutter light.

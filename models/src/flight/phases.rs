@@ -1135,6 +1135,21 @@ mod tests {
         }
     }
 
+    /// A fusion of `markers` lights at `t` whose NIS is its expectation (two rows a light).
+    fn fusion_of(
+        t: f64,
+        markers: usize,
+        initialisation: u64,
+    ) -> crate::flight::estimator::FusionReport {
+        crate::flight::estimator::FusionReport {
+            initialisation,
+            t_capture: t,
+            markers,
+            rows: 4 * markers,
+            nis: 4.0 * markers as f64,
+        }
+    }
+
     fn step(
         g: &mut Guidance,
         t: f64,
@@ -1726,14 +1741,7 @@ mod tests {
     /// default (1) the same fusions keep it going.
     #[test]
     fn fusions_of_too_few_lights_do_not_keep_vision_fresh() {
-        use crate::flight::estimator::FusionReport;
-        let fusion = |t: f64, markers: usize| FusionReport {
-            initialisation: 1,
-            t_capture: t,
-            markers,
-            rows: 4 * markers,
-            nis: 4.0 * markers as f64,
-        };
+        let fusion = |t: f64, markers: usize| fusion_of(t, markers, 1);
         for (min, aborts) in [(2, true), (1, false)] {
             let mut c = cfg();
             c.min_fused_markers = min;
@@ -1769,14 +1777,7 @@ mod tests {
     /// confirmed by a fusion of three lights is kept when it goes on with fewer.
     #[test]
     fn an_estimate_not_confirmed_by_three_lights_is_dropped_before_flight() {
-        use crate::flight::estimator::FusionReport;
-        let fusion = |t: f64, markers: usize| FusionReport {
-            initialisation: 1,
-            t_capture: t,
-            markers,
-            rows: 4 * markers,
-            nis: 4.0 * markers as f64,
-        };
+        let fusion = |t: f64, markers: usize| fusion_of(t, markers, 1);
         for (first, dropped) in [(1, true), (3, false)] {
             let mut g = guidance();
             let e = estimate(0.0, 0.01);
@@ -1801,14 +1802,7 @@ mod tests {
     /// in an approach, fusions of a newer initialisation wave off with `estimator-reset`.
     #[test]
     fn an_approach_waves_off_when_its_estimate_is_replaced() {
-        use crate::flight::estimator::FusionReport;
-        let fusion = |t: f64, initialisation: u64| FusionReport {
-            initialisation,
-            t_capture: t,
-            markers: 4,
-            rows: 16,
-            nis: 16.0,
-        };
+        let fusion = |t: f64, initialisation: u64| fusion_of(t, 4, initialisation);
         let mut g = guidance();
         g.set_autonomy(true);
         let e = estimate(0.0, 0.01);

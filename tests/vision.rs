@@ -591,25 +591,10 @@ fn the_estimator_stays_finite_through_bad_frames_and_glint() {
 
 /// Flies `sc` with both cameras for each seed (lockstep, rendered frames through OpenCV).
 fn fly_both(sc: &Scenario, seeds: std::ops::RangeInclusive<u64>) -> (Vec<Summary>, Vec<Summary>) {
-    use rayon::prelude::*;
     let fly = |camera: CameraModel| -> Vec<Summary> {
         let mut sc = sc.clone();
         sc.sim.camera = camera;
-        seeds
-            .clone()
-            .into_par_iter()
-            .map(|seed| {
-                let o = RunOptions {
-                    seed,
-                    record: false,
-                    keep_commands: false,
-                };
-                lockstep(&sc, o, &FaultPlan::default())
-                    .unwrap()
-                    .run()
-                    .summary
-            })
-            .collect()
+        fly_seeds_with(&sc, seeds.clone(), &FaultPlan::default())
     };
     (fly(CameraModel::Geometric), fly(CameraModel::Rendered))
 }

@@ -256,6 +256,118 @@ impl Hypothesis {
     }
 }
 
+/// The smallest distance between two lights in the deck's x, y (infinite for fewer than two).
+fn smallest_spacing(markers: &[Vector3<f64>]) -> f64 {
+    let mut spacing = f64::INFINITY;
+    for (i, a) in markers.iter().enumerate() {
+        for b in &markers[i + 1..] {
+            spacing = spacing.min((a - b).xy().norm());
+        }
+    }
+    spacing
+}
+
+/// A 2-D similarity of the deck plane onto the level plane one unit below the camera:
+/// `p ↦ (c·x − s·y + t₀, s·x + c·y + t₁)`, its scale `√(c² + s²)` the inverse of the height.
+#[derive(Clone, Copy, Debug)]
+struct Similarity {
+    c: f64,
+    s: f64,
+    t: (f64, f64),
+}
+
+impl Similarity {
+    /// The similarity taking deck points `ma`, `mb` onto plane points `qa`, `qb` (as complex
+    /// numbers, `c + i·s = (qb − qa) / (mb − ma)`), if it has a finite non-zero scale.
+    fn through(
+        ma: &Vector3<f64>,
+        mb: &Vector3<f64>,
+        qa: (f64, f64),
+        qb: (f64, f64),
+    ) -> Option<Self> {
+        let (dx, dy) = (mb.x - ma.x, mb.y - ma.y);
+        let n2 = dx * dx + dy * dy;
+        if n2 <= 0.0 {
+            return None;
+        }
+        let (ex, ey) = (qb.0 - qa.0, qb.1 - qa.1);
+        let (c, s) = ((ex * dx + ey * dy) / n2, (ey * dx - ex * dy) / n2);
+        let scale = (c * c + s * s).sqrt();
+        (scale.is_finite() && scale > 0.0).then(|| Similarity {
+            c,
+            s,
+            t: (qa.0 - (c * ma.x - s * ma.y), qa.1 - (s * ma.x + c * ma.y)),
+        })
+    }
+
+    fn apply(&self, m: &Vector3<f64>) -> (f64, f64) {
+        (
+            self.c * m.x - self.s * m.y + self.t.0,
+            self.s * m.x + self.c * m.y + self.t.1,
+        )
+    }
+
+    fn scale(&self) -> f64 {
+        (self.c * self.c + self.s * self.s).sqrt()
+    }
+}
+
+/// The lights of the whole layout `all` (the pattern's `nm` first) that a similarity puts within
+/// `tol2` of a plane point `q`, each light taking the nearest free point: the pattern's
+/// assignment, the pattern lights matched, all lights matched, and the sum of their squared
+/// distances in tolerances.
+fn support(
+    all: &[Vector3<f64>],
+    nm: usize,
+    q: &[(f64, f64)],
+    sim: &Similarity,
+    tol2: f64,
+) -> ([Option<usize>; MAX_MARKERS], usize, usize, f64) {
+    let mut used = [false; MAX_INIT_DETECTIONS];
+    let mut assign = [None; MAX_MARKERS];
+    let (mut matched, mut support, mut cost) = (0usize, 0usize, 0.0);
+    for (m, mk) in all.iter().enumerate() {
+        let p = sim.apply(mk);
+        let mut near: Option<(usize, f64)> = None;
+        for (d, qd) in q.iter().enumerate() {
+            if used[d] || qd.0.is_nan() {
+                continue;
+            }
+            let e2 = (qd.0 - p.0).powi(2) + (qd.1 - p.1).powi(2);
+            if e2 < tol2 && near.is_none_or(|n| e2 < n.1) {
+                near = Some((d, e2));
+            }
+        }
+        if let Some((d, e2)) = near {
+            used[d] = true;
+            support += 1;
+            cost += e2 / tol2;
+            if m < nm {
+                assign[m] = Some(d);
+                matched += 1;
+            }
+        }
+    }
+    (assign, matched, support, cost)
+}
+
+/// Keeps `h` among the `REFINED` best in `out` (one entry an assignment, its best kept).
+fn keep_best(out: &mut arrayvec::ArrayVec<Hypothesis, REFINED>, h: Hypothesis) {
+    if let Some(e) = out.iter_mut().find(|e| e.assign == h.assign) {
+        if h.better_than(e) {
+            *e = h;
+        }
+    } else if !out.is_full() {
+        out.push(h);
+    } else {
+        // The last of the worst.
+        let worst = (1..out.len()).fold(0, |w, x| if out[x].better_than(&out[w]) { w } else { x });
+        if h.better_than(&out[worst]) {
+            out[worst] = h;
+        }
+    }
+}
+
 /// The best-supported assignments of detections to the pattern markers (`REFINED` at most, each
 /// with at least `min_matched` markers), from the level-deck similarity hypotheses.
 fn hypotheses(prob: &PoseProblem, min_matched: usize) -> arrayvec::ArrayVec<Hypothesis, REFINED> {
@@ -270,6 +382,7 @@ fn hypotheses(prob: &PoseProblem, min_matched: usize) -> arrayvec::ArrayVec<Hypo
             q[j] = (u.x / u.z, u.y / u.z);
         }
     }
+    let q = &q[..nd];
     let all: arrayvec::ArrayVec<Vector3<f64>, { 2 * MAX_MARKERS }> = prob
         .markers
         .iter()
@@ -277,104 +390,35 @@ fn hypotheses(prob: &PoseProblem, min_matched: usize) -> arrayvec::ArrayVec<Hypo
         .take(2 * MAX_MARKERS)
         .copied()
         .collect();
-    let mut spacing = f64::INFINITY;
-    for (i, a) in all.iter().enumerate() {
-        for b in &all[i + 1..] {
-            spacing = spacing.min(((a.x - b.x).powi(2) + (a.y - b.y).powi(2)).sqrt());
-        }
-    }
+    let spacing = smallest_spacing(&all);
     if !(spacing.is_finite() && spacing > 0.0) {
         return out;
     }
-    for j in 0..nd {
-        for k in 0..nd {
-            if j == k || q[j].0.is_nan() || q[k].0.is_nan() {
+    let pairs = |n: usize| (0..n).flat_map(move |i| (0..n).map(move |k| (i, k)));
+    for (j, k) in pairs(nd).filter(|(j, k)| j != k) {
+        if q[j].0.is_nan() || q[k].0.is_nan() {
+            continue;
+        }
+        for (a, b) in pairs(nm).filter(|(a, b)| a != b) {
+            let Some(sim) = Similarity::through(&prob.markers[a], &prob.markers[b], q[j], q[k])
+            else {
+                continue;
+            };
+            let tol2 = (SUPPORT_TOLERANCE * spacing * sim.scale()).powi(2);
+            let (assign, matched, support, cost) = support(&all, nm, q, &sim, tol2);
+            if matched < min_matched || assign[a] != Some(j) || assign[b] != Some(k) {
                 continue;
             }
-            let dq = (q[k].0 - q[j].0, q[k].1 - q[j].1);
-            for a in 0..nm {
-                for b in 0..nm {
-                    if a == b {
-                        continue;
-                    }
-                    let (ma, mb) = (prob.markers[a], prob.markers[b]);
-                    let db = (mb.x - ma.x, mb.y - ma.y);
-                    let n2 = db.0 * db.0 + db.1 * db.1;
-                    if n2 <= 0.0 {
-                        continue;
-                    }
-                    // s·e^{iψ} = dq / db as complex numbers.
-                    let (c, sn) = (
-                        (dq.0 * db.0 + dq.1 * db.1) / n2,
-                        (dq.1 * db.0 - dq.0 * db.1) / n2,
-                    );
-                    let scale = (c * c + sn * sn).sqrt();
-                    if !(scale.is_finite() && scale > 0.0) {
-                        continue;
-                    }
-                    let t = (
-                        q[j].0 - (c * ma.x - sn * ma.y),
-                        q[j].1 - (sn * ma.x + c * ma.y),
-                    );
-                    let tol2 = (SUPPORT_TOLERANCE * spacing * scale).powi(2);
-                    let mut used = [false; MAX_INIT_DETECTIONS];
-                    let mut assign = [None; MAX_MARKERS];
-                    let (mut matched, mut support, mut cost) = (0usize, 0usize, 0.0);
-                    for (m, mk) in all.iter().enumerate() {
-                        let p = (c * mk.x - sn * mk.y + t.0, sn * mk.x + c * mk.y + t.1);
-                        let mut near: Option<(usize, f64)> = None;
-                        for (d, qd) in q.iter().enumerate().take(nd) {
-                            if used[d] || qd.0.is_nan() {
-                                continue;
-                            }
-                            let e2 = (qd.0 - p.0).powi(2) + (qd.1 - p.1).powi(2);
-                            if e2 < tol2 && near.is_none_or(|n| e2 < n.1) {
-                                near = Some((d, e2));
-                            }
-                        }
-                        if let Some((d, e2)) = near {
-                            used[d] = true;
-                            support += 1;
-                            cost += e2 / tol2;
-                            if m < nm {
-                                assign[m] = Some(d);
-                                matched += 1;
-                            }
-                        }
-                    }
-                    if matched < min_matched || assign[a] != Some(j) || assign[b] != Some(k) {
-                        continue;
-                    }
-                    let h = Hypothesis {
-                        assign,
-                        support,
-                        cost,
-                        heading: sn.atan2(c),
-                    };
-                    if let Some(e) = out.iter_mut().find(|e| e.assign == assign) {
-                        if h.better_than(e) {
-                            *e = h;
-                        }
-                        continue;
-                    }
-                    if out.is_full() {
-                        let worst = (0..out.len())
-                            .min_by(|&x, &y| {
-                                if out[y].better_than(&out[x]) {
-                                    std::cmp::Ordering::Less
-                                } else {
-                                    std::cmp::Ordering::Greater
-                                }
-                            })
-                            .expect("full");
-                        if h.better_than(&out[worst]) {
-                            out[worst] = h;
-                        }
-                    } else {
-                        out.push(h);
-                    }
-                }
-            }
+            let heading = sim.s.atan2(sim.c);
+            keep_best(
+                &mut out,
+                Hypothesis {
+                    assign,
+                    support,
+                    cost,
+                    heading,
+                },
+            );
         }
     }
     out
@@ -394,14 +438,10 @@ pub fn solve(prob: &PoseProblem, min_matched: usize) -> Result<PoseSolution, NoP
     {
         return Err(NoPose::Unsolvable);
     }
-    let mut sols = arrayvec::ArrayVec::<PoseSolution, REFINED>::new();
-    for h in hypotheses(prob, min_matched) {
-        let mut one = None;
-        evaluate(prob, &h.assign, Some(h.heading), &mut one);
-        if let Some(s) = one {
-            sols.push(s);
-        }
-    }
+    let sols: arrayvec::ArrayVec<PoseSolution, REFINED> = hypotheses(prob, min_matched)
+        .iter()
+        .filter_map(|h| evaluate(prob, &h.assign, h.heading))
+        .collect();
     let best = sols
         .iter()
         .min_by(|a, b| a.score.total_cmp(&b.score))
@@ -423,39 +463,23 @@ pub fn solve(prob: &PoseProblem, min_matched: usize) -> Result<PoseSolution, NoP
     Ok(best)
 }
 
-/// Refines the pose of an assignment from a level-deck seed at `heading` (NED), or over a grid of
-/// eight headings without one, into `best` if it scores better.
+/// Refines the pose of an assignment from a level-deck seed at `heading` (NED) and scores it.
 fn evaluate(
     prob: &PoseProblem,
     assign: &[Option<usize>; MAX_MARKERS],
-    heading: Option<f64>,
-    best: &mut Option<PoseSolution>,
-) {
+    heading: f64,
+) -> Option<PoseSolution> {
     let mut pairs = arrayvec::ArrayVec::<(usize, usize), MAX_MARKERS>::new();
     for (i, a) in assign.iter().take(prob.markers.len()).enumerate() {
         if let Some(d) = a {
             pairs.push((i, *d));
         }
     }
-    let mut local: Option<(SVector<f64, 6>, f64, SMatrix<f64, 6, 6>)> = None;
-    let grid = |k: usize| k as f64 * std::f64::consts::FRAC_PI_4;
-    for psi in (0..8).map(grid).take(if heading.is_some() { 1 } else { 8 }) {
-        let psi = heading.unwrap_or(psi);
-        let Some(seed) = level_seed(prob, &pairs, psi) else {
-            continue;
-        };
-        let (q, cost, jtj) = refine(prob, &pairs, seed);
-        if local.as_ref().is_none_or(|l| cost < l.1) {
-            local = Some((q, cost, jtj));
-        }
-    }
-    let Some((q, cost, jtj)) = local else { return };
+    let seed = level_seed(prob, &pairs, heading)?;
+    let (q, cost, jtj) = refine(prob, &pairs, seed);
     let score = cost
         + prob.miss_cost * (prob.markers.len() - pairs.len()) as f64
         + layout_credit(prob, &pairs, &q);
-    if best.as_ref().is_some_and(|b| b.score <= score) {
-        return;
-    }
     let res = residuals(prob, &pairs, &q);
     let bearing_ss: f64 = res.iter().take(2 * pairs.len()).map(|v| v * v).sum();
     let rms = (bearing_ss / (2 * pairs.len()) as f64).sqrt() * prob.sigma_bearing;
@@ -468,7 +492,7 @@ fn evaluate(
     // The canonical triple (|θ| ≤ π/2) of the solved rotation: Gauss–Newton may end on the
     // equivalent (φ + π, π − θ, ψ + π).
     let euler = r_to_euler(&euler_to_r(q[3], q[4], q[5]));
-    *best = Some(PoseSolution {
+    Some(PoseSolution {
         r: Vector3::new(q[0], q[1], q[2]),
         euler,
         rms,
@@ -476,7 +500,7 @@ fn evaluate(
         matched: pairs.len(),
         cov,
         assignment,
-    });
+    })
 }
 
 /// A rotation of the deck that maps its light layout onto itself, or nearly: seen from above,
@@ -497,65 +521,61 @@ pub struct LayoutAmbiguity {
 /// pose search's hypotheses tell poses apart only beyond `SUPPORT_TOLERANCE`).
 pub fn layout_ambiguity(markers: &[Vector3<f64>], share: f64) -> Option<LayoutAmbiguity> {
     let n = markers.len();
-    let mut spacing = f64::INFINITY;
-    for i in 0..n {
-        for j in i + 1..n {
-            spacing = spacing.min((markers[i] - markers[j]).xy().norm());
-        }
-    }
+    let spacing = smallest_spacing(markers);
     if n < 2 || !(spacing.is_finite() && spacing > 0.0) {
         return None;
     }
+    let pairs = || {
+        (0..n)
+            .flat_map(move |a| (0..n).map(move |b| (a, b)))
+            .filter(|(a, b)| a != b)
+    };
     let mut worst_best: Option<LayoutAmbiguity> = None;
-    for a in 0..n {
-        for b in 0..n {
-            for c in 0..n {
-                for d in 0..n {
-                    if a == b || c == d || (a == c && b == d) {
-                        continue;
-                    }
-                    let (pa, pb) = (markers[a].xy(), markers[b].xy());
-                    let (pc, pd) = (markers[c].xy(), markers[d].xy());
-                    let (u, v) = (pb - pa, pd - pc);
-                    // A rigid motion only: the pair's lengths must agree.
-                    if (u.norm() - v.norm()).abs() > share * spacing {
-                        continue;
-                    }
-                    let ang = v.y.atan2(v.x) - u.y.atan2(u.x);
-                    let (sn, cs) = ang.sin_cos();
-                    let rot = |p: nalgebra::Vector2<f64>| {
-                        nalgebra::Vector2::new(cs * p.x - sn * p.y, sn * p.x + cs * p.y)
-                    };
-                    let t = pc - rot(pa);
-                    let mut used = [false; 2 * MAX_MARKERS];
-                    let mut worst = 0.0f64;
-                    let mut identity = true;
-                    for (i, m) in markers.iter().enumerate().take(2 * MAX_MARKERS) {
-                        let q = rot(m.xy()) + t;
-                        let near = (0..n.min(2 * MAX_MARKERS))
-                            .filter(|&k| !used[k])
-                            .map(|k| (k, (markers[k].xy() - q).norm()))
-                            .min_by(|x, y| x.1.total_cmp(&y.1));
-                        let Some((k, e)) = near else {
-                            worst = f64::INFINITY;
-                            break;
-                        };
-                        used[k] = true;
-                        identity &= k == i;
-                        worst = worst.max(e);
-                    }
-                    if identity || worst > share * spacing {
-                        continue;
-                    }
-                    let cand = LayoutAmbiguity {
-                        rotation_deg: wrap_pi(ang).to_degrees(),
-                        worst_miss: worst,
-                        share_of_spacing: worst / spacing,
-                    };
-                    if worst_best.is_none_or(|w| cand.worst_miss < w.worst_miss) {
-                        worst_best = Some(cand);
-                    }
-                }
+    for (a, b) in pairs() {
+        for (c, d) in pairs() {
+            if a == c && b == d {
+                continue;
+            }
+            let (pa, pb) = (markers[a].xy(), markers[b].xy());
+            let (pc, pd) = (markers[c].xy(), markers[d].xy());
+            let (u, v) = (pb - pa, pd - pc);
+            // A rigid motion only: the pair's lengths must agree.
+            if (u.norm() - v.norm()).abs() > share * spacing {
+                continue;
+            }
+            let ang = v.y.atan2(v.x) - u.y.atan2(u.x);
+            let (sn, cs) = ang.sin_cos();
+            let rot = |p: nalgebra::Vector2<f64>| {
+                nalgebra::Vector2::new(cs * p.x - sn * p.y, sn * p.x + cs * p.y)
+            };
+            let t = pc - rot(pa);
+            let mut used = [false; 2 * MAX_MARKERS];
+            let mut worst = 0.0f64;
+            let mut identity = true;
+            for (i, m) in markers.iter().enumerate().take(2 * MAX_MARKERS) {
+                let q = rot(m.xy()) + t;
+                let near = (0..n.min(2 * MAX_MARKERS))
+                    .filter(|&k| !used[k])
+                    .map(|k| (k, (markers[k].xy() - q).norm()))
+                    .min_by(|x, y| x.1.total_cmp(&y.1));
+                let Some((k, e)) = near else {
+                    worst = f64::INFINITY;
+                    break;
+                };
+                used[k] = true;
+                identity &= k == i;
+                worst = worst.max(e);
+            }
+            if identity || worst > share * spacing {
+                continue;
+            }
+            let cand = LayoutAmbiguity {
+                rotation_deg: wrap_pi(ang).to_degrees(),
+                worst_miss: worst,
+                share_of_spacing: worst / spacing,
+            };
+            if worst_best.is_none_or(|w| cand.worst_miss < w.worst_miss) {
+                worst_best = Some(cand);
             }
         }
     }

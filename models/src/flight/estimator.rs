@@ -125,7 +125,7 @@ pub struct EstimatorStats {
     pub detections_nonfinite: u64,
     pub init_attempts: u64,
     /// Initialisation attempts with no pose: no assignment supported and fitted, or two with
-    /// different poses fitted nearly as well (`pose::NoPose`).
+    /// different poses fitted nearly as well (`pose::NoPose`; lock challenges not counted).
     #[serde(default)]
     pub init_no_fit: u64,
     #[serde(default)]
@@ -139,7 +139,7 @@ pub struct EstimatorStats {
     /// Matched lights whose bearing rates failed their own gate (the bearings were fused).
     #[serde(default)]
     pub rates_rejected: u64,
-    /// Locks challenged by a fresh pose search (held by fewer lights than the layout has), and
+    /// Locks challenged by a fresh pose search (held by fewer lights than the pattern has), and
     /// those given up for the challenger: a pose within the noise that explains more lights.
     #[serde(default)]
     pub lock_challenges: u64,
@@ -648,7 +648,7 @@ impl DeckEstimator {
             Some(n) if s_c > 0.5 => n.r_hi.transpose(),
             _ => entry.r_hi.transpose(),
         };
-        // A lock that fused fewer lights than the layout has in every one of the last
+        // A lock that fused fewer lights than the pattern has in every one of the last
         // `CHALLENGE_EVERY` frames is challenged: three lights that persist (ship lights moving
         // with the deck) can hold a wrong pose that no fusion contradicts, while the landing
         // lights stand unexplained elsewhere in the frame. A fresh search that finds a pose
@@ -663,9 +663,11 @@ impl DeckEstimator {
                 self.since_challenge = 0;
                 self.held_max = 0;
                 let mut won = false;
-                if held < self.markers.len() {
+                // The search matches pattern lights only: a lock holding as many cannot lose.
+                let pattern = self.cfg.init_markers.unwrap_or(self.markers.len());
+                if held < pattern {
                     self.stats.lock_challenges += 1;
-                    if let Some(sol) = self.search_pose(&dets, &r_ih_frame)
+                    if let Ok(sol) = self.search_pose(&dets, &r_ih_frame)
                         && sol.matched > held
                     {
                         let r = x.fixed_rows::<3>(POS).into_owned();
@@ -741,17 +743,15 @@ impl DeckEstimator {
     }
 
     /// The pose of one frame's detections from the pose search, if it is unambiguous, within
-    /// the bearings' noise and the configured limit, with `init_min_markers` lights at least.
+    /// the bearings' noise and the configured limit, with `init_min_markers` lights at least;
+    /// else why not (`NoPose::NoFit` for a fit outside those limits).
     fn search_pose(
-        &mut self,
+        &self,
         dets: &[(f64, f64, Option<[f64; 2]>)],
         r_ih: &Matrix3<f64>,
-    ) -> Option<pose::PoseSolution> {
+    ) -> Result<pose::PoseSolution, pose::NoPose> {
         // The pose search takes at most MAX_INIT_DETECTIONS lights: those tracked from the
         // previous frame (with rates) first, as clutter rarely persists from frame to frame.
-        if dets.len() < self.cfg.init_min_markers {
-            return None;
-        }
         let bearings: ArrayVec<(f64, f64), MAX_INIT_DETECTIONS> = dets
             .iter()
             .filter(|d| d.2.is_some())
@@ -771,27 +771,16 @@ impl DeckEstimator {
             sigma_tilt_prior: self.cfg.init_tilt_prior_deg.to_radians(),
             miss_cost: self.cfg.gate_chi2,
         };
-        let sol = match pose::solve(&prob, self.cfg.init_min_markers) {
-            Ok(s) => s,
-            Err(pose::NoPose::Ambiguous) => {
-                self.stats.init_ambiguous += 1;
-                return None;
-            }
-            Err(_) => {
-                self.stats.init_no_fit += 1;
-                return None;
-            }
-        };
+        let sol = pose::solve(&prob, self.cfg.init_min_markers)?;
         // The fit must be within the configured limit and the bearings' own noise (the same
         // test as a fusion's: clutter lights in a pattern-like shape fit only loosely).
         if sol.rms > self.cfg.init_max_rms
             || (sol.rms / self.cfg.sigma_bearing).powi(2) > POSTERIOR_FIT_MAX
             || sol.matched < self.cfg.init_min_markers
         {
-            self.stats.init_no_fit += 1;
-            return None;
+            return Err(pose::NoPose::NoFit);
         }
-        Some(sol)
+        Ok(sol)
     }
 
     fn initialise(
@@ -803,7 +792,17 @@ impl DeckEstimator {
             return None;
         }
         self.stats.init_attempts += 1;
-        let sol = self.search_pose(dets, r_ih)?;
+        let sol = match self.search_pose(dets, r_ih) {
+            Ok(s) => s,
+            Err(pose::NoPose::Ambiguous) => {
+                self.stats.init_ambiguous += 1;
+                return None;
+            }
+            Err(_) => {
+                self.stats.init_no_fit += 1;
+                return None;
+            }
+        };
         let mut x = FilterVector::zeros();
         let mut p = FilterMatrix::zeros();
         sol.write_state(&mut x, &mut p);
@@ -845,13 +844,7 @@ impl DeckEstimator {
         // Squared Mahalanobis distances of each detection's bearings to each marker.
         let mut d2 = [[f64::INFINITY; MAX_DETECTIONS]; MAX_MARKERS];
         for (i, row) in d2.iter_mut().enumerate().take(nm) {
-            let s = Matrix2::new(
-                inn.s[(4 * i, 4 * i)] + r_b,
-                inn.s[(4 * i, 4 * i + 1)],
-                inn.s[(4 * i + 1, 4 * i)],
-                inn.s[(4 * i + 1, 4 * i + 1)] + r_b,
-            );
-            let Some(s_inv) = s.try_inverse() else {
+            let Some(s_inv) = pair_s_inv(&inn, 4 * i, r_b) else {
                 continue;
             };
             for (j, d) in dets.iter().enumerate() {
@@ -873,15 +866,8 @@ impl DeckEstimator {
                 continue;
             };
             let k = 4 * i + 2;
-            let s = Matrix2::new(
-                inn.s[(k, k)] + r_r,
-                inn.s[(k, k + 1)],
-                inn.s[(k + 1, k)],
-                inn.s[(k + 1, k + 1)] + r_r,
-            );
             let nu = Vector2::new(rate[0] - inn.z_hat[k], rate[1] - inn.z_hat[k + 1]);
-            let ok = s
-                .try_inverse()
+            let ok = pair_s_inv(&inn, k, r_r)
                 .is_some_and(|s_inv| (nu.transpose() * s_inv * nu)[0] <= self.cfg.gate_chi2);
             if !ok {
                 rates_ok[i] = false;
@@ -1034,7 +1020,19 @@ pub enum ImuRejection {
     Spike,
 }
 
-/// Tracking frames between challenges of a lock held by fewer lights than the layout has, and
+/// The inverse of the innovation covariance of rows `k`, `k + 1` (a light's bearing pair or its
+/// rate pair), each with measurement variance `var`, if it is invertible.
+fn pair_s_inv(inn: &Innovation<NF, MZ>, k: usize, var: f64) -> Option<Matrix2<f64>> {
+    Matrix2::new(
+        inn.s[(k, k)] + var,
+        inn.s[(k, k + 1)],
+        inn.s[(k + 1, k)],
+        inn.s[(k + 1, k + 1)] + var,
+    )
+    .try_inverse()
+}
+
+/// Tracking frames between challenges of a lock held by fewer lights than the pattern has, and
 /// the challenges in a row a better pose must win to replace it.
 const CHALLENGE_EVERY: u32 = 10;
 const CHALLENGE_WINS: u32 = 3;

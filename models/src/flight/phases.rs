@@ -567,10 +567,10 @@ pub struct Guidance {
     contact_time: f64,
     /// The newest capture fused with at least `min_fused_markers` lights.
     well_fused: Option<f64>,
-    /// Capture time of the newest fusion of at least `POSE_LIGHTS` lights (a pose's worth) since
-    /// the estimate appeared: it confirms the estimate before flight.
+    /// Whether a fusion of at least `POSE_LIGHTS` lights (a pose's worth) came since the
+    /// estimate appeared: it confirms the estimate before flight.
     #[serde(default)]
-    posed: Option<f64>,
+    confirmed: bool,
     /// When the current estimate appeared (its initialisation, as guidance saw it).
     #[serde(default)]
     estimate_since: Option<f64>,
@@ -681,7 +681,7 @@ impl Guidance {
             committed: false,
             contact_time,
             well_fused: None,
-            posed: None,
+            confirmed: false,
             estimate_since: None,
             flown_initialisation: None,
             last_window: None,
@@ -700,16 +700,14 @@ impl Guidance {
         if f.markers >= self.cfg.min_fused_markers {
             self.well_fused = Some(f.t_capture);
         }
-        if f.markers >= POSE_LIGHTS {
-            self.posed = Some(f.t_capture);
-        }
+        self.confirmed |= f.markers >= POSE_LIGHTS;
     }
 
     /// A new estimate (or none): its fusions start again.
     pub fn forget_fusions(&mut self) {
         self.nis.clear();
         self.well_fused = None;
-        self.posed = None;
+        self.confirmed = false;
         self.estimate_since = None;
     }
     pub fn autonomy(&self) -> bool {
@@ -899,30 +897,28 @@ impl Guidance {
             };
             self.go(events, t, to, Reason::AutonomyDisabled);
         }
-        // Not yet flying: an estimate that is implausible, unconfirmed, has gone without the
-        // lights for `lost_track_s`, or whose covariance grew past its limit after converging is
-        // dropped, so that the estimator initialises afresh (a wrong initialisation whose
-        // predictions match no light would otherwise coast for the rest of the flight).
+        // Not yet flying, an estimate is dropped (so that the estimator initialises afresh) when
+        // it is implausible, when no light fused for `lost_track_s`, when its covariance grew
+        // past its limit after converging, or when no fusion of a pose's worth of lights
+        // confirmed it within `lost_track_s` of its appearance: fusions of one or two lights keep
+        // any pose, a wrong initialisation's from clutter among them, since clutter near one
+        // predicted light is always found. Once confirmed it may go on with fewer (lights leave
+        // the view).
         let grown = !sigma_ok && has_converged;
-        // Before flight a new estimate must be confirmed, within `lost_track_s`, by a fusion of
-        // a pose's worth of lights: fusions of one or two keep any pose, a wrong
-        // initialisation's (from clutter) among them, since clutter near one predicted light is
-        // always found. Once confirmed it may go on with fewer (lights leave the view).
         if est.is_none() {
             self.estimate_since = None;
         } else if self.estimate_since.is_none() {
             self.estimate_since = Some(t);
         }
-        let unconfirmed = self.posed.is_none()
+        let unconfirmed = !self.confirmed
             && self
                 .estimate_since
                 .is_some_and(|t0| t - t0 > self.cfg.lost_track_s);
-        let lights_seen = !unconfirmed
-            && inp
-                .last_fused_capture
-                .is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
+        let lights_seen = inp
+            .last_fused_capture
+            .is_some_and(|tc| t - tc <= self.cfg.lost_track_s);
         if est.is_some()
-            && (!plausible || !lights_seen || grown)
+            && (!plausible || !lights_seen || unconfirmed || grown)
             && matches!(self.phase, Phase::Idle | Phase::Tracking)
         {
             reset_estimator = true;

@@ -99,40 +99,46 @@ impl ClutterConfig {
     }
 }
 
-/// A light the cameras project: a point in deck axes (a reflection's is below the deck) and its
-/// brightness relative to a deck light.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SceneLight {
-    pub b_d: Vector3<f64>,
-    pub gain: f64,
+/// The lights of one frame the cameras project, index by index: points in deck axes (a
+/// reflection's is below the deck) and each one's brightness relative to a deck light.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SceneLights {
+    pub points: ArrayVec<Vector3<f64>, MAX_DETECTIONS>,
+    pub gains: ArrayVec<f64, MAX_DETECTIONS>,
 }
 
-/// The lights of one frame: the visible markers (less the flickering ones), their reflections
-/// and the ship's lights. Deterministic for the generator's state.
+impl SceneLights {
+    /// Adds a light; false (and nothing added) when full.
+    fn push(&mut self, b_d: Vector3<f64>, gain: f64) -> bool {
+        if self.points.is_full() {
+            return false;
+        }
+        self.points.push(b_d);
+        self.gains.push(gain);
+        true
+    }
+}
+
+/// The lights of one frame: the visible markers (less the flickering ones), the ship's lights and
+/// the markers' reflections. Deterministic for the generator's state.
 pub fn scene_lights(
     cfg: &ClutterConfig,
     deck: &DeckState,
     markers: &[Vector3<f64>],
     rng: &mut ChaCha8Rng,
-) -> ArrayVec<SceneLight, MAX_DETECTIONS> {
-    let mut out = ArrayVec::new();
-    let mut lit = ArrayVec::<Vector3<f64>, MAX_DETECTIONS>::new();
+) -> SceneLights {
+    let mut out = SceneLights::default();
     for b in markers {
         if cfg.flicker_prob > 0.0 && rng.random_bool(cfg.flicker_prob) {
             continue;
         }
-        if lit.try_push(*b).is_err() {
+        if !out.push(*b, 1.0) {
             break;
         }
     }
-    for b in &lit {
-        let _ = out.try_push(SceneLight { b_d: *b, gain: 1.0 });
-    }
+    let lit = out.points.len();
     for l in &cfg.ship_lights {
-        let _ = out.try_push(SceneLight {
-            b_d: Vector3::from(*l),
-            gain: 1.0,
-        });
+        out.push(Vector3::from(*l), 1.0);
     }
     if let Some(r) = &cfg.reflections {
         // The water is level, `water_below_deck` below the deck origin (NED z down).
@@ -140,18 +146,17 @@ pub fn scene_lights(
         let shimmer = (r.shimmer_m > 0.0)
             .then(|| Normal::new(0.0, r.shimmer_m).ok())
             .flatten();
-        for b in &lit {
+        for k in 0..lit {
             if r.presence < 1.0 && !rng.random_bool(r.presence) {
                 continue;
             }
-            let p = deck.point_position(b);
+            let p = deck.point_position(&out.points[k]);
             let mut m = Vector3::new(p.x, p.y, 2.0 * z_w - p.z);
             if let Some(n) = &shimmer {
                 m.x += n.sample(rng);
                 m.y += n.sample(rng);
             }
-            let b_d = deck.r_id.tr_mul(&(m - deck.position));
-            if out.try_push(SceneLight { b_d, gain: r.gain }).is_err() {
+            if !out.push(deck.r_id.tr_mul(&(m - deck.position)), r.gain) {
                 break;
             }
         }
@@ -192,20 +197,20 @@ mod tests {
         cfg.validate().unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let l = scene_lights(&cfg, &deck, &markers, &mut rng);
-        assert_eq!(l.len(), 5);
+        assert_eq!((l.points.len(), l.gains.len()), (5, 5));
         for (k, b) in markers.iter().enumerate() {
             let p = deck.point_position(b);
-            let m = deck.point_position(&l[3 + k].b_d);
+            let m = deck.point_position(&l.points[3 + k]);
             assert!((m.xy() - p.xy()).norm() < 1e-12);
             assert!(((m.z + p.z) / 2.0 - (deck.position.z + 1.0)).abs() < 1e-12);
-            assert_eq!(l[3 + k].gain, 0.3);
+            assert_eq!(l.gains[3 + k], 0.3);
         }
         cfg.flicker_prob = 0.5;
         if let Some(r) = cfg.reflections.as_mut() {
             r.presence = 0.5;
         }
         let n: usize = (0..2000)
-            .map(|_| scene_lights(&cfg, &deck, &markers, &mut rng).len())
+            .map(|_| scene_lights(&cfg, &deck, &markers, &mut rng).points.len())
             .sum();
         // 2 lights × 0.5 + 1 ship light + 2 × 0.5 × 0.5 reflections = 2.5 a frame.
         assert!(

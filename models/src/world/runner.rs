@@ -371,9 +371,8 @@ pub struct WorldSim {
     faults: Option<SensorFaults>,
     /// The scene's clutter (reflections, ship lights, flicker): its own random stream.
     clutter_rng: ChaCha8Rng,
-    /// Whole frames lost on the way (`camera.frame_drop_prob`): their stream and count.
+    /// Whole frames lost on the way (`camera.frame_drop_prob`): their own random stream.
     drop_rng: ChaCha8Rng,
-    pub frames_dropped: u64,
 }
 
 impl WorldSim {
@@ -410,7 +409,6 @@ impl WorldSim {
             faults: None,
             clutter_rng: ChaCha8Rng::seed_from_u64(stream_seed(seed, 8)),
             drop_rng: ChaCha8Rng::seed_from_u64(stream_seed(seed, 9)),
-            frames_dropped: 0,
         })
     }
 
@@ -516,14 +514,8 @@ impl WorldSim {
                     &mut self.clutter_rng,
                 )
             });
-            let scene_points: arrayvec::ArrayVec<
-                Vector3<f64>,
-                { crate::flight::types::MAX_DETECTIONS },
-            > = scene.iter().flatten().map(|l| l.b_d).collect();
-            let scene_gains: arrayvec::ArrayVec<f64, { crate::flight::types::MAX_DETECTIONS }> =
-                scene.iter().flatten().map(|l| l.gain).collect();
             let (visible, gains) = match &scene {
-                Some(_) => (&scene_points[..], Some(&scene_gains[..])),
+                Some(l) => (&l.points[..], Some(&l.gains[..])),
                 None => (visible, None),
             };
             let intr = &self.scenario.camera.intrinsics;
@@ -553,9 +545,7 @@ impl WorldSim {
             };
             self.frame_seq += 1;
             let p_drop = self.scenario.camera.frame_drop_prob;
-            if p_drop > 0.0 && self.drop_rng.random_bool(p_drop) {
-                self.frames_dropped += 1;
-            } else {
+            if p_drop == 0.0 || !self.drop_rng.random_bool(p_drop) {
                 self.in_flight
                     .push_back((t + self.scenario.camera.latency_s, frame));
             }

@@ -83,15 +83,14 @@ pub fn run(spec: &ForecastSpec) -> anyhow::Result<ForecastReport> {
     let seeds: Vec<u64> = (0..spec.seeds).map(|k| spec.seed * 100_000 + k).collect();
     let mut seas = Vec::new();
     for &h in &hs {
-        let mut sc = spec.scenario.clone();
-        let DeckMotionConfig::IrregularSea(c) = &mut sc.deck else {
-            unreachable!("checked above")
-        };
-        c.hs = h;
+        let mut sea = base.clone();
+        sea.hs = h;
         if spec.tp_from_hs {
-            c.tp = PM_TP_PER_ROOT_HS * h.sqrt();
+            sea.tp = PM_TP_PER_ROOT_HS * h.sqrt();
         }
-        let tp = c.tp;
+        let tp = sea.tp;
+        let mut sc = spec.scenario.clone();
+        sc.deck = DeckMotionConfig::IrregularSea(sea);
         let runs: Vec<Scores> = seeds
             .par_iter()
             .map(|&s| forecast_check::check(&sc, s, p))

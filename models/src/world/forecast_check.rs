@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use super::runner::{Lockstep, RunError, RunOptions};
 use super::scenario::Scenario;
-use crate::flight::deck_prediction::{CHANNELS, HEAVE};
+use crate::flight::deck_prediction::CHANNELS;
 
 /// Channel names, in `deck_prediction`'s order.
 pub const CHANNEL_NAMES: [&str; CHANNELS] = ["heave", "roll", "pitch"];
@@ -216,6 +216,5 @@ pub fn check(scenario: &Scenario, seed: u64, plan: &CheckPlan) -> Result<Scores,
         let mean = sum[c] / n;
         out.variance[c] = (sum2[c] / n - mean * mean).max(0.0);
     }
-    debug_assert_eq!(CHANNEL_NAMES[HEAVE], "heave");
     Ok(out)
 }

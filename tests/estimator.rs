@@ -18,6 +18,7 @@ fn opts(seed: u64) -> RunOptions {
 
 /// The paper's estimator with its lights and camera mount, for the tests that feed it by hand.
 struct Bench {
+    flight: deckland_models::flight::core::FlightConfig,
     markers: Vec<Vector3<f64>>,
     mount: deckland_models::flight::camera::Mount,
     estimator: deckland_models::flight::estimator::DeckEstimator,
@@ -31,6 +32,7 @@ fn bench() -> Bench {
         deckland_models::flight::estimator::DeckEstimator::new(&flight.estimator, &markers, mount)
             .unwrap();
     Bench {
+        flight,
         markers,
         mount,
         estimator,
@@ -48,6 +50,10 @@ fn hover_imu(t: f64) -> ImuSample {
 }
 
 impl Bench {
+    fn estimator_config(&self) -> &deckland_models::flight::estimator::EstimatorConfig {
+        &self.flight.estimator
+    }
+
     /// A frame of the lights' true bearings from the relative state `truth` (deck at rest),
     /// each with ±2 mrad of uniform noise and the given rates.
     fn frame(
@@ -77,6 +83,7 @@ impl Bench {
                 azimuth: z[0] + n,
                 depression: z[1] - n,
                 rate,
+                size_rad: None,
             });
         }
         f
@@ -155,6 +162,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
             azimuth: z[0],
             depression: z[1],
             rate: None,
+            size_rad: None,
         });
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
@@ -163,6 +171,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
             azimuth: rng.random_range(-0.9..0.9),
             depression: rng.random_range(-0.7..0.7),
             rate: None,
+            size_rad: None,
         });
     }
     let mut frame = Frame {
@@ -199,6 +208,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
         azimuth: f64::NAN,
         depression: 0.0,
         rate: None,
+        size_rad: None,
     });
     ls.core.on_frame(&bad);
     ls.core.on_frame(&Frame {
@@ -503,4 +513,58 @@ fn a_bearing_rate_from_a_wrong_pairing_is_rejected() {
     );
     let dpsi = (a.x[5] - b.x[5]).abs().to_degrees();
     assert!(dpsi < 0.2, "{dpsi}° apart");
+}
+
+/// Why: a landing light seen from 1.2 m is a blob of a known size, and a glint or a hot pixel is
+/// smaller. What: with `light_radius_m`, a detection whose half-maximum radius is below
+/// `min_light_size_fraction` of a light's image at the farthest a light can be is rejected and
+/// counted once the estimate stands, and the lights at their true size are fused as before (the
+/// same estimate to the bit as frames without the small detections); before the estimate
+/// stands, nothing is judged by size.
+#[test]
+fn detections_smaller_than_a_light_at_the_estimated_range_are_rejected() {
+    let b = bench();
+    let radius = b
+        .estimator_config()
+        .light_radius_m
+        .expect("the built-in gates");
+    let mut gated = b.estimator.clone();
+    let mut clean = b.estimator.clone();
+    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    truth[2] = 1.2;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut small_before_init = 0;
+    for k in 0..400u64 {
+        let t = k as f64 * 0.005;
+        gated.on_imu(&hover_imu(t)).unwrap();
+        clean.on_imu(&hover_imu(t)).unwrap();
+        if k % 7 != 3 {
+            continue;
+        }
+        let mut f = b.frame(&truth, t - 0.0021, k, None, &mut rng);
+        clean.on_frame(&f);
+        // Every light at a Gaussian spot's half-maximum radius (0.59 of its image radius), and
+        // a speck a tenth of that beside the first.
+        for d in &mut f.detections {
+            d.size_rad = Some(0.59 * radius / 1.2);
+        }
+        let mut speck = f.detections[0];
+        speck.azimuth += 0.05;
+        speck.size_rad = Some(0.059 * radius / 1.2);
+        f.detections.push(speck);
+        if !gated.is_initialised() {
+            small_before_init += 1;
+        }
+        gated.on_frame(&f);
+    }
+    let s = gated.stats();
+    assert!(s.frames_fused > 40, "{s:?}");
+    assert_eq!(s.frames_fused, clean.stats().frames_fused);
+    assert!(small_before_init >= 1);
+    assert_eq!(
+        s.detections_too_small,
+        s.frames_received - small_before_init,
+        "the speck of every frame after the first"
+    );
+    assert_eq!(gated.estimate().unwrap().x, clean.estimate().unwrap().x);
 }

@@ -789,3 +789,43 @@ fn motion_blur_and_horizon_band() {
     println!("blurred centroid RMS {rms:.4} px over {n}");
     assert!(rms < 0.2, "{rms}");
 }
+
+/// Why: a sun glint or a hot pixel is a blob smaller than a landing light seen from close by;
+/// handed to the association it costs work and invites a wrong pairing. What: on rendered
+/// paper-moving frames with 10 glints a frame, the estimator's size gate (`light_radius_m`, the
+/// blob's half-maximum radius against a light's image at the farthest a light can be) rejects
+/// glints as the vehicle comes close, and never a landing light: every seed associates as many
+/// lights as with the gate off, and lands safe.
+#[test]
+fn glints_smaller_than_a_light_at_its_range_are_rejected_and_no_light_is() {
+    let mut sc = scenario("paper-moving");
+    sc.sim.camera = CameraModel::Rendered;
+    sc.render.glint_specks = 10.0;
+    assert!(sc.estimator.light_radius_m.is_some(), "the built-in gates");
+    let mut off = sc.clone();
+    off.estimator.light_radius_m = None;
+    let on_runs = fly_seeds_with(&sc, 1..=4u64, &FaultPlan::default());
+    let off_runs = fly_seeds_with(&off, 1..=4u64, &FaultPlan::default());
+    let mut rejected = 0;
+    for (a, b) in on_runs.iter().zip(&off_runs) {
+        println!(
+            "seed {}: gate on {} too small, {} associated, {} unassociated; off {} associated, \
+             {} unassociated ({})",
+            a.seed,
+            a.estimator.detections_too_small,
+            a.estimator.detections_associated,
+            a.estimator.detections_unassociated,
+            b.estimator.detections_associated,
+            b.estimator.detections_unassociated,
+            describe(a)
+        );
+        assert!(a.safe, "{}", describe(a));
+        assert_eq!(b.estimator.detections_too_small, 0, "no gate, no rejection");
+        assert!(
+            a.estimator.detections_associated >= b.estimator.detections_associated,
+            "a landing light was rejected as too small"
+        );
+        rejected += a.estimator.detections_too_small;
+    }
+    assert!(rejected > 1000, "glints rejected: {rejected}");
+}

@@ -5,7 +5,9 @@
 //! `$DECKLAND_BENCH_FRAMES` (default: a directory under the system temp dir). When
 //! `$DECKLAND_BENCH_PYTHON` names a Python with cv2 (ci/bench sets the ci/ venv), the baselines of
 //! `ci/bench_vision.py` (OpenCV's SimpleBlobDetector, and threshold + contours + moments, from
-//! Python) run on the same files in the same run, and the ratios are printed.
+//! Python) run on the same files in the same run, and the ratios are printed; then the centroid
+//! accuracy of `deckland detect` and SimpleBlobDetector on frames of LEDs with known centres that
+//! `ci/vision_accuracy.py` draws independently of deckland's renderer.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -138,4 +140,44 @@ fn main() {
         blob / det_p50,
         contours / det_p50
     );
+
+    // Centroid accuracy beside SimpleBlobDetector's, on frames drawn independently of deckland's
+    // renderer (ci/vision_accuracy.py): clean (noise 2 DN) and noisy (noise 5 DN on 20 DN).
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../ci/vision_accuracy.py");
+    for (what, args) in [
+        ("clean", &["--noise", "2", "--frames", "50"][..]),
+        (
+            "noisy",
+            &["--noise", "5", "--background", "20", "--frames", "50"][..],
+        ),
+    ] {
+        let o = Command::new(&python)
+            .arg(script)
+            .arg(env!("CARGO_BIN_EXE_deckland"))
+            .arg(dir.join(format!("accuracy-{what}")))
+            .args(args)
+            .output()
+            .expect("run the accuracy check");
+        if !o.status.success() {
+            eprintln!(
+                "accuracy check failed: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            std::process::exit(1);
+        }
+        let v: serde_json::Value =
+            serde_json::from_str(String::from_utf8_lossy(&o.stdout).trim()).expect("JSON");
+        for who in ["deckland", "simple_blob_detector"] {
+            let d = &v[who];
+            println!(
+                "centroids, {what} frames ({} LEDs): {who} mean {:.4} px, worst {:.4} px, {} missed, \
+                 {} false lights",
+                v["lights"],
+                d["mean_error_px"].as_f64().unwrap_or(f64::NAN),
+                d["worst_error_px"].as_f64().unwrap_or(f64::NAN),
+                d["missed"],
+                d["false_lights"]
+            );
+        }
+    }
 }

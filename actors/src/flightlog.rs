@@ -159,6 +159,7 @@ fn schema(name: &str) -> Value {
                     ("azimuth", number()),
                     ("depression", number()),
                     ("rate", nullable(object(&[("azimuth", number()), ("depression", number())]))),
+                    ("size", nullable(number())),
                 ])}),
             ),
             ("rate_interval", nullable(number())),
@@ -258,7 +259,8 @@ fn frame_json(n: usize, f: &Frame) -> Value {
         .iter()
         .map(|d| {
             json!({"azimuth": num(d.azimuth), "depression": num(d.depression),
-               "rate": d.rate.map(|r| json!({"azimuth": num(r[0]), "depression": num(r[1])}))})
+               "rate": d.rate.map(|r| json!({"azimuth": num(r[0]), "depression": num(r[1])})),
+               "size": d.size_rad.map(num)})
         })
         .collect();
     json!({"t": num(f.t_capture), "n": n, "seq": f.seq, "detections": d,
@@ -678,11 +680,17 @@ fn parse_frame(v: &Value) -> anyhow::Result<Frame> {
                 f(r, "depression").with_context(at)?,
             ]),
         };
+        // Logs written before detections carried their size have none.
+        let size_rad = match d.get("size") {
+            None | Some(Value::Null) => None,
+            Some(_) => Some(f(d, "size").with_context(at)?),
+        };
         detections
             .try_push(Detection {
                 azimuth: f(d, "azimuth").with_context(at)?,
                 depression: f(d, "depression").with_context(at)?,
                 rate,
+                size_rad,
             })
             .map_err(|_| anyhow!("{} detections, more than a frame holds", list.len()))?;
     }
@@ -898,4 +906,40 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
         counts,
         truncated,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Why: replay re-runs the estimator on the logged detections, and the size gate reads each
+    /// detection's size, so a size lost in the log would replay differently. What: a frame's
+    /// detections (bearings, rates, sizes, and their absence) come back from the log's JSON
+    /// exactly, and a detection logged before sizes were logged reads back with none.
+    #[test]
+    fn a_frame_round_trips_through_its_log_message() {
+        let mut f = Frame {
+            t_capture: 1.25,
+            seq: 7,
+            detections: ArrayVec::new(),
+            rate_interval: Some(0.02),
+        };
+        f.detections.push(Detection {
+            azimuth: 0.1,
+            depression: -0.2,
+            rate: Some([0.01, -0.02]),
+            size_rad: Some(0.004),
+        });
+        f.detections.push(Detection {
+            azimuth: -0.3,
+            depression: 0.05,
+            rate: None,
+            size_rad: None,
+        });
+        let v = frame_json(3, &f);
+        assert_eq!(parse_frame(&v).unwrap(), f);
+        let mut old = v.clone();
+        old["detections"][0].as_object_mut().unwrap().remove("size");
+        assert_eq!(parse_frame(&old).unwrap().detections[0].size_rad, None);
+    }
 }

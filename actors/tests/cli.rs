@@ -198,8 +198,16 @@ fn detect_reports_the_lights_of_an_image_and_annotates_it() {
     assert!(o.status.success(), "{}", text(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("752x480: 4 lights"), "{stdout}");
+    // The light drawn at (400.25, 240.5), as printed: `px ( x,  y)`; at 1 m the paper's lights
+    // saturate (a clipped top of 38 pixels), whose edges cost a few hundredths of a pixel.
+    let printed: Vec<f64> = stdout
+        .lines()
+        .find(|l| l.contains("( 400."))
+        .and_then(|l| l.split_once("px (")?.1.split_once(')'))
+        .map(|(xy, _)| xy.split(',').map(|v| v.trim().parse().unwrap()).collect())
+        .unwrap_or_else(|| panic!("no light near x = 400: {stdout}"));
     assert!(
-        stdout.contains("( 400.2") && stdout.contains(",  240.5"),
+        (printed[0] - 400.25).abs() < 0.05 && (printed[1] - 240.5).abs() < 0.05,
         "{stdout}"
     );
     let png = std::fs::read(&ann).unwrap();
@@ -965,4 +973,46 @@ fn check_config_warns_of_a_symmetric_layout() {
         "{}",
         text(&o)
     );
+}
+
+/// Runs `ci/vision_accuracy.py` (frames drawn there, independently of deckland's renderer,
+/// with LEDs of known centres) on `deckland detect` and OpenCV's SimpleBlobDetector.
+fn vision_accuracy(name: &str, args: &[&str]) -> serde_json::Value {
+    let out = tmp(name);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../ci/vision_accuracy.py");
+    let r = Command::new(venv_python())
+        .arg(script)
+        .arg(env!("CARGO_BIN_EXE_deckland"))
+        .arg(&out)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", text(&r));
+    let v: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&r.stdout).trim()).unwrap();
+    println!("{v}");
+    v
+}
+
+/// Why: the bearings are only as good as the centroids, and a noise speck taken for a light is
+/// clutter the association must fight. What: on 20 clean frames (noise 2 DN) of four LEDs drawn
+/// independently, `deckland detect` finds every LED within 0.05 px (the windowed centroid;
+/// SimpleBlobDetector is printed beside it) and nothing else; on 20 noisy frames (background 20,
+/// noise 5 DN: the threshold 40 is 4σ, about 11 specks a frame cross it) it takes none of the
+/// specks for a light (`min_snr`) and still finds every LED within 0.15 px.
+#[test]
+fn detect_centroids_independent_leds_within_five_hundredths_of_a_pixel_and_ignores_specks() {
+    let clean = vision_accuracy("accuracy-clean", &["--noise", "2", "--frames", "20"]);
+    let d = &clean["deckland"];
+    assert_eq!(d["missed"], 0, "{d}");
+    assert_eq!(d["false_lights"], 0, "{d}");
+    assert!(d["worst_error_px"].as_f64().unwrap() <= 0.05, "{d}");
+    let noisy = vision_accuracy(
+        "accuracy-noisy",
+        &["--noise", "5", "--background", "20", "--frames", "20"],
+    );
+    let d = &noisy["deckland"];
+    assert_eq!(d["missed"], 0, "{d}");
+    assert_eq!(d["false_lights"], 0, "{d}");
+    assert!(d["worst_error_px"].as_f64().unwrap() <= 0.15, "{d}");
 }

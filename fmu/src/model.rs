@@ -175,6 +175,7 @@ impl Model {
                     azimuth: d[0],
                     depression: d[1],
                     rate: self.values.bools[rf.det_valid + 2 * i + 1].then_some([d[2], d[3]]),
+                    size_rad: None,
                 });
             }
             let interval = self.values.reals[rf.rate_interval];

@@ -5,10 +5,18 @@
 //! each column of a band of bright rows), not on the whole, mostly dark, frame.
 //!
 //! Blobs touching the image border are rejected (cut off, their centroid would be biased).
-//! Per blob: the contour's bounding box grown by one pixel (the blob's wings below the
-//! threshold) is the centroid window; the local background is the mean of a ring
-//! `background_ring_px` wide around it. The centroid is the first moment of `I − background`
-//! over the window, in floating point so that noise averages out instead of being clipped.
+//! Per blob, a first centroid and size are the moments of `I − background` over the contour's
+//! bounding box grown by one pixel, the background the mean of a ring `background_ring_px` wide
+//! around it. That window cuts the blob's wings unevenly (a bias up to 0.06 px on a clean
+//! spot), so the centroid is then refined as a Gaussian-windowed centroid (SExtractor's
+//! `XWIN_IMAGE`, Bertin & Arnouts 1996; the iteration of Bertin's SExtractor manual, §
+//! "Windowed positional parameters"): weights `exp(−r²/2σ²)` of the blob's own size about the
+//! current estimate, over a window ±(4σ + 1) px, until the step is below 10⁻⁴ px. Its fixed
+//! point is the centre of any symmetric spot (Gaussian, disc, saturated, blurred along a line),
+//! whatever the truncation, and it weights noise down where the light is faint. The background
+//! and noise there are the median and the MAD of the ring around that window (robust to a
+//! neighbouring light in the ring); the blob's significance is its weighted flux over that
+//! noise (`min_snr`).
 
 use arrayvec::ArrayVec;
 use opencv::core::{self, Mat, Point, Point2d, Rect, TermCriteria, Vector};
@@ -26,6 +34,18 @@ use deckland_models::flight::vision::{
 const UNDISTORT_ITERATIONS: i32 = 100;
 const UNDISTORT_EPS_PX: f64 = 1e-9;
 
+/// The windowed centroid: its weights are never narrower than this, px (a blob this small is
+/// a pixel or two, where the weights only need to cover it).
+const WINDOW_SIGMA_MIN_PX: f64 = 0.8;
+/// … nor wider (a big saturated blob: its window then spans ±(4·16 + 1) px).
+const WINDOW_SIGMA_MAX_PX: f64 = 16.0;
+/// Most pixels a refinement window spans on an axis: `2·(4·16 + 1) + 1`.
+const WINDOW_SPAN_MAX: usize = 131;
+const WINDOW_ITERATIONS: usize = 20;
+const WINDOW_TOLERANCE_PX: f64 = 1e-4;
+/// The noise measured in a ring is at least this, DN (8-bit quantisation is 0.29 DN RMS).
+const NOISE_FLOOR_DN: f64 = 0.3;
+
 fn cv(e: opencv::Error) -> ImageError {
     ImageError::Pipeline(e.to_string())
 }
@@ -36,6 +56,7 @@ struct Candidate {
     pixel: [f64; 2],
     area_px: f64,
     flux: f64,
+    half_max_radius_px: f64,
 }
 
 /// The OpenCV pipeline; buffers are kept from frame to frame.
@@ -230,6 +251,7 @@ impl OpenCvDetector {
                 normalized: [n.x, n.y],
                 area_px: c.area_px,
                 flux: c.flux,
+                half_max_radius_px: c.half_max_radius_px,
             });
         }
         Ok(counts)
@@ -289,15 +311,203 @@ impl OpenCvDetector {
             counts.rejected_area += 1;
             return Ok(None);
         }
+        let first = [
+            win.x as f64 + mi.m10 / mi.m00,
+            win.y as f64 + mi.m01 / mi.m00,
+        ];
+        let sigma = (0.5 * (mi.mu20 + mi.mu02) / mi.m00).max(0.0).sqrt();
+        let image = GrayView {
+            pixels,
+            width: w as usize,
+            height: h as usize,
+        };
+        let Some(r) = refine(&image, first, sigma, cfg.background_ring_px as usize) else {
+            counts.rejected_area += 1;
+            return Ok(None);
+        };
+        if r.snr < cfg.min_snr {
+            counts.rejected_faint += 1;
+            return Ok(None);
+        }
         Ok(Some(Candidate {
-            pixel: [
-                win.x as f64 + mi.m10 / mi.m00,
-                win.y as f64 + mi.m01 / mi.m00,
-            ],
+            pixel: r.pixel,
             area_px: area,
             flux: mi.m00,
+            half_max_radius_px: r.half_max_radius_px,
         }))
     }
+}
+
+/// A row-major 8-bit image borrowed from the frame.
+struct GrayView<'a> {
+    pixels: &'a [u8],
+    width: usize,
+    height: usize,
+}
+
+impl GrayView<'_> {
+    fn row(&self, y: usize, x0: usize, x1: usize) -> &[u8] {
+        &self.pixels[y * self.width + x0..y * self.width + x1]
+    }
+}
+
+/// A blob's refined centroid, significance and size.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Refined {
+    pixel: [f64; 2],
+    snr: f64,
+    half_max_radius_px: f64,
+}
+
+/// Half-open pixel ranges `[x0, x1) × [y0, y1)`.
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    x0: usize,
+    x1: usize,
+    y0: usize,
+    y1: usize,
+}
+
+impl Span {
+    /// `±half` about pixel `(cx, cy)`, clipped to the image.
+    fn around(cx: i64, cy: i64, half: i64, img: &GrayView) -> Span {
+        let clip = |v: i64, n: usize| v.clamp(0, n as i64) as usize;
+        Span {
+            x0: clip(cx - half, img.width),
+            x1: clip(cx + half + 1, img.width),
+            y0: clip(cy - half, img.height),
+            y1: clip(cy + half + 1, img.height),
+        }
+    }
+    fn contains(&self, x: usize, y: usize) -> bool {
+        (self.x0..self.x1).contains(&x) && (self.y0..self.y1).contains(&y)
+    }
+}
+
+/// Background and noise of the pixels of `outer` outside `inner`, robustly (a neighbouring
+/// light or a speck in the ring must not move them): the mean and σ of the pixels within 3σ of
+/// the median, σ first from the MAD (`1.4826·MAD`), the clipped σ corrected for the clipping
+/// (a normal's σ within ±3σ is 0.9866σ). From a histogram, with no allocation; `None` when the
+/// ring is empty.
+fn ring_background_noise(img: &GrayView, outer: Span, inner: Span) -> Option<(f64, f64)> {
+    let mut hist = [0u32; 256];
+    let mut n = 0u32;
+    for y in outer.y0..outer.y1 {
+        for (i, &v) in img.row(y, outer.x0, outer.x1).iter().enumerate() {
+            if !inner.contains(outer.x0 + i, y) {
+                hist[v as usize] += 1;
+                n += 1;
+            }
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let median_of = |h: &[u32; 256]| {
+        let mut acc = 0u32;
+        let half = n.div_ceil(2);
+        h.iter()
+            .position(|&c| {
+                acc += c;
+                acc >= half
+            })
+            .unwrap_or(0)
+    };
+    let med = median_of(&hist);
+    let mut dev = [0u32; 256];
+    for (v, &c) in hist.iter().enumerate() {
+        dev[v.abs_diff(med)] += c;
+    }
+    let k = (3.0 * 1.4826 * median_of(&dev) as f64).max(2.0);
+    let (mut m, mut s0, mut s2) = (0.0, 0.0, 0.0);
+    for (v, &c) in hist.iter().enumerate() {
+        if (v as f64 - med as f64).abs() <= k {
+            let c = c as f64;
+            m += c;
+            s0 += c * v as f64;
+            s2 += c * (v as f64).powi(2);
+        }
+    }
+    let mean = s0 / m;
+    let var = (s2 / m - mean * mean).max(0.0);
+    Some((mean, var.sqrt() / 0.9866))
+}
+
+/// The Gaussian-windowed centroid of the blob first found at `first` with moment size `sigma`
+/// (see the module doc), its significance and half-maximum radius; `None` when the window holds
+/// no flux above the background or the iteration leaves the window.
+fn refine(img: &GrayView, first: [f64; 2], sigma: f64, ring: usize) -> Option<Refined> {
+    let s = sigma.clamp(WINDOW_SIGMA_MIN_PX, WINDOW_SIGMA_MAX_PX);
+    let half = (4.0 * s).ceil() as i64 + 1;
+    let (cx0, cy0) = (first[0].round() as i64, first[1].round() as i64);
+    let win = Span::around(cx0, cy0, half, img);
+    let outer = Span::around(cx0, cy0, half + ring.max(1) as i64, img);
+    let (background, noise) = ring_background_noise(img, outer, win)?;
+    let noise = noise.max(NOISE_FLOOR_DN);
+    let inv_2s2 = 1.0 / (2.0 * s * s);
+    let (mut wx, mut wy) = ([0.0f64; WINDOW_SPAN_MAX], [0.0f64; WINDOW_SPAN_MAX]);
+    let mut c = first;
+    let mut weighted = (0.0, 0.0);
+    for _ in 0..WINDOW_ITERATIONS {
+        for (k, x) in (win.x0..win.x1).enumerate() {
+            wx[k] = (-(x as f64 - c[0]).powi(2) * inv_2s2).exp();
+        }
+        for (k, y) in (win.y0..win.y1).enumerate() {
+            wy[k] = (-(y as f64 - c[1]).powi(2) * inv_2s2).exp();
+        }
+        let (mut s0, mut sx, mut sy, mut w2) = (0.0, 0.0, 0.0, 0.0);
+        for (ky, y) in (win.y0..win.y1).enumerate() {
+            let (mut r0, mut rx, mut r2) = (0.0, 0.0, 0.0);
+            for (kx, &v) in img.row(y, win.x0, win.x1).iter().enumerate() {
+                let wv = wx[kx] * (v as f64 - background);
+                r0 += wv;
+                rx += wv * ((win.x0 + kx) as f64 - c[0]);
+                r2 += wx[kx] * wx[kx];
+            }
+            s0 += wy[ky] * r0;
+            sx += wy[ky] * rx;
+            sy += wy[ky] * r0 * (y as f64 - c[1]);
+            w2 += wy[ky] * wy[ky] * r2;
+        }
+        if s0.is_nan() || s0 <= 0.0 {
+            return None;
+        }
+        weighted = (s0, w2);
+        // The step of a window matched to a Gaussian spot is twice the windowed mean offset.
+        let step = [
+            (2.0 * sx / s0).clamp(-1.0, 1.0),
+            (2.0 * sy / s0).clamp(-1.0, 1.0),
+        ];
+        c = [c[0] + step[0], c[1] + step[1]];
+        if (c[0] - first[0]).abs() > half as f64 || (c[1] - first[1]).abs() > half as f64 {
+            return None;
+        }
+        if step[0].abs().max(step[1].abs()) < WINDOW_TOLERANCE_PX {
+            break;
+        }
+    }
+    let (s0, w2) = weighted;
+    // Pixels above half the peak, within the window's radius of the centroid.
+    let mut peak = 0.0f64;
+    for y in win.y0..win.y1 {
+        for &v in img.row(y, win.x0, win.x1) {
+            peak = peak.max(v as f64 - background);
+        }
+    }
+    let mut above = 0usize;
+    for y in win.y0..win.y1 {
+        for (kx, &v) in img.row(y, win.x0, win.x1).iter().enumerate() {
+            let r2 = ((win.x0 + kx) as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2);
+            if r2 <= (half * half) as f64 && v as f64 - background >= 0.5 * peak {
+                above += 1;
+            }
+        }
+    }
+    Some(Refined {
+        pixel: c,
+        snr: s0 / (noise * w2.sqrt()),
+        half_max_radius_px: (above as f64 / std::f64::consts::PI).sqrt(),
+    })
 }
 
 /// The largest value of a row (vectorised: with AVX2 when the CPU has it).

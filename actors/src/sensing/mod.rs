@@ -58,6 +58,7 @@ pub struct DetectedLight {
     pub bearing_deg: [f64; 2],
     pub area_px: f64,
     pub flux: f64,
+    pub half_max_radius_px: f64,
 }
 
 impl From<&Blob> for DetectedLight {
@@ -69,6 +70,7 @@ impl From<&Blob> for DetectedLight {
             bearing_deg: [az.to_degrees(), dep.to_degrees()],
             area_px: b.area_px,
             flux: b.flux,
+            half_max_radius_px: b.half_max_radius_px,
         }
     }
 }

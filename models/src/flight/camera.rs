@@ -205,6 +205,7 @@ impl BearingTracker {
                 azimuth: az,
                 depression: dep,
                 rate,
+                size_rad: None,
             });
         }
         self.prev = Some((t, now.iter().copied().collect()));

@@ -92,6 +92,21 @@ pub struct EstimatorConfig {
     pub imu_accel_step_max: f64,
     pub imu_gyro_step_max: f64,
     pub imu_step_rejections_max: u32,
+    /// Physical radius of a deck light, m. With it, a detection whose blob (its half-maximum
+    /// radius, measured by the image detector) is smaller than `min_light_size_fraction` of a
+    /// light's image radius at the farthest a light can be now (the estimate's range plus the
+    /// layout's extent, the camera's lever arm and 3σ) is rejected: a glint, a hot pixel or a
+    /// distant light is smaller than a landing light close by. Without it, no size gate.
+    #[serde(default)]
+    pub light_radius_m: Option<f64>,
+    /// A light's half-maximum radius is its image radius for a sharp disc and 0.59 of it for a
+    /// Gaussian spot of the same second moment; blur only widens it.
+    #[serde(default = "default_min_light_size_fraction")]
+    pub min_light_size_fraction: f64,
+}
+
+fn default_min_light_size_fraction() -> f64 {
+    0.3
 }
 
 fn default_init_sigma_accel_bias() -> f64 {
@@ -123,6 +138,9 @@ pub struct EstimatorStats {
     pub detections_associated: u64,
     pub detections_unassociated: u64,
     pub detections_nonfinite: u64,
+    /// Detections smaller than a light can be at the estimated range (`light_radius_m`).
+    #[serde(default)]
+    pub detections_too_small: u64,
     pub init_attempts: u64,
     /// Initialisation attempts with no pose: no assignment supported and fitted, or two with
     /// different poses fitted nearly as well (`pose::NoPose`; lock challenges not counted).
@@ -321,6 +339,15 @@ impl DeckEstimator {
                     format!("must be ≥ 0, got {v}"),
                 ));
             }
+        }
+        if let Some(r) = cfg.light_radius_m {
+            positive("light_radius_m", r)?;
+        }
+        if !(cfg.min_light_size_fraction > 0.0 && cfg.min_light_size_fraction <= 1.0) {
+            return Err(EstimatorConfigError::Invalid(
+                "min_light_size_fraction",
+                format!("must be in (0, 1], got {}", cfg.min_light_size_fraction),
+            ));
         }
         let init_markers = cfg.init_markers.unwrap_or(markers.len());
         if init_markers < 3 || init_markers > markers.len() {
@@ -606,14 +633,6 @@ impl DeckEstimator {
             self.stats.frames_rejected_order += 1;
             return;
         }
-        let mut dets: ArrayVec<(f64, f64, Option<[f64; 2]>), MAX_DETECTIONS> = ArrayVec::new();
-        for d in &frame.detections {
-            if d.is_finite() && d.azimuth.abs() < 1.5 && d.depression.abs() < 1.5 {
-                dets.push((d.azimuth, d.depression, d.rate));
-            } else {
-                self.stats.detections_nonfinite += 1;
-            }
-        }
         let entry = *self.history.get(k);
         let next = (k + 1 < self.history.len).then(|| *self.history.get(k + 1));
         // The input over the interval the capture falls in: the next sample's (with none, the
@@ -633,6 +652,19 @@ impl DeckEstimator {
             (_, Some((x, p))) => Some((x, p, entry.imu.t)),
             _ => None,
         };
+        let smallest = start
+            .as_ref()
+            .and_then(|(x, p, _)| self.smallest_light_rad(x, p));
+        let mut dets: ArrayVec<(f64, f64, Option<[f64; 2]>), MAX_DETECTIONS> = ArrayVec::new();
+        for d in &frame.detections {
+            if !(d.is_finite() && d.azimuth.abs() < 1.5 && d.depression.abs() < 1.5) {
+                self.stats.detections_nonfinite += 1;
+            } else if d.size_rad.zip(smallest).is_some_and(|(s, min)| s < min) {
+                self.stats.detections_too_small += 1;
+            } else {
+                dets.push((d.azimuth, d.depression, d.rate));
+            }
+        }
         // The tracker's rates are means over the frame interval: so is the body rate they are
         // predicted with (the instantaneous one would see a half-interval lag as a velocity).
         let omega_rates = frame
@@ -740,6 +772,19 @@ impl DeckEstimator {
         }
         self.last_fused_capture = frame.t_capture;
         self.stats.frames_fused += 1;
+    }
+
+    /// The smallest half-maximum radius a deck light's blob can have now, rad, from
+    /// `light_radius_m` (none without it): `min_light_size_fraction · R/ρ`, `ρ` the farthest a
+    /// light can be (the range to the deck origin, the layout's extent, the camera's lever arm
+    /// and 3σ of the position).
+    fn smallest_light_rad(&self, x: &FilterVector, p: &FilterMatrix) -> Option<f64> {
+        let radius = self.cfg.light_radius_m?;
+        let extent = self.markers.iter().map(|b| b.norm()).fold(0.0, f64::max);
+        let sigma = p.fixed_view::<3, 3>(POS, POS).trace().max(0.0).sqrt();
+        let range = x.fixed_rows::<3>(POS).norm() + extent + self.mount.s_c.norm() + 3.0 * sigma;
+        (range.is_finite() && range > 0.0)
+            .then(|| self.cfg.min_light_size_fraction * radius / range)
     }
 
     /// The pose of one frame's detections from the pose search, if it is unambiguous, within

@@ -52,6 +52,10 @@ pub struct Detection {
     pub depression: f64,
     /// `[ż_az, ż_dep]`, rad/s, when the light was tracked from the previous frame.
     pub rate: Option<[f64; 2]>,
+    /// The blob's half-maximum radius as an angle, rad, when the detector measured one (image
+    /// frames; the geometric camera gives points).
+    #[serde(default)]
+    pub size_rad: Option<f64>,
 }
 
 impl Detection {
@@ -61,6 +65,7 @@ impl Detection {
             && self
                 .rate
                 .is_none_or(|r| r[0].is_finite() && r[1].is_finite())
+            && self.size_rad.is_none_or(f64::is_finite)
     }
 }
 

@@ -112,6 +112,10 @@ pub struct DetectorConfig {
     /// more than this fraction of it is rejected as saturated (sun, glare, a lens cap removed
     /// into daylight).
     pub max_bright_fraction: f64,
+    /// Smallest detection significance kept: the blob's matched-filter flux over its noise (the
+    /// local background's, measured around it). Noise specks that cross the threshold where the
+    /// noise is high score 2–4; a light at the threshold scores far above.
+    pub min_snr: f64,
 }
 
 impl Default for DetectorConfig {
@@ -124,6 +128,7 @@ impl Default for DetectorConfig {
             min_fill: 0.3,
             background_ring_px: 2,
             max_bright_fraction: 0.25,
+            min_snr: 6.0,
         }
     }
 }
@@ -158,6 +163,12 @@ impl DetectorConfig {
                 self.max_bright_fraction
             ));
         }
+        if !(self.min_snr >= 0.0 && self.min_snr.is_finite()) {
+            return Err(format!(
+                "vision.min_snr = {}: must be finite and non-negative",
+                self.min_snr
+            ));
+        }
         if !(0.0..=1.0).contains(&self.min_fill) {
             return Err(format!(
                 "vision.min_fill = {}: must be in [0, 1]",
@@ -180,6 +191,10 @@ pub struct Blob {
     pub area_px: f64,
     /// Sum of the pixels above the local background, DN·px².
     pub flux: f64,
+    /// Radius of the blob's part above half its peak, `√(area/π)`, px: a size that does not
+    /// grow with brightness (the estimator compares it with a light's size at its range).
+    #[serde(default)]
+    pub half_max_radius_px: f64,
 }
 
 /// Blobs one image gave, and those it rejected.
@@ -197,6 +212,9 @@ pub struct BlobCounts {
     pub dropped_over_cap: u64,
     /// Undistortion gave a non-finite point.
     pub rejected_undistort: u64,
+    /// Below `min_snr`: not significant over the local noise.
+    #[serde(default)]
+    pub rejected_faint: u64,
 }
 
 impl BlobCounts {
@@ -207,6 +225,7 @@ impl BlobCounts {
         self.rejected_border += o.rejected_border;
         self.dropped_over_cap += o.dropped_over_cap;
         self.rejected_undistort += o.rejected_undistort;
+        self.rejected_faint += o.rejected_faint;
     }
 }
 
@@ -326,9 +345,15 @@ impl Vision {
                         for b in &self.blobs {
                             bearings.push(bearings_of_normalized(b.normalized[0], b.normalized[1]));
                         }
-                        self.state
-                            .tracker
-                            .process_bearings(f.t_capture, f.seq, &bearings)
+                        let mut out =
+                            self.state
+                                .tracker
+                                .process_bearings(f.t_capture, f.seq, &bearings);
+                        // One detection per blob, in order.
+                        for (d, b) in out.detections.iter_mut().zip(&self.blobs) {
+                            d.size_rad = Some(b.half_max_radius_px / self.intrinsics.fx);
+                        }
+                        out
                     }
                     Err(e) => {
                         self.state.stats.rejected_frames += 1;
@@ -414,6 +439,7 @@ mod tests {
             normalized: [x, y],
             area_px: 4.0,
             flux: 100.0,
+            half_max_radius_px: 1.0,
         }
     }
 

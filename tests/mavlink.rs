@@ -634,3 +634,74 @@ fn serial_link_carries_the_imu_stream_and_setpoints() {
             .all(|r| matches!(r.message, MavMessage::SET_ATTITUDE_TARGET(_)))
     );
 }
+
+/// Why: the README promises that a captured signed command is refused, and a capture made
+/// during one flight must not be accepted by the next one (issue 16, item 1: the sending side's
+/// marks overwrote the receiving side's in the shared `.clock` file, so a restarted `fly`
+/// acknowledged a recorded ABORT). What: pymavlink's signed commands are accepted by the
+/// ground-station link as `fly` builds it (`Signing::persistent_pair` on one clock file) while
+/// its sender signs heartbeats; after a restart from the same file the captured datagram is
+/// refused as a replay, and a new signed command is accepted.
+#[test]
+fn a_signed_command_captured_before_a_restart_is_refused_after_it() {
+    let dir = std::env::temp_dir().join(format!("deckland-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let clock = dir.join("gcs.clock");
+    let _ = std::fs::remove_file(&clock);
+    let key = sha256(b"deck landing");
+    let start = || {
+        let (send, receive) = Signing::persistent_pair(key, &clock);
+        (
+            Encoder::new(1, 191, Some(send)),
+            Decoder::new(Some(receive)),
+        )
+    };
+    let mut link = listen();
+    let port = link.local_addr().unwrap().port();
+    let mut py = spawn_py(
+        "mav_signing.py",
+        &[format!("udpout:127.0.0.1:{port}"), "deck landing".into()],
+    );
+    let (mut enc, mut dec) = start();
+    let (mut rx, mut buf) = (Vec::new(), Vec::new());
+    let mut captured: Vec<Vec<u8>> = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline && captured.len() < 3 {
+        if let Some(d) = link.recv(Duration::from_millis(5)).unwrap() {
+            let d = d.to_vec();
+            rx.clear();
+            dec.decode(&d, &mut rx);
+            if rx
+                .iter()
+                .any(|r| matches!(r.message, MavMessage::COMMAND_LONG(_)))
+            {
+                captured.push(d);
+            }
+            // The flight side keeps talking: its sender signs (and persists) too.
+            enc.encode(&heartbeat(), &mut buf);
+            link.send(&buf).unwrap();
+        }
+    }
+    assert_eq!(captured.len(), 3, "three signed commands accepted");
+    let _ = json_lines(&mut py);
+    drop((enc, dec));
+
+    // `fly` restarts with the same key: its sender speaks first, then the captures arrive.
+    let (mut enc, mut dec) = start();
+    enc.encode(&heartbeat(), &mut buf);
+    for d in &captured {
+        rx.clear();
+        dec.decode(d, &mut rx);
+        assert!(
+            rx.is_empty(),
+            "a captured command accepted after the restart"
+        );
+    }
+    assert_eq!(dec.stats.replayed, 3, "{:?}", dec.stats);
+    // The ground station's next command is newer than any captured: accepted.
+    let mut gcs = Encoder::new(255, 190, Some(Signing::new(key, 7)));
+    gcs.encode(&heartbeat(), &mut buf);
+    rx.clear();
+    dec.decode(&buf, &mut rx);
+    assert_eq!(rx.len(), 1, "{:?}", dec.stats);
+}

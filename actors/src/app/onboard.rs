@@ -534,14 +534,20 @@ pub fn run_onboard(
         }
 
         let gcs_peer: Shared<Option<SocketAddr>> = Arc::new(Mutex::new(gcs_link.peer()));
-        let signing = |link_id: u8| {
-            gcs_signing.as_ref().map(|(key, clock_file)| {
-                Signing::new(*key, link_id).with_persistence(clock_file.clone())
-            })
+        let (send_signing, receive_signing) = match &gcs_signing {
+            Some((key, clock_file)) => {
+                let (s, r) = Signing::persistent_pair(*key, clock_file);
+                (Some(s), Some(r))
+            }
+            None => (None, None),
         };
         let gcs_bridge = GcsBridge {
             link: GcsLink::new(link_cfg.system_id, link_cfg.component_id, clock.now()),
-            enc: Encoder::new(link_cfg.system_id as u32, link_cfg.component_id, signing(1)),
+            enc: Encoder::new(
+                link_cfg.system_id as u32,
+                link_cfg.component_id,
+                send_signing,
+            ),
             tx: gcs_link.try_clone()?,
             peer: gcs_peer.clone(),
             buf: Vec::new(),
@@ -558,7 +564,7 @@ pub fn run_onboard(
         .start();
         spawn_rx(
             "gcs-rx",
-            gcs_link.decoder(signing(0)),
+            gcs_link.decoder(receive_signing),
             gcs_link,
             gcs_peer,
             gcs_bridge.clone(),

@@ -8,10 +8,11 @@
 //! - sending: the largest of the wall clock when it is plausible (not before 2026), the last
 //!   timestamp sent and the value persisted, plus one per frame, so a reboot with a clock in
 //!   1970 never reuses a timestamp;
-//! - receiving: the largest timestamp of a valid signed frame received (persisted too). A new
-//!   stream is rejected as stale when more than a minute older than it; our own wall clock is
-//!   never used to judge incoming frames, so a clock far ahead cannot lock a correct ground
-//!   station out.
+//! - receiving: the last timestamp of each stream (link id, system, component), and the largest
+//!   of all, persisted as each frame is accepted: a frame no newer than its stream's last is a
+//!   replay, also after a restart; a new stream is rejected as stale when more than a minute
+//!   older than the largest. Our own wall clock is never used to judge incoming frames, so a
+//!   clock far ahead cannot lock a correct ground station out.
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -61,6 +62,60 @@ fn wall_ticks() -> Option<u64> {
     let s = SystemTime::now().duration_since(UNIX_EPOCH).ok()?;
     (s.as_secs() >= PLAUSIBLE_UNIX_S)
         .then(|| (s.as_micros() as u64 / 10).saturating_sub(SIGNING_EPOCH_UNIX_S * 100_000))
+}
+
+/// Most streams kept in a `.clock` file.
+const MAX_PERSISTED_STREAMS: usize = 64;
+/// Signing timestamps are 48-bit.
+const TIMESTAMP_LIMIT: u64 = 1 << 48;
+
+/// What a `.clock` file holds.
+#[derive(Debug, Default)]
+struct Marks {
+    tx: u64,
+    rx: u64,
+    streams: HashMap<(u8, u32, u8), u64>,
+}
+
+/// Reads a `.clock` file (see [`Signing::with_persistence`]); `None` when there is none.
+/// Unreadable lines and values beyond 48 bits are skipped, with a warning.
+fn read_marks(path: &Path) -> Option<Marks> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut m = Marks::default();
+    let stamp = |v: &str| v.parse::<u64>().ok().filter(|t| *t < TIMESTAMP_LIMIT);
+    let mut lines = text.lines();
+    let mut bad = 0;
+    if let Some(first) = lines.next() {
+        let v: Vec<_> = first.split_whitespace().collect();
+        match (
+            v.first().and_then(|x| stamp(x)),
+            v.get(1).and_then(|x| stamp(x)),
+        ) {
+            (Some(tx), Some(rx)) if v.len() == 2 => (m.tx, m.rx) = (tx, rx),
+            _ => bad += 1,
+        }
+    }
+    for line in lines {
+        let v: Vec<_> = line.split_whitespace().collect();
+        let parsed = (v.len() == 4)
+            .then(|| {
+                Some((
+                    (v[0].parse().ok()?, v[1].parse().ok()?, v[2].parse().ok()?),
+                    stamp(v[3])?,
+                ))
+            })
+            .flatten();
+        match parsed {
+            Some((k, t)) => {
+                m.streams.insert(k, t);
+            }
+            None => bad += 1,
+        }
+    }
+    if bad > 0 {
+        tracing::warn!(file = %path.display(), lines = bad, "signing clock: unreadable lines ignored");
+    }
+    Some(m)
 }
 
 /// The signing key and clock of one link.
@@ -116,20 +171,37 @@ impl Signing {
         Ok(sha256(t.as_bytes()))
     }
 
-    /// Keeps the two high-water marks in `path` ("TX RX", read now, written as they
-    /// advance), so that a reboot with a wrong wall clock never reuses or replays a timestamp.
+    /// Keeps the marks in `path` (read now, written as they advance), so that a reboot with a
+    /// wrong wall clock never reuses a timestamp and a frame captured before it is refused after
+    /// it: the first line "TX RX", then a line "LINK SYSTEM COMPONENT LAST" per stream received.
+    /// The sending and the receiving side of a link keep their own `Signing` on the same file:
+    /// each merges what the file holds (the larger of each mark, every stream) before it writes,
+    /// so neither undoes the other's marks. A value that is not a 48-bit timestamp is ignored.
     pub fn with_persistence(mut self, path: PathBuf) -> Self {
-        if let Ok(text) = std::fs::read_to_string(&path) {
-            let mut v = text
-                .split_whitespace()
-                .map(|x| x.parse::<u64>().unwrap_or(0));
-            let (tx, rx) = (v.next().unwrap_or(0), v.next().unwrap_or(0));
-            self.tx_mark = self.tx_mark.max(tx);
-            self.rx_mark = self.rx_mark.max(rx);
-            self.persisted = (tx, rx);
+        if let Some(m) = read_marks(&path) {
+            self.merge(&m);
+            self.persisted = (self.tx_mark, self.rx_mark);
         }
         self.persist = Some(path);
         self
+    }
+
+    /// The sending and the receiving side of one signed link (link ids 1 and 0) whose marks
+    /// persist in `clock_file`, as `deckland fly` keeps its ground-station link.
+    pub fn persistent_pair(key: [u8; 32], clock_file: &Path) -> (Signing, Signing) {
+        (
+            Signing::new(key, 1).with_persistence(clock_file.to_path_buf()),
+            Signing::new(key, 0).with_persistence(clock_file.to_path_buf()),
+        )
+    }
+
+    fn merge(&mut self, m: &Marks) {
+        self.tx_mark = self.tx_mark.max(m.tx);
+        self.rx_mark = self.rx_mark.max(m.rx);
+        for (k, &t) in &m.streams {
+            let e = self.streams.entry(*k).or_insert(t);
+            *e = (*e).max(t);
+        }
     }
 
     /// The sending clock now, 10 µs ticks since 2015.
@@ -137,17 +209,31 @@ impl Signing {
         self.tx_mark.max(wall_ticks().unwrap_or(0))
     }
 
-    /// Persists the marks about every 10 s of signing time (best effort: a failure is logged).
-    fn persist(&mut self) {
-        let Some(p) = &self.persist else { return };
-        let (tx, rx) = self.persisted;
-        if self.tx_mark <= tx + 1_000_000 && self.rx_mark <= rx + 1_000_000 {
+    /// Persists the marks: the sending mark about every 10 s of signing time, every frame
+    /// received at once (a frame accepted and not yet on disk could be replayed after a
+    /// restart). Best effort: a failure is logged.
+    fn persist(&mut self, received: bool) {
+        let Some(p) = self.persist.clone() else {
             return;
+        };
+        let (tx, rx) = self.persisted;
+        if !received && self.tx_mark <= tx + 1_000_000 && self.rx_mark <= rx {
+            return;
+        }
+        if let Some(m) = read_marks(&p) {
+            self.merge(&m);
+        }
+        let mut text = format!("{} {}\n", self.tx_mark, self.rx_mark);
+        // The newest streams, if a hostile peer invented many.
+        let mut streams: Vec<_> = self.streams.iter().collect();
+        streams.sort_by_key(|(_, t)| std::cmp::Reverse(**t));
+        for ((link, sys, comp), t) in streams.into_iter().take(MAX_PERSISTED_STREAMS) {
+            text.push_str(&format!("{link} {sys} {comp} {t}\n"));
         }
         let tmp = p.with_extension("tmp");
         let ok = std::fs::File::create(&tmp)
-            .and_then(|mut f| writeln!(f, "{} {}", self.tx_mark, self.rx_mark))
-            .and_then(|()| std::fs::rename(&tmp, p));
+            .and_then(|mut f| f.write_all(text.as_bytes()))
+            .and_then(|()| std::fs::rename(&tmp, &p));
         match ok {
             Ok(()) => self.persisted = (self.tx_mark, self.rx_mark),
             Err(e) => tracing::warn!(file = %p.display(), "cannot persist the signing clock: {e}"),
@@ -157,7 +243,7 @@ impl Signing {
     fn sign(&mut self, raw: &mut MAVLinkV2MessageRaw) {
         let t = self.clock() + 1;
         self.tx_mark = t;
-        self.persist();
+        self.persist(false);
         raw.signature_timestamp_bytes_mut()
             .copy_from_slice(&t.to_le_bytes()[..6]);
         *raw.signature_link_id_mut() = self.link_id;
@@ -196,7 +282,7 @@ impl Signing {
         }
         self.streams.insert(stream, t);
         self.rx_mark = self.rx_mark.max(t);
-        self.persist();
+        self.persist(true);
         Some(true)
     }
 }
@@ -537,6 +623,21 @@ mod tests {
         ts[..6].copy_from_slice(&buf[at..at + 6]);
         let raw_ts = u64::from_le_bytes(ts);
         assert!(raw_ts > far, "{raw_ts} ≤ {far}");
+    }
+
+    /// Why: the signing timestamp is 48 bits; a `.clock` holding 2⁴⁸ or more (hand-edited, or
+    /// written by a wall clock past 2104) would wrap every timestamp sent. What: such a value is
+    /// ignored (with a warning), and what is signed next is dated by the wall clock, in range.
+    #[test]
+    fn a_clock_file_beyond_48_bits_is_ignored() {
+        let dir = std::env::temp_dir().join(format!("deckland-signing48-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("clock");
+        std::fs::write(&p, format!("{} {}\n1 2 3 {}\n", 1u64 << 48, 5, u64::MAX)).unwrap();
+        let s = Signing::new(sha256(b"k"), 2).with_persistence(p.clone());
+        assert!(s.tx_mark < TIMESTAMP_LIMIT && s.streams.is_empty());
+        let now = wall_ticks().unwrap();
+        assert!(s.clock() >= now && s.clock() < now + 100_000_000);
     }
 
     #[test]

@@ -285,3 +285,45 @@ fn rest_for_one_restarts_the_later_siblings() {
         "the restarts changed nothing"
     );
 }
+
+/// Why (issue 16, item 3): the estimator actor keeps every input since its last checkpoint to
+/// replay after a restart, and checkpointed only at a fusion or a reset: with no camera (or no
+/// light in view) the log grew without bound, `fly` by about 260 kB/s. What: 5000 IMU samples
+/// and no frame leave a restart log of at most `CHECKPOINT_MAX_INPUTS` inputs (restarts replaying
+/// the log exactly are `a_panic_in_any_actor_mid_approach_is_survived` and the equality tests).
+#[test]
+fn the_estimator_restart_log_is_bounded_without_fusions() {
+    use actix::Actor;
+    use deckland::app::child::{Child, Clock};
+    use deckland::app::flight::{CHECKPOINT_MAX_INPUTS, EstimatorActor};
+    use deckland::app::messages::{ImuMsg, RestartLogLen};
+    use deckland_models::flight::estimator::DeckEstimator;
+    use deckland_models::flight::types::ImuSample;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    let sc = scenario("paper-moving");
+    let flight = sc.flight_config();
+    let markers: Vec<_> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
+    let mount = deckland_models::flight::camera::Mount::from(&flight.mount);
+    let est = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
+    let sup = SupervisionConfig::default();
+    actix::System::new().block_on(async move {
+        let child = Child::new("estimator", &sup, None, Clock::start(0.0));
+        let addr = EstimatorActor::new(child, est).start();
+        let mut longest = 0;
+        for k in 0..5000u32 {
+            let s = ImuSample {
+                t: f64::from(k) * 0.005,
+                specific_force: Vector3::new(0.0, 0.0, -9.81),
+                gyro: Vector3::zeros(),
+                attitude: UnitQuaternion::identity(),
+            };
+            addr.send(ImuMsg(s)).await.unwrap();
+            if k % 100 == 99 {
+                longest = longest.max(addr.send(RestartLogLen).await.unwrap());
+            }
+        }
+        println!("longest restart log: {longest} inputs");
+        assert!(longest > 0 && longest <= CHECKPOINT_MAX_INPUTS, "{longest}");
+    });
+}

@@ -568,3 +568,58 @@ fn detections_smaller_than_a_light_at_the_estimated_range_are_rejected() {
     );
     assert_eq!(gated.estimate().unwrap().x, clean.estimate().unwrap().x);
 }
+
+/// Why (issue 16, item 2): an IMU sample stamped far ahead was accepted, after which every
+/// later sample was "out of order" for the rest of the flight; a clock that restarts (an
+/// autopilot reboot) latched the same way; and an estimate flown across a jump of 2⁴⁰ µs would
+/// be 10⁸ RK4 steps. What: a sample more than `IMU_TIME_JUMP_S` from the previous one is
+/// rejected and counted and the estimate stands; `IMU_TIME_JUMP_CONFIRM` in a row on a new time
+/// base are a clock that moved: the estimate is dropped (it cannot be carried over), the history
+/// restarts there, and the lights initialise it again.
+#[test]
+fn an_imu_time_jump_is_rejected_or_restarts_the_estimator_never_latches() {
+    use deckland_models::flight::estimator::{IMU_TIME_JUMP_CONFIRM, ImuRejection};
+    let b = bench();
+    let mut est = b.estimator.clone();
+    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    truth[2] = 1.2;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut feed =
+        |est: &mut deckland_models::flight::estimator::DeckEstimator, t0: f64, n: u64| {
+            for k in 0..n {
+                let t = t0 + k as f64 * 0.005;
+                est.on_imu(&hover_imu(t)).unwrap();
+                if k % 7 == 3 {
+                    est.on_frame(&b.frame(&truth, t - 0.0021, k, None, &mut rng));
+                }
+            }
+        };
+    feed(&mut est, 10.0, 200);
+    assert!(est.is_initialised());
+    let t_last = est.last_imu().unwrap().t;
+    // One sample 2⁴⁰ µs ahead: rejected, and the next sample goes on.
+    assert_eq!(
+        est.on_imu(&hover_imu(t_last + (1u64 << 40) as f64 * 1e-6)),
+        Err(ImuRejection::TimeJump)
+    );
+    est.on_imu(&hover_imu(t_last + 0.005)).unwrap();
+    assert!(est.is_initialised());
+    assert_eq!(est.stats().imu_rejected_time_jump, 1);
+    // The clock restarts at 0: rejected until confirmed, then a fresh start.
+    for k in 0..IMU_TIME_JUMP_CONFIRM - 1 {
+        assert!(est.on_imu(&hover_imu(k as f64 * 0.005)).is_err());
+    }
+    let t = (IMU_TIME_JUMP_CONFIRM - 1) as f64 * 0.005;
+    est.on_imu(&hover_imu(t)).unwrap();
+    assert!(
+        !est.is_initialised(),
+        "the estimate is not carried across a jump"
+    );
+    assert_eq!(est.stats().imu_time_jumps, 1);
+    feed(&mut est, t + 0.005, 200);
+    assert!(
+        est.is_initialised(),
+        "initialised again on the new time base"
+    );
+    assert_eq!(est.stats().imu_rejected_order, 0);
+}

@@ -121,30 +121,69 @@ pub fn write_outputs(
 ) -> anyhow::Result<Written> {
     fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let summary = dir.join("summary.json");
-    let mut json =
-        serde_json::to_string_pretty(&result.summary).context("cannot serialize the summary")?;
-    json.push('\n');
-    fs::write(&summary, json).with_context(|| format!("cannot write {}", summary.display()))?;
     let timeseries = dir.join("timeseries.csv");
-    let file = File::create(&timeseries)
-        .with_context(|| format!("cannot create {}", timeseries.display()))?;
-    let mut w = BufWriter::new(file);
-    write_csv(&mut w, &result.series)
-        .and_then(|()| w.flush())
-        .with_context(|| format!("cannot write {}", timeseries.display()))?;
     let log = dir.join("flight.mcap");
-    let log_messages = crate::flightlog::write(
-        &log,
-        &FlightLog {
-            header,
-            series: &result.series,
-            trace: &result.trace,
-            phase_events: &result.summary.phase_events,
-            supervision,
-            faults,
-            summary: serde_json::to_value(&result.summary).ok(),
-        },
-    )?;
+    // A summary from an earlier run in this directory must not outlive a failure of this one.
+    match fs::remove_file(&summary) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("cannot replace {}", summary.display())),
+    }
+    let partial = |p: &Path| {
+        p.with_extension(format!(
+            "{}.partial",
+            p.extension().and_then(|e| e.to_str()).unwrap_or("")
+        ))
+    };
+    let (summary_tmp, timeseries_tmp, log_tmp) =
+        (partial(&summary), partial(&timeseries), partial(&log));
+    let written = (|| -> anyhow::Result<u64> {
+        let mut json = serde_json::to_string_pretty(&result.summary)
+            .context("cannot serialize the summary")?;
+        json.push('\n');
+        let mut f = File::create(&summary_tmp)
+            .with_context(|| format!("cannot create {}", summary_tmp.display()))?;
+        f.write_all(json.as_bytes())
+            .and_then(|()| f.sync_all())
+            .with_context(|| format!("cannot write {}", summary_tmp.display()))?;
+        let file = File::create(&timeseries_tmp)
+            .with_context(|| format!("cannot create {}", timeseries_tmp.display()))?;
+        let mut w = BufWriter::new(file);
+        write_csv(&mut w, &result.series)
+            .and_then(|()| w.flush())
+            .and_then(|()| w.get_ref().sync_all())
+            .with_context(|| format!("cannot write {}", timeseries_tmp.display()))?;
+        let n = crate::flightlog::write(
+            &log_tmp,
+            &FlightLog {
+                header,
+                series: &result.series,
+                trace: &result.trace,
+                phase_events: &result.summary.phase_events,
+                supervision,
+                faults,
+                summary: serde_json::to_value(&result.summary).ok(),
+            },
+        )?;
+        // Whole: in place, the summary last, so that a summary means every output is there.
+        for (tmp, path) in [
+            (&timeseries_tmp, &timeseries),
+            (&log_tmp, &log),
+            (&summary_tmp, &summary),
+        ] {
+            fs::rename(tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        Ok(n)
+    })();
+    let log_messages = match written {
+        Ok(n) => n,
+        Err(e) => {
+            for tmp in [&summary_tmp, &timeseries_tmp, &log_tmp] {
+                let _ = fs::remove_file(tmp);
+            }
+            return Err(e);
+        }
+    };
     Ok(Written {
         summary,
         timeseries,

@@ -1016,3 +1016,44 @@ fn detect_centroids_independent_leds_within_five_hundredths_of_a_pixel_and_ignor
     assert_eq!(d["false_lights"], 0, "{d}");
     assert!(d["worst_error_px"].as_f64().unwrap() <= 0.15, "{d}");
 }
+
+/// Why (issue 16, item 4): a `sim` that failed to write its flight log had already written a
+/// `summary.json` reading `landed`, which a script (or `report`) takes for a good run. What: with
+/// `flight.mcap` taken by a directory, `sim` exits non-zero, leaves no `summary.json` (not even
+/// one from an earlier run in the directory) and no partial file; the same directory, freed,
+/// then takes a whole run.
+#[test]
+fn a_failed_sim_leaves_no_summary_that_says_it_landed() {
+    let out = tmp("sim-fails");
+    let args = [
+        "sim",
+        "--runner",
+        "lockstep",
+        "--camera",
+        "geometric",
+        "--scenario",
+        "paper-stationary",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let o = deckland(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(out.join("summary.json").exists());
+    std::fs::remove_file(out.join("flight.mcap")).unwrap();
+    std::fs::create_dir(out.join("flight.mcap")).unwrap();
+    let o = deckland(&args);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("flight.mcap"), "{}", text(&o));
+    let left: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!left.iter().any(|f| f == "summary.json"), "{left:?}");
+    assert!(!left.iter().any(|f| f.ends_with(".partial")), "{left:?}");
+    std::fs::remove_dir(out.join("flight.mcap")).unwrap();
+    let o = deckland(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in ["summary.json", "timeseries.csv", "flight.mcap"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+}

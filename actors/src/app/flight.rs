@@ -129,9 +129,15 @@ impl EstimatorInput {
     }
 }
 
-/// The deck estimator. Checkpoint: the estimator at its last fusion plus every input since;
-/// a restart restores the checkpoint and replays the inputs (outputs suppressed), so nothing
-/// re-initialises and nothing is lost.
+/// Most inputs a restart replays: the estimator is checkpointed at each fusion or reset, and
+/// after this many inputs without one (1 s of 200 Hz IMU samples), so that its restart log stays
+/// bounded while no frame is fused (no camera, no lights in view).
+pub const CHECKPOINT_MAX_INPUTS: usize = 200;
+
+/// The deck estimator. Checkpoint: the estimator at its last fusion (or reset, or
+/// [`CHECKPOINT_MAX_INPUTS`] inputs ago) plus every input since; a restart restores the
+/// checkpoint and replays the inputs (outputs suppressed), so nothing re-initialises and nothing
+/// is lost.
 pub struct EstimatorActor {
     pub child: Child,
     est: DeckEstimator,
@@ -165,8 +171,15 @@ impl EstimatorActor {
     fn apply(&mut self, i: &EstimatorInput) -> Option<EstimateMsg> {
         match i {
             EstimatorInput::Imu(s) => {
+                let jumps = self.est.stats().imu_time_jumps;
                 if let Err(e) = self.est.on_imu(s) {
                     tracing::debug!(t = s.t, reason = %e, "IMU sample rejected");
+                }
+                if self.est.stats().imu_time_jumps != jumps {
+                    tracing::warn!(
+                        t = s.t,
+                        "the IMU's clock moved: the estimate was dropped and restarts on it"
+                    );
                 }
                 Some(EstimateMsg {
                     out: EstimatorOutput::of(&self.est, s.t),
@@ -220,7 +233,10 @@ impl EstimatorActor {
                     g.do_send(o);
                     self.child.counters.sent += 1;
                 }
-                if self.est.stats().frames_fused != fused || matches!(i, EstimatorInput::Reset(_)) {
+                if self.est.stats().frames_fused != fused
+                    || matches!(i, EstimatorInput::Reset(_))
+                    || self.since_checkpoint.len() >= CHECKPOINT_MAX_INPUTS
+                {
                     self.checkpoint = self.est.clone();
                     self.since_checkpoint.clear();
                 }
@@ -247,6 +263,13 @@ impl Supervised for EstimatorActor {
             let _ = self.apply(i);
         }
         self.since_checkpoint = log;
+    }
+}
+
+impl Handler<RestartLogLen> for EstimatorActor {
+    type Result = usize;
+    fn handle(&mut self, _: RestartLogLen, _: &mut Context<Self>) -> usize {
+        self.since_checkpoint.len()
     }
 }
 

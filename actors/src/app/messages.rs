@@ -182,6 +182,12 @@ pub struct GetCounters;
 #[rtype(result = "Vec<f64>")]
 pub struct TakeLatencies;
 
+/// Asks the estimator actor how many inputs a restart would replay (its restart log, bounded
+/// by `flight::CHECKPOINT_MAX_INPUTS`).
+#[derive(Message, Clone, Copy, Debug)]
+#[rtype(result = "usize")]
+pub struct RestartLogLen;
+
 /// Asks the vision actor for its counters (at the end of a run).
 #[derive(Message, Clone, Copy, Debug)]
 #[rtype(result = "deckland_models::flight::vision::VisionStats")]

@@ -13,6 +13,11 @@
 //!   the round trip with the shortest delay in a window); before the first answer, by the first
 //!   IMU sample's arrival. The offset applied to samples slews towards the measured one by at
 //!   most [`MAX_SLEW_S`] per sample, so sample times never step backwards.
+//! - Time jumps: a sample whose mapped time is more than [`TIME_JUMP_S`] from its arrival (a
+//!   corrupt timestamp far ahead, or an autopilot that rebooted and restarted its clock) is
+//!   rejected and counted; [`TIME_JUMP_CONFIRM`] such samples in a row that agree on a new offset
+//!   are a clock that moved: the mapping is resynchronised to it (logged, counted), the TIMESYNC
+//!   window restarted, and samples flow again.
 //! - Link loss: nothing heard for `link_timeout_s`.
 
 use arrayvec::ArrayVec;
@@ -34,6 +39,13 @@ pub const PX4_AUTO_LOITER: u32 = (4 << 16) | (3 << 24);
 
 /// Largest change of the applied clock offset per IMU sample, s (1 % of a 200 Hz period).
 pub const MAX_SLEW_S: f64 = 50e-6;
+
+/// A sample mapped further than this from its arrival is not on the mapped clock, s (the
+/// estimator's history is 0.8 s: a sample that late is no use either).
+pub const TIME_JUMP_S: f64 = 1.0;
+/// Samples in a row, agreeing on a new offset within [`TIME_JUMP_AGREE_S`], that resynchronise.
+pub const TIME_JUMP_CONFIRM: u32 = 5;
+pub const TIME_JUMP_AGREE_S: f64 = 0.1;
 
 /// HIGHRES_IMU and ATTITUDE_QUATERNION message ids.
 const HIGHRES_IMU_ID: u32 = 105;
@@ -95,6 +107,10 @@ pub struct AutopilotLinkStats {
     pub imu_without_attitude: u64,
     pub non_finite: u64,
     pub link_losses: u64,
+    /// IMU samples whose time was off the mapped clock by more than [`TIME_JUMP_S`] (dropped),
+    /// and the resynchronisations to a clock that moved.
+    pub time_jump_rejected: u64,
+    pub resyncs: u64,
 }
 
 /// The autopilot as last heard.
@@ -124,6 +140,8 @@ pub struct AutopilotLink {
     next_intervals: f64,
     last_mode: Option<CommandMode>,
     boot: f64,
+    /// Samples in a row off the mapped clock, and the offset the first of them implied.
+    off_clock: Option<(u32, f64)>,
 }
 
 impl AutopilotLink {
@@ -142,6 +160,7 @@ impl AutopilotLink {
             next_intervals: now,
             last_mode: None,
             boot: now,
+            off_clock: None,
         }
     }
 
@@ -180,6 +199,10 @@ impl AutopilotLink {
                 };
                 let t_ap = m.time_usec as f64 * 1e-6;
                 let measured = *self.measured.get_or_insert(now - t_ap);
+                if !self.on_clock(now, t_ap, measured) {
+                    return None;
+                }
+                let measured = self.measured.unwrap_or(measured);
                 let offset = match self.applied {
                     None => measured,
                     Some(a) => a + (measured - a).clamp(-MAX_SLEW_S, MAX_SLEW_S),
@@ -247,6 +270,41 @@ impl AutopilotLink {
                 None
             }
         }
+    }
+
+    /// Whether a sample stamped `t_ap` arriving at `now` is on the mapped clock; off it, counts
+    /// it and, once [`TIME_JUMP_CONFIRM`] in a row agree on a new offset, resynchronises to that
+    /// offset (the sample that completes the run is then on the clock).
+    fn on_clock(&mut self, now: f64, t_ap: f64, measured: f64) -> bool {
+        let offset = self.applied.unwrap_or(measured);
+        let implied = now - t_ap;
+        if (implied - offset).abs() <= TIME_JUMP_S {
+            self.off_clock = None;
+            return true;
+        }
+        let run = match self.off_clock {
+            Some((n, first)) if (implied - first).abs() <= TIME_JUMP_AGREE_S => (n + 1, first),
+            _ => (1, implied),
+        };
+        if run.0 < TIME_JUMP_CONFIRM {
+            self.off_clock = Some(run);
+            self.stats.time_jump_rejected += 1;
+            tracing::debug!(
+                jump_s = offset - implied,
+                "IMU sample off the autopilot clock mapping"
+            );
+            return false;
+        }
+        tracing::warn!(
+            jump_s = offset - implied,
+            "the autopilot's clock moved (a reboot, or a clock step): resynchronised"
+        );
+        self.off_clock = None;
+        self.stats.resyncs += 1;
+        self.measured = Some(implied);
+        self.applied = Some(implied);
+        self.best_sync = None;
+        true
     }
 
     /// What is due at `now`: heartbeat, message-interval requests, TIMESYNC. Marks the link lost
@@ -512,7 +570,8 @@ mod tests {
         l.measured = Some(6.99); // a new measurement 10 ms earlier
         let mut last = a.t;
         for k in 1..=300u64 {
-            let Some(AutopilotEvent::Imu(s)) = l.on_message(13.0, &imu(6_000_000 + 5_000 * k))
+            let now = 13.0 + 0.005 * k as f64;
+            let Some(AutopilotEvent::Imu(s)) = l.on_message(now, &imu(6_000_000 + 5_000 * k))
             else {
                 panic!()
             };
@@ -521,5 +580,88 @@ mod tests {
             last = s.t;
         }
         assert!((l.offset().unwrap() - 6.99).abs() < 1e-6);
+    }
+}
+
+#[cfg(test)]
+mod time_jump_tests {
+    use super::*;
+    use deckland_models::flight::estimator::DeckEstimator;
+    use mavlink::MavHeader;
+    use mavlink::dialects::common::HIGHRES_IMU_DATA;
+
+    fn rx(message: MavMessage) -> Received {
+        Received {
+            header: MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            },
+            message,
+            signed: false,
+        }
+    }
+
+    fn estimator() -> DeckEstimator {
+        let flight = crate::config::load_scenario("paper-moving")
+            .unwrap()
+            .flight_config();
+        let markers: Vec<_> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
+        let mount = deckland_models::flight::camera::Mount::from(&flight.mount);
+        DeckEstimator::new(&flight.estimator, &markers, mount).unwrap()
+    }
+
+    /// 200 Hz samples for 5 s, the autopilot's clock 100 s behind local time with 3 ms of
+    /// latency; `stamp(k, us)` may change sample k's timestamp. Returns how many samples after
+    /// sample 400 (t = 2 s) the estimator accepted, and the link.
+    fn fly(stamp: impl Fn(u64, u64) -> u64) -> (usize, usize, AutopilotLink) {
+        let mut l = AutopilotLink::new(AutopilotLinkConfig::default(), 100.0);
+        l.on_message(
+            100.0,
+            &rx(AutopilotLink::attitude_message(
+                0,
+                &UnitQuaternion::identity(),
+            )),
+        );
+        let mut est = estimator();
+        let (mut after, mut accepted) = (0, 0);
+        for k in 0..1000u64 {
+            let now = 100.0 + 0.005 * k as f64 + 0.003;
+            let us = stamp(k, 5_000 * k);
+            let m = rx(MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                time_usec: us,
+                zacc: -G0 as f32,
+                ..Default::default()
+            }));
+            let ok = match l.on_message(now, &m) {
+                Some(AutopilotEvent::Imu(s)) => est.on_imu(&s).is_ok(),
+                _ => false,
+            };
+            if k > 400 {
+                after += 1;
+                accepted += usize::from(ok);
+            }
+        }
+        (after, accepted, l)
+    }
+
+    /// Why (issue 16, item 2): one HIGHRES_IMU sample stamped far ahead, or an autopilot that
+    /// reboots and restarts its clock, made the estimator reject every later sample as out of
+    /// order, for the rest of the flight and without a word. What: the sample 2⁴⁰ µs ahead is
+    /// rejected alone (counted) and every later one is accepted; after a clock restart at 2 s the
+    /// link resynchronises within `TIME_JUMP_CONFIRM` samples and the estimator accepts the rest.
+    #[test]
+    fn a_time_jump_is_rejected_or_resynchronised_never_latched() {
+        let (after, accepted, l) = fly(|k, us| if k == 400 { us + (1 << 40) } else { us });
+        assert_eq!(accepted, after, "{:?}", l.stats);
+        assert_eq!((l.stats.time_jump_rejected, l.stats.resyncs), (1, 0));
+
+        let (after, accepted, l) = fly(|k, us| if k >= 400 { us - 5_000 * 400 } else { us });
+        assert_eq!(l.stats.resyncs, 1, "{:?}", l.stats);
+        assert_eq!(l.stats.time_jump_rejected, u64::from(TIME_JUMP_CONFIRM) - 1);
+        assert!(
+            accepted + TIME_JUMP_CONFIRM as usize >= after,
+            "{accepted} of {after}"
+        );
     }
 }

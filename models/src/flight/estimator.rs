@@ -35,6 +35,12 @@ pub const HISTORY: usize = 160;
 const PENDING: usize = 4;
 /// Longest single RK4 step; longer IMU gaps are sub-stepped.
 const MAX_STEP: f64 = 0.01;
+/// A sample further than this from the previous one (ahead or behind) is off the time base, s:
+/// longer than the history, and no estimate can be flown across it.
+pub const IMU_TIME_JUMP_S: f64 = 1.0;
+/// Samples off the time base in a row, each after the one before and within
+/// [`IMU_TIME_JUMP_S`] of it, that are a clock that moved: the estimator restarts on them.
+pub const IMU_TIME_JUMP_CONFIRM: u32 = 5;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -128,6 +134,12 @@ pub struct EstimatorStats {
     pub imu_rejected_range: u64,
     /// Samples rejected as spikes: a step from the last accepted sample beyond the gate.
     pub imu_rejected_step: u64,
+    /// Samples more than `IMU_TIME_JUMP_S` from the previous one (rejected), and the clock moves
+    /// they confirmed (the estimate dropped and the history restarted on the new time base).
+    #[serde(default)]
+    pub imu_rejected_time_jump: u64,
+    #[serde(default)]
+    pub imu_time_jumps: u64,
     pub frames_received: u64,
     pub frames_fused: u64,
     pub frames_without_match: u64,
@@ -246,6 +258,11 @@ impl History {
         (span > 0.0).then(|| sum / span)
     }
 
+    fn clear(&mut self) {
+        self.head = 0;
+        self.len = 0;
+    }
+
     fn clear_states(&mut self) {
         for i in 0..self.len {
             self.get_mut(i).state = None;
@@ -261,6 +278,8 @@ pub struct DeckEstimator {
     history: History,
     pending: ArrayVec<Frame, PENDING>,
     step_rejections: u32,
+    /// Samples in a row off the time base, and the newest of them.
+    off_time_base: Option<(u32, f64)>,
     last_fused_capture: f64,
     /// State right after the newest fusion, so that a later frame captured before the next IMU
     /// sample starts from it.
@@ -383,6 +402,7 @@ impl DeckEstimator {
             history: History::new(),
             pending: ArrayVec::new(),
             step_rejections: 0,
+            off_time_base: None,
             last_fused_capture: f64::NEG_INFINITY,
             anchor: None,
             last_report: None,
@@ -524,7 +544,27 @@ impl DeckEstimator {
             self.stats.imu_rejected_range += 1;
             return Err(ImuRejection::OutOfRange);
         }
-        let prev = self.history.last().copied();
+        let mut prev = self.history.last().copied();
+        if let Some(p) = &prev
+            && (s.t - p.imu.t).abs() > IMU_TIME_JUMP_S
+        {
+            let run = match self.off_time_base {
+                Some((n, last)) if s.t > last && s.t - last <= IMU_TIME_JUMP_S => n + 1,
+                _ => 1,
+            };
+            if run < IMU_TIME_JUMP_CONFIRM {
+                self.off_time_base = Some((run, s.t));
+                self.stats.imu_rejected_time_jump += 1;
+                return Err(ImuRejection::TimeJump);
+            }
+            // The clock moved (an autopilot reboot, a clock step): nothing can be carried over.
+            self.off_time_base = None;
+            self.stats.imu_time_jumps += 1;
+            self.reset();
+            self.history.clear();
+            prev = None;
+        }
+        self.off_time_base = None;
         if let Some(p) = &prev
             && s.t <= p.imu.t
         {
@@ -1063,6 +1103,8 @@ pub enum ImuRejection {
     OutOfOrder,
     #[error("a step from the previous sample beyond the spike gate")]
     Spike,
+    #[error("timestamp more than {IMU_TIME_JUMP_S} s from the previous sample's")]
+    TimeJump,
 }
 
 /// The inverse of the innovation covariance of rows `k`, `k + 1` (a light's bearing pair or its

@@ -241,8 +241,65 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// Most runs one invocation flies: each keeps its line in memory (about 200 bytes) until the
+/// campaign is written, so more would be refused by the allocator, not flown. Split a larger
+/// campaign with `--shard` and join it with `campaign merge`.
+pub const MAX_RUNS_PER_INVOCATION: u64 = 10_000_000;
+/// Most parallel jobs: beyond a few per core they only add threads.
+pub const MAX_JOBS_PER_CORE: usize = 4;
+
+impl CampaignSpec<'_> {
+    /// Refuses a campaign that cannot be flown as asked, with the reason.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        if self.runs == 0 {
+            anyhow::bail!("--runs 0: a campaign flies at least one run");
+        }
+        let last = self.first.checked_add(self.runs).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--first {} with --runs {}: the run indices overflow",
+                self.first,
+                self.runs
+            )
+        })?;
+        // Run i flies seed `seed·100000 + i`.
+        self.seed
+            .checked_mul(100_000)
+            .and_then(|s| s.checked_add(last))
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--seed {} with runs up to {last}: the run seeds (seed·100000 + i) overflow",
+                    self.seed
+                )
+            })?;
+        let here = self.shard.map_or(self.runs, |s| {
+            let r = s.range(self.first, self.runs);
+            r.end - r.start
+        });
+        if here > MAX_RUNS_PER_INVOCATION {
+            anyhow::bail!(
+                "--runs {}: {here} runs in one invocation, more than {MAX_RUNS_PER_INVOCATION} \
+                 (each keeps its result in memory); split it with --shard I/N and join the \
+                 shards with `deckland campaign merge`",
+                self.runs
+            );
+        }
+        if let Some(j) = self.jobs {
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            if j == 0 || j > MAX_JOBS_PER_CORE * cores {
+                anyhow::bail!(
+                    "--jobs {j}: must be between 1 and {} ({MAX_JOBS_PER_CORE} per core on this \
+                     machine's {cores})",
+                    MAX_JOBS_PER_CORE * cores
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The metadata of a campaign's outputs, before the runs.
 fn header(spec: &CampaignSpec) -> anyhow::Result<Campaign> {
+    spec.validate()?;
     let sc = spec.scenario;
     let toml = toml::to_string(sc).context("scenario")?;
     let range = spec.shard.map_or(spec.first..spec.first + spec.runs, |s| {

@@ -668,6 +668,12 @@ fn run_detect(args: &DetectArgs) -> anyhow::Result<()> {
 }
 
 fn run_sitl(args: &SitlArgs) -> anyhow::Result<()> {
+    if !(args.hover_thrust > 0.0 && args.hover_thrust < 1.0) {
+        anyhow::bail!(
+            "--hover-thrust {}: must be a normalised thrust in (0, 1)",
+            args.hover_thrust
+        );
+    }
     let loaded = config::load(&args.scenario)?;
     let o = crate::sitl::SitlOptions {
         mavlink: args.mavlink.parse().map_err(anyhow::Error::msg)?,
@@ -701,6 +707,11 @@ fn run_sitl(args: &SitlArgs) -> anyhow::Result<()> {
 }
 
 fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        anyhow::bail!("--duration {d}: must be a finite, positive number of seconds");
+    }
     let loaded = config::load(&args.config)?;
     let mut on = loaded.onboard.clone();
     if let Some(v) = &args.autopilot {

@@ -1057,3 +1057,105 @@ fn a_failed_sim_leaves_no_summary_that_says_it_landed() {
         assert!(out.join(f).is_file(), "{f}");
     }
 }
+
+/// Why (issue 16, items 6, 7, 13): `campaign --runs 10¹²` aborted the process allocating 216 TB,
+/// `--runs 0` and `--first` at the top of u64 exited 0 with "0.0 % safe", and `--jobs 100000`
+/// spent 82 s starting threads for 2 runs. What: each is refused at once with a message that
+/// names the option and what to do instead.
+#[test]
+fn campaign_refuses_what_it_cannot_fly() {
+    let out = tmp("campaign-refuses");
+    let o_dir = out.to_str().unwrap();
+    for (args, says) in [
+        (vec!["--runs", "1000000000000"], "--shard"),
+        (vec!["--runs", "0"], "--runs 0"),
+        (
+            vec!["--first", "18446744073709551615", "--runs", "2"],
+            "overflow",
+        ),
+        (
+            vec!["--seed", "18446744073709551615", "--runs", "2"],
+            "overflow",
+        ),
+        (vec!["--jobs", "100000", "--runs", "2"], "--jobs 100000"),
+        (vec!["--jobs", "0", "--runs", "2"], "--jobs 0"),
+    ] {
+        let started = std::time::Instant::now();
+        let mut all = vec!["campaign", "--runner", "lockstep", "--out", o_dir];
+        all.extend(args.iter().copied());
+        let o = deckland(&all);
+        assert!(!o.status.success(), "{args:?}: {}", text(&o));
+        assert!(text(&o).contains(says), "{args:?}: {}", text(&o));
+        assert!(!out.join("campaign.json").exists(), "{args:?}");
+        println!(
+            "{args:?}: refused in {:.2} s",
+            started.elapsed().as_secs_f64()
+        );
+    }
+}
+
+/// Why (issue 16, items 6, 12, 13): `fly --camera /nonexistent.avi` (or `/dev/video9`) panicked
+/// twice inside actix before its error; `fly` took `udpout:…:0` and `--duration nan`, and
+/// `sitl --hover-thrust nan`. What: each exits non-zero with one clean error naming the option,
+/// and nothing panics.
+#[test]
+fn fly_and_sitl_refuse_bad_options_cleanly() {
+    let d = tmp("fly-refuses");
+    let text_file = d.join("not-a-video.txt");
+    std::fs::write(&text_file, "hello\n").unwrap();
+    let log = d.join("f.mcap");
+    let log = log.to_str().unwrap();
+    let gcs = "udpin:127.0.0.1:0";
+    for (args, says) in [
+        (
+            vec![
+                "fly",
+                "--camera",
+                "/nonexistent.avi",
+                "--gcs",
+                gcs,
+                "--log",
+                log,
+            ],
+            "no such file",
+        ),
+        (
+            vec!["fly", "--camera", "/dev/video9", "--gcs", gcs, "--log", log],
+            "/dev/video9",
+        ),
+        (
+            vec![
+                "fly",
+                "--camera",
+                text_file.to_str().unwrap(),
+                "--gcs",
+                gcs,
+                "--log",
+                log,
+            ],
+            "could not open",
+        ),
+        (
+            vec![
+                "fly",
+                "--autopilot",
+                "udpout:127.0.0.1:0",
+                "--gcs",
+                gcs,
+                "--log",
+                log,
+            ],
+            "not 0",
+        ),
+        (
+            vec!["fly", "--duration", "nan", "--gcs", gcs, "--log", log],
+            "--duration",
+        ),
+        (vec!["sitl", "--hover-thrust", "nan"], "--hover-thrust"),
+    ] {
+        let o = deckland(&args);
+        assert!(!o.status.success(), "{args:?}: {}", text(&o));
+        assert!(text(&o).contains(says), "{args:?}: {}", text(&o));
+        assert!(!text(&o).contains("panicked"), "{args:?}: {}", text(&o));
+    }
+}

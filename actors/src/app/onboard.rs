@@ -455,6 +455,13 @@ pub fn run_onboard(
     let gcs_link =
         Link::open(&o.gcs).with_context(|| format!("ground-station endpoint {:?}", o.gcs))?;
     tracing::info!(autopilot = %ap_link.describe(), gcs = %gcs_link.describe(), "links open");
+    // A camera that does not open is refused here, before any actor or link thread runs (an
+    // error returned from inside the running system tore it down mid-flight, with panics). It
+    // is opened again, on the flight's clock, once the actors stand.
+    if let CameraSource::Video(spec) = &o.camera {
+        crate::sensing::VideoSource::open(spec, 0.0, std::time::Instant::now(), 0.0)
+            .with_context(|| format!("camera {spec:?}"))?;
+    }
     let o = o.clone();
     let supervision = supervision.clone();
     let system = actix::System::new();

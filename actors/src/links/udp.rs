@@ -40,6 +40,10 @@ impl std::str::FromStr for UdpAddress {
             .map_err(|e| format!("{s:?}: {e}"))?
             .next()
             .ok_or_else(|| format!("{s:?}: no address"))?;
+        // Nothing can be sent to port 0 (listening on it takes any free port, which is fine).
+        if mode == UdpMode::Connect && addr.port() == 0 {
+            return Err(format!("{s:?}: udpout needs the peer's port, not 0"));
+        }
         Ok(UdpAddress { mode, addr })
     }
 }

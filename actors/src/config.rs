@@ -703,6 +703,7 @@ impl Semantic {
             Some(f) => match f.split_once('.') {
                 Some((first, _)) if SECTIONS.contains(&first) => f.to_string(),
                 Some((_, rest)) => format!("{section}.{rest}"),
+                None if SECTIONS.contains(&f) => f.to_string(),
                 None => format!("{section}.{f}"),
             },
         };
@@ -810,6 +811,7 @@ fn validate(scenario: &Scenario, chain: &[Layer]) -> Result<(), ConfigError> {
         ("camera", scenario.camera.validate()),
         ("render", scenario.render.validate()),
         ("clutter", scenario.clutter.validate()),
+        ("sim", scenario.validate_sim()),
     ];
     for (section, r) in world_checks {
         if let Err(e) = r {

@@ -1159,3 +1159,78 @@ fn fly_and_sitl_refuse_bad_options_cleanly() {
         assert!(!text(&o).contains("panicked"), "{args:?}: {}", text(&o));
     }
 }
+
+/// Why (issue 16, items 6 and 11): check-config said "ok" to scenarios that `sim` then refused,
+/// mis-flew or never finished: a physics step of 0 or 10⁻⁹ s, a negative duration, an IMU faster
+/// than the physics, no time-series rows, a start below the deck, a wind of 10³⁰⁸ m/s, two
+/// markers in one place, a negative start spread or miss criterion, a lens coefficient of 10¹⁰,
+/// a watchdog ticking every 10⁻¹² s; and fault plans that hang for 10⁶ s. What: each is refused,
+/// the error naming the file and the key.
+#[test]
+fn check_config_refuses_what_sim_would_refuse_or_mis_fly() {
+    let d = tmp("check-config-refuses");
+    let cases = [
+        ("[sim]\nphysics_dt = 0.0\n", "sim.physics_dt"),
+        ("[sim]\nphysics_dt = 1e-9\n", "sim.physics_dt"),
+        ("[sim]\nduration = -1.0\n", "sim.duration"),
+        ("[imu]\nrate_hz = 5000.0\n", "imu.rate_hz"),
+        ("[sim]\nrecord_rate_hz = 0.0\n", "sim.record_rate_hz"),
+        ("[start]\nposition = [0.0, 0.0, 0.5]\n", "start.position"),
+        ("[wind]\nmean = [1e308, 0.0, 0.0]\n", "wind.mean"),
+        (
+            "markers = [[-0.128, 0.0, 0.0], [-0.128, 0.0, 0.0], [0.0, 0.102, 0.0], [0.0, -0.102, 0.0]]\n",
+            "markers",
+        ),
+        (
+            "[start]\nposition_sigma = [-1.0, 0.0, 0.0]\n",
+            "start.position_sigma",
+        ),
+        ("[criteria]\nmax_miss = -0.1\n", "criteria.max_miss"),
+        (
+            "[camera.intrinsics]\ndistortion = [1e10, 0.0, 0.0, 0.0, 0.0]\n",
+            "camera.intrinsics.distortion",
+        ),
+        (
+            "[supervision]\nwatchdog_period_s = 1e-12\n",
+            "watchdog_period_s",
+        ),
+    ];
+    for (k, (body, key)) in cases.iter().enumerate() {
+        let f = d.join(format!("bad-{k}.toml"));
+        // `markers` is a top-level key: it must come before any table.
+        std::fs::write(&f, format!("base = \"paper-moving\"\n{body}")).unwrap();
+        let o = deckland(&["check-config", f.to_str().unwrap()]);
+        assert!(!o.status.success(), "{body}: {}", text(&o));
+        assert!(
+            text(&o).contains(key) && text(&o).contains(&format!("bad-{k}.toml")),
+            "{body}: {}",
+            text(&o)
+        );
+    }
+    for (plan, says) in [
+        (
+            "[[faults]]\nat = 6.0\ntarget = \"control\"\nkind = \"hang\"\nduration = 1e6\n",
+            "duration",
+        ),
+        (
+            "[[faults]]\nat = 6.0\ntarget = \"control\"\nkind = \"slow\"\nduration = 1.0\nper_message_s = 1e9\n",
+            "per_message_s",
+        ),
+    ] {
+        let f = d.join("plan.toml");
+        std::fs::write(&f, plan).unwrap();
+        let o = deckland(&[
+            "sim",
+            "--runner",
+            "actors",
+            "--camera",
+            "geometric",
+            "--faults",
+            f.to_str().unwrap(),
+            "--out",
+            d.join("out").to_str().unwrap(),
+        ]);
+        assert!(!o.status.success(), "{plan}: {}", text(&o));
+        assert!(text(&o).contains(says), "{plan}: {}", text(&o));
+    }
+}

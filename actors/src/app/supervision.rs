@@ -125,9 +125,20 @@ impl SupervisionConfig {
                 ));
             }
         }
+        // A watchdog ticking faster than the IMU is work for nothing; at 10⁻¹² s it never let
+        // the flight advance.
+        if self.watchdog_period_s < MIN_WATCHDOG_PERIOD_S {
+            return Err(format!(
+                "supervision.watchdog_period_s: must be at least {MIN_WATCHDOG_PERIOD_S} s, got {}",
+                self.watchdog_period_s
+            ));
+        }
         Ok(())
     }
 }
+
+/// Shortest watchdog period, s (1 kHz).
+pub const MIN_WATCHDOG_PERIOD_S: f64 = 1e-3;
 
 /// A child's restart history.
 #[derive(Clone, Debug)]

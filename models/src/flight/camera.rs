@@ -27,6 +27,45 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
+    /// Whether the radial lens model is one-to-one over the image's inscribed circle (about the
+    /// principal point, to the nearest edge): the distorted radius grows with the undistorted one
+    /// out to it (a model that turns back folds two directions onto one pixel and cannot be
+    /// undistorted), and scales it by between 0.2 and 5. The corners are not required: a
+    /// polynomial model fitted to a lens often turns back beyond its calibrated field (the
+    /// built-in one does past 1.2 of the corners' 1.48), and their pixels are then rejected.
+    pub fn is_monotonic_over_image(&self) -> bool {
+        let [k1, k2, _, _, k3] = self.distortion;
+        let corner = [
+            self.cx / self.fx,
+            (self.width as f64 - self.cx) / self.fx,
+            self.cy / self.fy,
+            (self.height as f64 - self.cy) / self.fy,
+        ]
+        .into_iter()
+        .fold(f64::INFINITY, f64::min)
+        .max(0.0);
+        let radial = |r: f64| {
+            let r2 = r * r;
+            r * (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+        };
+        // Undistorted radii up to 10 (84° off the axis) in steps of 0.005.
+        let mut last = 0.0;
+        for i in 1..=2000 {
+            let rd = radial(i as f64 * 0.005);
+            if !(rd.is_finite() && rd > last) {
+                return false;
+            }
+            if rd >= corner {
+                // The edge magnified or shrunk more than 5× is beyond what the five-coefficient
+                // model describes (a coefficient of 10¹⁰ was accepted).
+                let ratio = rd / (i as f64 * 0.005);
+                return (0.2..=5.0).contains(&ratio);
+            }
+            last = rd;
+        }
+        true
+    }
+
     /// Applies the distortion to normalised coordinates.
     pub fn distort_normalized(&self, x: f64, y: f64) -> (f64, f64) {
         let [k1, k2, p1, p2, k3] = self.distortion;

@@ -12,7 +12,9 @@ use crate::flight::phases::PhaseConfig;
 use crate::flight::vision::DetectorConfig;
 
 use super::camera::CameraSimConfig;
-use super::deck::DeckMotionConfig;
+use super::deck::{
+    ConfigError, DeckMotionConfig, check, check_finite, check_non_negative, check_positive,
+};
 use super::imu::ImuConfig;
 use super::render::RenderConfig;
 use super::vehicle::{VehicleConfig, WindConfig};
@@ -148,7 +150,109 @@ impl Criteria {
     }
 }
 
+/// Physics steps no shorter than this, s: a 40 s flight is then at most 400 000 steps (a step of
+/// 10⁻⁹ s was accepted and never finished).
+pub const MIN_PHYSICS_DT: f64 = 1e-4;
+/// Longest flight simulated, s.
+pub const MAX_DURATION_S: f64 = 3600.0;
+/// Fastest wind (mean plus three gust σ), m/s: beyond any multirotor's envelope, and a wind of
+/// 10³⁰⁸ m/s wrote non-finite cells.
+pub const MAX_WIND_MPS: f64 = 100.0;
+/// Two markers closer than this are one light, m.
+pub const MIN_MARKER_SPACING_M: f64 = 1e-3;
+
 impl Scenario {
+    /// The checks of the simulation's own settings that the models' sections do not make
+    /// (check-config and sim refuse the same things): time steps and rates that the physics step
+    /// can carry, a start above the deck, safe-touchdown criteria, the wind's size, distinct
+    /// markers, a lens model that does not fold over within the image.
+    pub fn validate_sim(&self) -> Result<(), ConfigError> {
+        let sim = &self.sim;
+        check(
+            sim.physics_dt.is_finite() && (MIN_PHYSICS_DT..=0.01).contains(&sim.physics_dt),
+            "sim.physics_dt",
+            sim.physics_dt,
+            "must be in [1e-4, 0.01] s",
+        )?;
+        check(
+            sim.duration.is_finite() && sim.duration > 0.0 && sim.duration <= MAX_DURATION_S,
+            "sim.duration",
+            sim.duration,
+            "must be in (0, 3600] s",
+        )?;
+        check_non_negative(&[("sim.autonomy_at", sim.autonomy_at)])?;
+        let physics_hz = 1.0 / sim.physics_dt;
+        for (field, hz) in [
+            ("sim.record_rate_hz", sim.record_rate_hz),
+            ("imu.rate_hz", self.imu.rate_hz),
+            ("camera.rate_hz", self.camera.rate_hz),
+        ] {
+            check(
+                hz.is_finite() && hz > 0.0 && hz <= physics_hz * (1.0 + 1e-9),
+                field,
+                hz,
+                "must be positive and at most the physics rate 1/sim.physics_dt",
+            )?;
+        }
+        check_finite("start.position", &self.start.position)?;
+        check(
+            self.start.position[2] < 0.0,
+            "start.position",
+            self.start.position[2],
+            "z must be negative: the vehicle starts above the deck (deck axes, z down)",
+        )?;
+        check_non_negative(&[
+            ("start.position_sigma", self.start.position_sigma[0]),
+            ("start.position_sigma", self.start.position_sigma[1]),
+            ("start.position_sigma", self.start.position_sigma[2]),
+            ("start.yaw_sigma_deg", self.start.yaw_sigma_deg),
+            (
+                "start.deck_time_offset_max",
+                self.start.deck_time_offset_max,
+            ),
+        ])?;
+        let c = &self.criteria;
+        for (field, v) in [
+            ("criteria.max_vertical_speed", c.max_vertical_speed),
+            ("criteria.max_horizontal_speed", c.max_horizontal_speed),
+            ("criteria.max_miss", c.max_miss),
+            ("criteria.max_tilt_deg", c.max_tilt_deg),
+            ("criteria.crash_vertical_speed", c.crash_vertical_speed),
+            ("criteria.crash_tilt_deg", c.crash_tilt_deg),
+        ] {
+            check_positive(field, v)?;
+        }
+        let w = &self.wind;
+        let wind = nalgebra::Vector3::from(w.mean).norm() + 3.0 * (w.gust_sigma + w.mean_sigma);
+        check(
+            wind.is_finite() && wind <= MAX_WIND_MPS,
+            "wind.mean",
+            wind,
+            "the mean wind plus three σ of gusts and spread must be at most 100 m/s",
+        )?;
+        for (i, a) in self.markers.iter().enumerate() {
+            for b in &self.markers[i + 1..] {
+                let d = nalgebra::Vector3::from(*a) - nalgebra::Vector3::from(*b);
+                check(
+                    d.norm() >= MIN_MARKER_SPACING_M,
+                    "markers",
+                    d.norm(),
+                    "two markers are closer than 1 mm: one light cannot be two",
+                )?;
+            }
+        }
+        check(
+            self.intrinsics().is_monotonic_over_image(),
+            "camera.intrinsics.distortion",
+            self.intrinsics()
+                .distortion
+                .iter()
+                .fold(0.0, |m, v| f64::max(m, v.abs())),
+            "the lens model folds over within the image's inscribed circle, or scales it by more than 5×",
+        )?;
+        Ok(())
+    }
+
     /// The flight side's configuration: what the vehicle knows about itself and the deck.
     pub fn flight_config(&self) -> FlightConfig {
         FlightConfig {

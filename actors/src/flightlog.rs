@@ -778,15 +778,87 @@ fn parse_tick(
     })
 }
 
+/// Largest record a flight log holds, bytes: a chunk is at most `CHUNK` uncompressed, plus a
+/// message; a record declaring more is corrupt (a length field of 2⁶² read as a cut log).
+const MAX_RECORD_BYTES: u64 = 64 << 20;
+
+/// A chunk record of the file: where it starts and the CRC written in it.
+struct ChunkAt {
+    offset: u64,
+    crc: u32,
+}
+
+/// The file's top-level records, scanned by their lengths alone.
+struct Layout {
+    chunks: Vec<ChunkAt>,
+    /// Where a record runs past the end of the file: the file was cut there.
+    cut_at: Option<u64>,
+}
+
+/// Walks the records after the magic (opcode, u64 length, body): chunk records and their CRCs,
+/// and where the file is cut if it is. A record declaring more than [`MAX_RECORD_BYTES`] is
+/// corruption, not a cut, and an error naming it.
+fn scan_records(bytes: &[u8]) -> anyhow::Result<Layout> {
+    const CHUNK_OPCODE: u8 = 0x06;
+    const FOOTER_OPCODE: u8 = 0x02;
+    let mut layout = Layout {
+        chunks: Vec::new(),
+        cut_at: None,
+    };
+    let mut at = 8usize;
+    let mut n = 0usize;
+    while at < bytes.len() {
+        let Some(head) = bytes.get(at..at + 9) else {
+            layout.cut_at = Some(at as u64);
+            break;
+        };
+        let opcode = head[0];
+        let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        if len > MAX_RECORD_BYTES {
+            bail!(
+                "record {n} at byte {at} (opcode {opcode:#04x}) declares {len} bytes, more than \
+                 any record of a flight log: the log is corrupt, not cut"
+            );
+        }
+        let end = at + 9 + len as usize;
+        if end > bytes.len() {
+            layout.cut_at = Some(at as u64);
+            break;
+        }
+        if opcode == CHUNK_OPCODE && len >= 28 {
+            // Chunk: start time, end time, uncompressed size (u64 each), then its CRC (u32).
+            let crc = &bytes[at + 9 + 24..at + 9 + 28];
+            layout.chunks.push(ChunkAt {
+                offset: at as u64,
+                crc: u32::from_le_bytes(crc.try_into().expect("4 bytes")),
+            });
+        }
+        if opcode == FOOTER_OPCODE {
+            return Ok(layout);
+        }
+        at = end;
+        n += 1;
+    }
+    // No footer: the file stops at `at` (mid-record, or between two).
+    layout.cut_at.get_or_insert(at as u64);
+    Ok(layout)
+}
+
 /// Reads a flight log back: its header, the traced inputs in their handling order, and the
-/// ticks. Errors name the file, the topic, the message and the field.
+/// ticks. Errors name the file, the topic, the message and the field; a chunk whose CRC fails
+/// or a record longer than any is corruption and an error; a file that stops mid-record is a
+/// cut log and read up to its last whole chunk.
 pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     if !bytes.starts_with(b"\x89MCAP0\r\n") {
         bail!("{}: not MCAP (no MCAP magic at the start)", path.display());
     }
-    let stream = mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{}: not MCAP", path.display()))?;
+    let layout = scan_records(&bytes).with_context(|| format!("{}", path.display()))?;
+    let stream = mcap::MessageStream::new_with_options(
+        &bytes,
+        mcap::read::Options::ValidateChunkCrcs.into(),
+    )
+    .with_context(|| format!("{}: not MCAP", path.display()))?;
     let mut header = None;
     let mut estimator: Vec<(usize, EstimatorEvent)> = Vec::new();
     let mut guidance: Vec<(usize, GuidanceEvent)> = Vec::new();
@@ -797,9 +869,27 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
     for (k, m) in stream.enumerate() {
         let m = match m {
             Ok(m) => m,
-            // A log cut off mid-chunk (the process died): keep what was whole.
-            Err(e) if header.is_some() => {
-                truncated = Some(format!("after message {k}: {e}"));
+            // A chunk whose bytes changed: corrupt, wherever it is (a cut chunk ends early instead).
+            Err(mcap::McapError::BadChunkCrc { saved, calculated }) => {
+                let at = layout
+                    .chunks
+                    .iter()
+                    .position(|c| c.crc == saved)
+                    .map(|i| format!("chunk {i} at byte {}", layout.chunks[i].offset))
+                    .unwrap_or_else(|| "a chunk".into());
+                bail!(
+                    "{}: {at} is corrupt: its CRC is {calculated:08X}, {saved:08X} was written \
+                     (after message {k})",
+                    path.display()
+                );
+            }
+            // A log cut off mid-chunk (the process died): keep what was whole. Only the end may
+            // be missing: the scan found where the file stops.
+            Err(e) if header.is_some() && layout.cut_at.is_some() => {
+                truncated = Some(format!(
+                    "after message {k}, at byte {}: {e}",
+                    layout.cut_at.unwrap_or(0)
+                ));
                 break;
             }
             Err(e) => return Err(e).with_context(|| format!("{}: message {k}", path.display())),

@@ -1234,3 +1234,62 @@ fn check_config_refuses_what_sim_would_refuse_or_mis_fly() {
         assert!(text(&o).contains(says), "{plan}: {}", text(&o));
     }
 }
+
+/// Why (issue 16, item 5): `replay` took any damage for a cut log: a flipped bit inside a chunk
+/// gave a mismatch at some tick, and a chunk's length set to 2⁶² read as a cut after which 1148
+/// ticks were never checked, exit 0. What: a flipped bit is a corrupt chunk, named with its
+/// offset (its CRC fails); a length longer than any record is corruption, named; a file that
+/// merely stops is still a cut log, replayed up to its last whole chunk.
+#[test]
+fn replay_names_a_corrupt_chunk_and_tells_it_from_a_cut_log() {
+    let out = tmp("replay-corrupt");
+    let o = deckland(&[
+        "sim",
+        "--runner",
+        "lockstep",
+        "--camera",
+        "geometric",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let bytes = std::fs::read(out.join("flight.mcap")).unwrap();
+    // The chunk records (opcode 6) of the data section.
+    let mut chunks = Vec::new();
+    let mut at = 8;
+    while at + 9 <= bytes.len() && bytes[at] != 0x02 {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x06 {
+            chunks.push(at);
+        }
+        at += 9 + len;
+    }
+    assert!(chunks.len() >= 3, "{chunks:?}");
+    let c = chunks[2];
+    let replay = |name: &str, b: &[u8]| {
+        let p = out.join(name);
+        std::fs::write(&p, b).unwrap();
+        deckland(&["replay", p.to_str().unwrap()])
+    };
+    let mut flipped = bytes.clone();
+    flipped[c + 9 + 44 + 500] ^= 0x10;
+    let o = replay("flipped.mcap", &flipped);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!("chunk 2 at byte {c} is corrupt")),
+        "{}",
+        text(&o)
+    );
+    let mut long = bytes.clone();
+    long[c + 1..c + 9].copy_from_slice(&(1u64 << 62).to_le_bytes());
+    let o = replay("long.mcap", &long);
+    assert!(!o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!("at byte {c}")) && text(&o).contains("corrupt"),
+        "{}",
+        text(&o)
+    );
+    let o = replay("cut.mcap", &bytes[..c + 5000]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(text(&o).contains("past the cut"), "{}", text(&o));
+}

@@ -11,7 +11,7 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, anyhow, bail};
@@ -301,11 +301,101 @@ fn command_json(
            "estimate": estimate})
 }
 
-type McapWriter = mcap::Writer<BufWriter<File>>;
+/// The file is written forward only: each chunk is compressed in memory and written whole once
+/// complete (with seeking, the writer streams a chunk behind a placeholder length of all ones,
+/// which a process killed mid-chunk leaves for standard readers to choke on).
+type McapWriter = mcap::Writer<mcap::write::NoSeek<TailFile>>;
+
+/// A summary-less end of an MCAP file: DataEnd (no data CRC), a Footer pointing at no summary,
+/// the magic. Standard readers (Python `mcap`'s `make_reader`, the `mcap` crate, Foxglove) read
+/// a file so ended linearly.
+const PROVISIONAL_END: [u8; 50] = {
+    let mut e = [0u8; 50];
+    e[0] = 0x0F; // DataEnd, length 4, CRC 0
+    e[1] = 4;
+    e[13] = 0x02; // Footer, length 20: summary start 0, summary offset start 0, CRC 0
+    e[14] = 20;
+    let magic = *b"\x89MCAP0\r\n";
+    let mut i = 0;
+    while i < 8 {
+        e[42 + i] = magic[i];
+        i += 1;
+    }
+    e
+};
+
+/// The log file, kept readable by standard MCAP readers whenever a chunk is whole: after the
+/// writer has put out a chunk, [`TailFile::end_provisionally`] appends [`PROVISIONAL_END`], and
+/// the next bytes written replace it. A process killed between chunks leaves a valid file of its
+/// whole chunks; one killed while a chunk is being written (microseconds a second) leaves a file
+/// `deckland replay` still reads up to its last whole chunk.
+#[derive(Clone)]
+struct TailFile(std::sync::Arc<std::sync::Mutex<Tail>>);
+
+struct Tail {
+    file: File,
+    /// Where the next byte goes (the provisional end, if any, starts here).
+    pos: u64,
+    ended: bool,
+}
+
+impl TailFile {
+    fn new(file: File) -> Self {
+        TailFile(std::sync::Arc::new(std::sync::Mutex::new(Tail {
+            file,
+            pos: 0,
+            ended: false,
+        })))
+    }
+
+    fn lock(&self) -> std::io::Result<std::sync::MutexGuard<'_, Tail>> {
+        self.0
+            .lock()
+            .map_err(|_| std::io::Error::other("log file lock poisoned"))
+    }
+
+    fn pos(&self) -> std::io::Result<u64> {
+        Ok(self.lock()?.pos)
+    }
+
+    fn end_provisionally(&self) -> std::io::Result<()> {
+        use std::io::{Seek, SeekFrom};
+        let mut t = self.lock()?;
+        if t.ended {
+            return Ok(());
+        }
+        let pos = t.pos;
+        t.file.write_all(&PROVISIONAL_END)?;
+        t.file.seek(SeekFrom::Start(pos))?;
+        t.ended = true;
+        Ok(())
+    }
+}
+
+impl Write for TailFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let mut t = self.lock()?;
+        if t.ended {
+            let pos = t.pos;
+            t.file.set_len(pos)?;
+            t.ended = false;
+        }
+        let n = t.file.write(buf)?;
+        t.pos += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.lock()?.file.flush()
+    }
+}
 
 /// A flight log being written: the channels declared, messages appended as they come.
 pub struct LogWriter {
     w: McapWriter,
+    tail: TailFile,
+    /// The file's length when the provisional end was last written.
+    ended_at: u64,
     ids: BTreeMap<&'static str, u16>,
     path: std::path::PathBuf,
     count: u64,
@@ -327,8 +417,13 @@ impl LogWriter {
     ) -> anyhow::Result<Self> {
         let io = || format!("cannot write {}", path.display());
         let file = File::create(path).with_context(io)?;
-        let opts = mcap::WriteOptions::new().chunk_size(Some(chunk_size));
-        let mut w = opts.create(BufWriter::new(file)).with_context(io)?;
+        let opts = mcap::WriteOptions::new()
+            .chunk_size(Some(chunk_size))
+            .disable_seeking(true);
+        let tail = TailFile::new(file);
+        let mut w = opts
+            .create(mcap::write::NoSeek::new(tail.clone()))
+            .with_context(io)?;
         let mut ids = BTreeMap::new();
         let mut schemas = BTreeMap::new();
         for (topic, name) in CHANNELS {
@@ -349,6 +444,8 @@ impl LogWriter {
         }
         let mut log = LogWriter {
             w,
+            tail,
+            ended_at: 0,
             ids,
             path: path.to_path_buf(),
             count: 0,
@@ -394,7 +491,16 @@ impl LogWriter {
                 },
                 v.to_string().as_bytes(),
             )
-            .with_context(|| format!("cannot write {}", self.path.display()))
+            .with_context(|| format!("cannot write {}", self.path.display()))?;
+        // The writer puts out bytes only when a chunk is whole (with its message indexes): then
+        // the file gets its provisional end.
+        let io = || format!("cannot write {}", self.path.display());
+        let pos = self.tail.pos().with_context(io)?;
+        if pos != self.ended_at {
+            self.tail.end_provisionally().with_context(io)?;
+            self.ended_at = pos;
+        }
+        Ok(())
     }
 
     /// The next input the estimator handled.
@@ -814,6 +920,12 @@ fn scan_records(bytes: &[u8]) -> anyhow::Result<Layout> {
         };
         let opcode = head[0];
         let len = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes"));
+        // The placeholder of a chunk a seeking writer had not finished (logs written before the
+        // writer went forward-only): the file was cut there.
+        if len == u64::MAX && opcode == CHUNK_OPCODE {
+            layout.cut_at = Some(at as u64);
+            break;
+        }
         if len > MAX_RECORD_BYTES {
             bail!(
                 "record {n} at byte {at} (opcode {opcode:#04x}) declares {len} bytes, more than \
@@ -974,6 +1086,11 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
         };
         ticks.push(parse_tick(c, e).with_context(at)?);
     }
+    // A log whose writer stopped between chunks ends validly (its provisional end) but without
+    // the summary every finished log closes with: it was cut there.
+    if truncated.is_none() && !counts.contains_key("/summary") {
+        truncated = Some("at a chunk's end, before the summary: its process stopped".into());
+    }
     // A log cut off may end between a tick's /estimate and its /command.
     let unused = est.count();
     if unused > 0 && truncated.is_none() {
@@ -1031,5 +1148,54 @@ mod tests {
         let mut old = v.clone();
         old["detections"][0].as_object_mut().unwrap().remove("size");
         assert_eq!(parse_frame(&old).unwrap().detections[0].size_rad, None);
+    }
+
+    /// Why (issue 16, item 8): a `fly` killed mid-flight left its last chunk behind a length of
+    /// all ones and no end, which standard readers refuse whole (Python `mcap` yielded nothing
+    /// and raised). What: a streamed log whose writer stops without finishing (as under kill -9)
+    /// is, at every chunk boundary, a valid MCAP file: the `mcap` crate's reader and Python's
+    /// `make_reader` read every message of its whole chunks without an error.
+    #[test]
+    fn a_log_whose_writer_is_killed_reads_in_standard_readers() {
+        let dir = std::env::temp_dir().join(format!("deckland-killed-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("killed.mcap");
+        let header = LogHeader {
+            program: "fly",
+            scenario: "test".into(),
+            seed: None,
+            runner: "onboard".into(),
+            flight: None,
+        };
+        let mut w = LogWriter::create(&path, &header, &FaultPlan::default(), STREAM_CHUNK).unwrap();
+        for k in 0..20_000u32 {
+            let t = f64::from(k) * 0.005;
+            w.put("/fault", t, json!({"t": t, "k": k, "pad": "x".repeat(40)}))
+                .unwrap();
+        }
+        // Killed: no finish, no drop.
+        std::mem::forget(w);
+        let bytes = std::fs::read(&path).unwrap();
+        let read: Vec<_> = mcap::MessageStream::new(&bytes).unwrap().collect();
+        assert!(read.iter().all(|m| m.is_ok()), "the mcap crate failed");
+        let n = read.len();
+        assert!(n > 15_000 && n < 20_001, "{n} messages");
+        let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+        assert!(
+            python.exists(),
+            "run ci/deps (the README's test command does)"
+        );
+        let o = std::process::Command::new(python)
+            .args([
+                "-c",
+                "import sys\nfrom mcap.reader import make_reader\n\
+                 print(sum(1 for _ in make_reader(open(sys.argv[1], 'rb')).iter_messages()))",
+            ])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let py: usize = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
+        assert_eq!(py, n, "Python mcap read as many");
     }
 }

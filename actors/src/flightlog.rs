@@ -307,7 +307,7 @@ fn command_json(
 type McapWriter = mcap::Writer<mcap::write::NoSeek<TailFile>>;
 
 /// A summary-less end of an MCAP file: DataEnd (no data CRC), a Footer pointing at no summary,
-/// the magic. Standard readers (Python `mcap`'s `make_reader`, the `mcap` crate, Foxglove) read
+/// the magic. Standard readers (Python `mcap`'s `make_reader`, the `mcap` crate) read
 /// a file so ended linearly.
 const PROVISIONAL_END: [u8; 50] = {
     let mut e = [0u8; 50];

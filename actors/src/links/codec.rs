@@ -50,6 +50,8 @@ pub struct CodecStats {
     pub replayed: u64,
     /// Signed frames of a new stream more than a minute older than the signing clock.
     pub stale: u64,
+    /// Signed frames dated more than an hour ahead of a plausible wall clock.
+    pub future: u64,
 }
 
 /// 10 µs ticks since 2015-01-01 00:00:00 UTC, the signing timestamp unit.
@@ -58,11 +60,19 @@ const ONE_MINUTE_TICKS: u64 = 60 * 100_000;
 /// Earliest plausible wall clock: 2026-01-01 (a clock before it is wrong).
 const PLAUSIBLE_UNIX_S: u64 = 1_767_225_600;
 
+/// The wall clock in signing ticks, when plausible: not before 2026, and within the 48-bit
+/// timestamp (a clock past 2104 would wrap it).
 fn wall_ticks() -> Option<u64> {
     let s = SystemTime::now().duration_since(UNIX_EPOCH).ok()?;
     (s.as_secs() >= PLAUSIBLE_UNIX_S)
         .then(|| (s.as_micros() as u64 / 10).saturating_sub(SIGNING_EPOCH_UNIX_S * 100_000))
+        .filter(|t| *t < TIMESTAMP_LIMIT)
 }
+
+/// A frame dated further than this ahead of a plausible wall clock is refused (counted as
+/// `future`): one frame dated a year ahead would otherwise raise the newest-received mark so far
+/// that every new stream of a correct ground station looks stale for the rest of the flight.
+const FUTURE_LIMIT_TICKS: u64 = 3600 * 100_000;
 
 /// Most streams kept in a `.clock` file.
 const MAX_PERSISTED_STREAMS: usize = 64;
@@ -241,7 +251,9 @@ impl Signing {
     }
 
     fn sign(&mut self, raw: &mut MAVLinkV2MessageRaw) {
-        let t = self.clock() + 1;
+        // At the top of the 48-bit range (only a corrupt mark gets there) the timestamp stops
+        // rather than wraps to 0, which every peer would refuse.
+        let t = (self.clock() + 1).min(TIMESTAMP_LIMIT - 1);
         self.tx_mark = t;
         self.persist(false);
         raw.signature_timestamp_bytes_mut()
@@ -268,6 +280,12 @@ impl Signing {
             return None;
         }
         let t = raw.signature_timestamp();
+        if let Some(now) = wall_ticks()
+            && t > now + FUTURE_LIMIT_TICKS
+        {
+            stats.future += 1;
+            return None;
+        }
         let stream = (raw.signature_link_id(), raw.system_id(), raw.component_id());
         match self.streams.get(&stream) {
             Some(&last) if t <= last => {
@@ -638,6 +656,34 @@ mod tests {
         assert!(s.tx_mark < TIMESTAMP_LIMIT && s.streams.is_empty());
         let now = wall_ticks().unwrap();
         assert!(s.clock() >= now && s.clock() < now + 100_000_000);
+    }
+
+    /// Why (issue 16, item 9): one validly signed frame dated a year ahead (a ground station
+    /// whose clock was wrong, then corrected) raised the newest-received mark so far that every
+    /// new stream of the correct ground station was "stale" for the rest of the flight. What: a
+    /// frame more than an hour ahead of a plausible wall clock is refused (`future`) and moves
+    /// no mark; the correct station's next stream is accepted.
+    #[test]
+    fn a_frame_dated_far_ahead_locks_no_ground_station_out() {
+        let dir = std::env::temp_dir().join(format!("deckland-future-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("clock");
+        let year = 365 * 24 * 3600 * 100_000u64;
+        std::fs::write(&p, format!("{} 0\n", wall_ticks().unwrap() + year)).unwrap();
+        let key = sha256(b"k");
+        let mut ahead = Encoder::new(255, 190, Some(Signing::new(key, 7).with_persistence(p)));
+        let mut dec = Decoder::new(Some(Signing::new(key, 0)));
+        let (mut buf, mut out) = (Vec::new(), Vec::new());
+        ahead.encode(&heartbeat(), &mut buf);
+        dec.decode(&buf, &mut out);
+        assert!(out.is_empty());
+        assert_eq!(dec.stats.future, 1);
+        // The correct ground station, on another link id (a new stream).
+        let mut correct = Encoder::new(255, 190, Some(Signing::new(key, 8)));
+        correct.encode(&heartbeat(), &mut buf);
+        dec.decode(&buf, &mut out);
+        assert_eq!(out.len(), 1, "{:?}", dec.stats);
+        assert_eq!(dec.stats.stale, 0);
     }
 
     #[test]

@@ -11,6 +11,7 @@ use deckland_models::flight::FlightConfig;
 
 use crate::kind::{AnyModel, FmuKind};
 use crate::session::{Session, host_slice, host_slice_mut};
+use crate::vars::Kind;
 
 pub type Component = *mut c_void;
 pub type Env = *mut c_void;
@@ -73,6 +74,7 @@ impl Instance {
 }
 
 impl crate::session::Guarded for Instance {
+    const ABI: &'static str = "fmi2";
     type State = State;
     fn state(&self) -> State {
         self.s.state
@@ -198,14 +200,20 @@ pub unsafe extern "C" fn fmi2Instantiate(
             Ok(m) => m,
             Err(e) => return fail(format!("{}: default configuration: {e}", kind.identifier())),
         };
+        let access = match kind.table(&dir) {
+            Ok(t) => crate::session::Access::new(&t),
+            Err(e) => return fail(format!("{}: variable table: {e}", kind.identifier())),
+        };
         let inst = Box::new(Instance {
             name: name.clone(),
             env,
             logger,
             logging: logging_on != 0,
-            s: Session::new(model, Instantiated),
+            s: Session::new(model, access, Instantiated),
         });
-        Box::into_raw(inst) as Component
+        let c = Box::into_raw(inst) as Component;
+        crate::session::register(c, crate::session::Handle::Instance("fmi2"));
+        c
     });
     r.unwrap_or(std::ptr::null_mut())
 }
@@ -217,8 +225,13 @@ pub unsafe extern "C" fn fmi2FreeInstance(c: Component) {
     if c.is_null() {
         return;
     }
+    // Only a live instance of ours is freed: a second free, or a pointer that never was one,
+    // is ignored (there is no instance to log it through).
+    if crate::session::unregister(c) != Some(crate::session::Handle::Instance("fmi2")) {
+        return;
+    }
     let _ = catch_unwind(|| {
-        // SAFETY: ours, from Box::into_raw; freed once.
+        // SAFETY: ours, from Box::into_raw, registered until now; freed once.
         drop(unsafe { Box::from_raw(c as *mut Instance) });
     });
 }
@@ -246,6 +259,14 @@ pub extern "C" fn fmi2SetupExperiment(
     _stop_time: f64,
 ) -> Status {
     guard(c, "fmi2SetupExperiment", &[Instantiated], |i| {
+        if !start_time.is_finite() {
+            i.log(
+                ERROR,
+                "logStatusError",
+                &format!("fmi2SetupExperiment: startTime {start_time} is not a finite time"),
+            );
+            return ERROR;
+        }
         i.s.time = start_time;
         OK
     })
@@ -299,7 +320,7 @@ pub extern "C" fn fmi2Reset(c: Component) -> Status {
 }
 
 macro_rules! get_set {
-    ($get:ident, $set:ident, $cty:ty, $field:ident, $to_c:expr, $from_c:expr) => {
+    ($get:ident, $set:ident, $cty:ty, $field:ident, $kind:expr, $to_c:expr, $from_c:expr) => {
         /// # Safety
         /// Arrays of `n` elements, as the standard requires.
         #[unsafe(no_mangle)]
@@ -359,7 +380,16 @@ macro_rules! get_set {
                     );
                     return ERROR;
                 };
+                let initialised = !matches!(i.s.state, Instantiated | InitializationMode);
                 for (r, v) in vr.iter().zip(vals) {
+                    if let Err(why) = i.s.access.settable($kind, *r, initialised) {
+                        i.log(
+                            ERROR,
+                            "logStatusError",
+                            &format!("{}: {why}", stringify!($set)),
+                        );
+                        return ERROR;
+                    }
                     match i.s.model.values_mut().$field.get_mut(*r as usize) {
                         Some(slot) => *slot = $from_c(*v),
                         None => {
@@ -378,12 +408,21 @@ macro_rules! get_set {
     };
 }
 
-get_set!(fmi2GetReal, fmi2SetReal, f64, reals, |v: f64| v, |v: f64| v);
+get_set!(
+    fmi2GetReal,
+    fmi2SetReal,
+    f64,
+    reals,
+    Kind::Real,
+    |v: f64| v,
+    |v: f64| v
+);
 get_set!(
     fmi2GetInteger,
     fmi2SetInteger,
     c_int,
     ints,
+    Kind::Integer,
     |v: i32| v,
     |v: c_int| v
 );
@@ -392,6 +431,7 @@ get_set!(
     fmi2SetBoolean,
     c_int,
     bools,
+    Kind::Boolean,
     |v: bool| v as c_int,
     |v: c_int| v != 0
 );
@@ -445,11 +485,13 @@ pub unsafe extern "C" fn fmi2SetString(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut *mut c_void) -> Status {
     guard(c, "fmi2GetFMUstate", ALL, |i| {
-        // SAFETY: the host's writable slot, holding null or one of our snapshots.
-        if unsafe { i.s.save(state) } {
-            OK
-        } else {
-            ERROR
+        // SAFETY: the host's writable slot.
+        match unsafe { i.s.save("fmi2", state) } {
+            Ok(()) => OK,
+            Err(why) => {
+                i.log(ERROR, "logStatusError", &format!("fmi2GetFMUstate: {why}"));
+                ERROR
+            }
         }
     })
 }
@@ -459,11 +501,12 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut *mut c_void) 
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, state: *mut c_void) -> Status {
     guard(c, "fmi2SetFMUstate", ALL, |i| {
-        // SAFETY: a snapshot from our own GetFMUstate, still alive.
-        if unsafe { i.s.restore(state) } {
-            OK
-        } else {
-            ERROR
+        match i.s.restore("fmi2", state) {
+            Ok(()) => OK,
+            Err(why) => {
+                i.log(ERROR, "logStatusError", &format!("fmi2SetFMUstate: {why}"));
+                ERROR
+            }
         }
     })
 }
@@ -472,10 +515,15 @@ pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, state: *mut c_void) -> St
 /// `state` points to a snapshot from `fmi2GetFMUstate` (or null).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2FreeFMUstate(c: Component, state: *mut *mut c_void) -> Status {
-    guard(c, "fmi2FreeFMUstate", ALL, |_| {
-        // SAFETY: the host's slot, holding null or one of our snapshots, freed once.
-        unsafe { Session::<State>::free(state) };
-        OK
+    guard(c, "fmi2FreeFMUstate", ALL, |i| {
+        // SAFETY: the host's slot.
+        match unsafe { Session::<State>::free("fmi2", state) } {
+            Ok(()) => OK,
+            Err(why) => {
+                i.log(ERROR, "logStatusError", &format!("fmi2FreeFMUstate: {why}"));
+                ERROR
+            }
+        }
     })
 }
 

@@ -63,6 +63,7 @@ impl Inst {
 }
 
 impl crate::session::Guarded for Inst {
+    const ABI: &'static str = "fmi3";
     type State = State;
     fn state(&self) -> State {
         self.s.state
@@ -149,13 +150,19 @@ pub unsafe extern "C" fn fmi3InstantiateCoSimulation(
             Ok(m) => m,
             Err(e) => return fail(format!("{}: default configuration: {e}", kind.identifier())),
         };
+        let access = match kind.table(&dir) {
+            Ok(t) => crate::session::Access::new(&t),
+            Err(e) => return fail(format!("{}: variable table: {e}", kind.identifier())),
+        };
         let inst = Box::new(Inst {
             env,
             log_message,
             logging: logging_on != 0,
-            s: Session::new(model, Instantiated),
+            s: Session::new(model, access, Instantiated),
         });
-        Box::into_raw(inst) as Instance3
+        let c = Box::into_raw(inst) as Instance3;
+        crate::session::register(c, crate::session::Handle::Instance("fmi3"));
+        c
     })
     .unwrap_or(std::ptr::null_mut())
 }
@@ -200,8 +207,13 @@ pub unsafe extern "C" fn fmi3FreeInstance(c: Instance3) {
     if c.is_null() {
         return;
     }
+    // Only a live instance of ours is freed (a second free, or a pointer that never was one,
+    // is ignored: there is no instance to log it through).
+    if crate::session::unregister(c) != Some(crate::session::Handle::Instance("fmi3")) {
+        return;
+    }
     let _ = catch_unwind(|| {
-        // SAFETY: ours, freed once.
+        // SAFETY: ours, registered until now; freed once.
         drop(unsafe { Box::from_raw(c as *mut Inst) });
     });
 }
@@ -229,6 +241,14 @@ pub extern "C" fn fmi3EnterInitializationMode(
     _stop: f64,
 ) -> Status {
     guard(c, "fmi3EnterInitializationMode", &[Instantiated], |i| {
+        if !start.is_finite() {
+            i.log(
+                ERROR,
+                "logStatusError",
+                &format!("fmi3EnterInitializationMode: startTime {start} is not a finite time"),
+            );
+            return ERROR;
+        }
         i.s.time = start;
         i.s.state = InitializationMode;
         OK
@@ -372,9 +392,18 @@ macro_rules! get_set3 {
                     );
                     return ERROR;
                 }
+                let initialised = !matches!(i.s.state, Instantiated | InitializationMode);
                 for (r, x) in vr.iter().zip(vals) {
                     match slot(*r) {
                         Some(Slot::Var(k, idx)) if k == $kind && idx < count(i, k) => {
+                            if let Err(why) = i.s.access.settable(k, idx as u32, initialised) {
+                                i.log(
+                                    ERROR,
+                                    "logStatusError",
+                                    &format!("{}: {why}", stringify!($set)),
+                                );
+                                return ERROR;
+                            }
                             $write(i, idx, *x)
                         }
                         _ => {
@@ -496,8 +525,14 @@ pub unsafe extern "C" fn fmi3DoStep(
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3GetFMUState(c: Instance3, s: *mut *mut c_void) -> Status {
     guard(c, "fmi3GetFMUState", ALL, |i| {
-        // SAFETY: the host's writable slot, holding null or one of our snapshots.
-        if unsafe { i.s.save(s) } { OK } else { ERROR }
+        // SAFETY: the host's writable slot.
+        match unsafe { i.s.save("fmi3", s) } {
+            Ok(()) => OK,
+            Err(why) => {
+                i.log(ERROR, "logStatusError", &format!("fmi3GetFMUState: {why}"));
+                ERROR
+            }
+        }
     })
 }
 
@@ -506,8 +541,13 @@ pub unsafe extern "C" fn fmi3GetFMUState(c: Instance3, s: *mut *mut c_void) -> S
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3SetFMUState(c: Instance3, s: *mut c_void) -> Status {
     guard(c, "fmi3SetFMUState", ALL, |i| {
-        // SAFETY: a snapshot from our own GetFMUstate, still alive.
-        if unsafe { i.s.restore(s) } { OK } else { ERROR }
+        match i.s.restore("fmi3", s) {
+            Ok(()) => OK,
+            Err(why) => {
+                i.log(ERROR, "logStatusError", &format!("fmi3SetFMUState: {why}"));
+                ERROR
+            }
+        }
     })
 }
 
@@ -515,10 +555,15 @@ pub unsafe extern "C" fn fmi3SetFMUState(c: Instance3, s: *mut c_void) -> Status
 /// `s` points to a snapshot pointer (or null).
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3FreeFMUState(c: Instance3, s: *mut *mut c_void) -> Status {
-    guard(c, "fmi3FreeFMUState", ALL, |_| {
-        // SAFETY: the host's slot, holding null or one of our snapshots, freed once.
-        unsafe { Session::<State>::free(s) };
-        OK
+    guard(c, "fmi3FreeFMUState", ALL, |i| {
+        // SAFETY: the host's slot.
+        match unsafe { Session::<State>::free("fmi3", s) } {
+            Ok(()) => OK,
+            Err(why) => {
+                i.log(ERROR, "logStatusError", &format!("fmi3FreeFMUState: {why}"));
+                ERROR
+            }
+        }
     })
 }
 

@@ -1,14 +1,90 @@
 //! What the FMI 2.0 and 3.0 instances share: the model, the model as instantiated (for reset),
 //! the time, the standard's state (each ABI's own enum), FMU-state snapshots and one step.
 
+use std::collections::BTreeMap;
 use std::ffi::c_void;
+use std::sync::Mutex;
 
-use crate::kind::AnyModel;
+use crate::kind::{AnyModel, FmuKind};
+use crate::vars::{Causality, Kind, Table};
+
+/// Each variable's causality and name by kind and value reference: what the host may set, and
+/// when (FMI 2.0 § 2.2.7, FMI 3.0 § 2.4.7: outputs are never set; the FMU's parameters, all
+/// `fixed`, only before initialisation ends).
+#[derive(Clone, Debug, Default)]
+pub struct Access {
+    by_kind: [Vec<Option<(Causality, String)>>; 3],
+}
+
+impl Access {
+    pub fn new(t: &Table) -> Self {
+        let mut a = Access::default();
+        for v in &t.vars {
+            let slots = &mut a.by_kind[v.kind as usize];
+            let i = v.vr as usize;
+            if slots.len() <= i {
+                slots.resize(i + 1, None);
+            }
+            slots[i] = Some((v.causality, v.name.clone()));
+        }
+        a
+    }
+
+    /// Whether the host may set variable `vr` of `kind` now (`initialised`: after
+    /// initialisation mode), else why not.
+    pub fn settable(&self, kind: Kind, vr: u32, initialised: bool) -> Result<(), String> {
+        match self.by_kind[kind as usize]
+            .get(vr as usize)
+            .and_then(|v| v.as_ref())
+        {
+            None => Err(format!("no {kind:?} value reference {vr}")),
+            Some((Causality::Output, name)) => Err(format!("`{name}` is an output: not settable")),
+            Some((Causality::Parameter, name)) if initialised => Err(format!(
+                "`{name}` is a fixed parameter: settable only before initialisation ends"
+            )),
+            Some(_) => Ok(()),
+        }
+    }
+}
+
+/// What a pointer this library handed out is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Handle {
+    /// An instance of an ABI (`"fmi2"`, `"fmi3"`).
+    Instance(&'static str),
+    /// An FMU-state snapshot of an ABI's instance of a kind.
+    Snapshot(&'static str, FmuKind),
+}
+
+/// The pointers handed out and not yet freed. A call with any other (freed, garbage, another
+/// library's) is refused instead of dereferenced: hosts do pass them.
+static LIVE: Mutex<BTreeMap<usize, Handle>> = Mutex::new(BTreeMap::new());
+
+fn live() -> std::sync::MutexGuard<'static, BTreeMap<usize, Handle>> {
+    // A panic while holding the lock leaves the map whole (inserts and removes only).
+    LIVE.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Records a pointer handed out.
+pub fn register(p: *mut c_void, h: Handle) {
+    live().insert(p as usize, h);
+}
+
+/// Forgets a pointer being freed; what it was, or `None` if it is not ours (not to be freed).
+pub fn unregister(p: *mut c_void) -> Option<Handle> {
+    live().remove(&(p as usize))
+}
+
+/// What a live pointer is.
+pub fn handle(p: *const c_void) -> Option<Handle> {
+    live().get(&(p as usize)).copied()
+}
 
 #[derive(Clone, Debug)]
 pub struct Session<S: Copy> {
     pub model: AnyModel,
     pub initial: AnyModel,
+    pub access: std::sync::Arc<Access>,
     pub time: f64,
     pub state: S,
 }
@@ -22,8 +98,9 @@ pub struct Stepped {
 }
 
 impl<S: Copy> Session<S> {
-    pub fn new(model: AnyModel, state: S) -> Self {
+    pub fn new(model: AnyModel, access: Access, state: S) -> Self {
         Session {
+            access: std::sync::Arc::new(access),
             initial: model.clone(),
             model,
             time: 0.0,
@@ -52,58 +129,93 @@ impl<S: Copy> Session<S> {
         })
     }
 
-    /// Stores a snapshot in `*slot` (replacing one already there); false for a null slot.
+    /// Stores a snapshot in `*slot`, replacing one of ours already there (the standard's reuse of
+    /// a state); an error for a null slot or a slot holding a pointer that is not a live snapshot
+    /// of this ABI and kind.
     ///
     /// # Safety
-    /// `slot` is null or writable, and `*slot` null or a snapshot of this session type.
-    pub unsafe fn save(&self, slot: *mut *mut c_void) -> bool {
+    /// `slot` is null or writable.
+    pub unsafe fn save(&self, abi: &'static str, slot: *mut *mut c_void) -> Result<(), String> {
         if slot.is_null() {
-            return false;
+            return Err("null state slot".into());
+        }
+        let mine = Handle::Snapshot(abi, self.model.kind());
+        // SAFETY: the caller's contract: a writable (so readable) slot.
+        let old = unsafe { *slot };
+        if !old.is_null() {
+            match handle(old) {
+                Some(h) if h == mine => {
+                    unregister(old);
+                    // SAFETY: a live snapshot of ours of this type (registered), freed once.
+                    drop(unsafe { Box::from_raw(old as *mut Self) });
+                }
+                other => return Err(snapshot_mismatch(other, mine)),
+            }
         }
         let snap = Box::into_raw(Box::new(self.clone())) as *mut c_void;
+        register(snap, mine);
         // SAFETY: the caller's contract.
-        unsafe {
-            if !(*slot).is_null() {
-                drop(Box::from_raw(*slot as *mut Self));
-            }
-            *slot = snap;
-        }
-        true
+        unsafe { *slot = snap };
+        Ok(())
     }
 
-    /// Restores a snapshot; false for null.
-    ///
-    /// # Safety
-    /// `snap` is null or a live snapshot of this session type.
-    pub unsafe fn restore(&mut self, snap: *mut c_void) -> bool {
-        if snap.is_null() {
-            return false;
+    /// Restores a snapshot: an error unless `snap` is a live snapshot of this ABI and kind (a
+    /// ship's state set on a flight instance made it a ship).
+    pub fn restore(&mut self, abi: &'static str, snap: *mut c_void) -> Result<(), String> {
+        let mine = Handle::Snapshot(abi, self.model.kind());
+        match handle(snap) {
+            // SAFETY: registered as a live snapshot of this session type.
+            Some(h) if h == mine => *self = unsafe { &*(snap as *const Self) }.clone(),
+            other => return Err(snapshot_mismatch(other, mine)),
         }
-        // SAFETY: the caller's contract.
-        *self = unsafe { &*(snap as *const Self) }.clone();
-        true
+        Ok(())
     }
 
-    /// Frees the snapshot in `*slot` and nulls it.
+    /// Frees the snapshot in `*slot` and nulls it; an error (nothing freed) for a pointer that
+    /// is not a live snapshot of this ABI.
     ///
     /// # Safety
-    /// `slot` is null or points to null or a snapshot of this session type, freed once.
-    pub unsafe fn free(slot: *mut *mut c_void) {
+    /// `slot` is null or readable and writable.
+    pub unsafe fn free(abi: &'static str, slot: *mut *mut c_void) -> Result<(), String> {
         if slot.is_null() {
-            return;
+            return Ok(());
         }
         // SAFETY: the caller's contract.
-        unsafe {
-            if !(*slot).is_null() {
-                drop(Box::from_raw(*slot as *mut Self));
-                *slot = std::ptr::null_mut();
-            }
+        let snap = unsafe { *slot };
+        if snap.is_null() {
+            return Ok(());
         }
+        match handle(snap) {
+            Some(Handle::Snapshot(a, _)) if a == abi => {
+                unregister(snap);
+                // SAFETY: a live snapshot of this ABI's session type, freed once.
+                drop(unsafe { Box::from_raw(snap as *mut Self) });
+                // SAFETY: the caller's contract.
+                unsafe { *slot = std::ptr::null_mut() };
+                Ok(())
+            }
+            other => Err(snapshot_mismatch(
+                other,
+                Handle::Snapshot(abi, FmuKind::Flight),
+            )),
+        }
+    }
+}
+
+fn snapshot_mismatch(got: Option<Handle>, want: Handle) -> String {
+    match (got, want) {
+        (None, _) => "not a live FMU state of this FMU (freed, or never one)".into(),
+        (Some(Handle::Snapshot(_, k)), Handle::Snapshot(_, w)) if k != w => {
+            format!("a state of a {k:?} instance, not of this {w:?} instance")
+        }
+        (Some(h), _) => format!("not a state of this instance ({h:?})"),
     }
 }
 
 /// An ABI's instance, as the call guard sees it.
 pub trait Guarded {
+    /// The ABI the instance belongs to, as registered.
+    const ABI: &'static str;
     type State: Copy + PartialEq + std::fmt::Debug;
     fn state(&self) -> Self::State;
     /// Enters the standard's error state.
@@ -125,8 +237,12 @@ pub fn guard<I: Guarded>(
     if c.is_null() {
         return error;
     }
-    // SAFETY: a non-null instance is one of ours, from the ABI's instantiate function, not yet
-    // freed; the standards forbid concurrent calls on one instance.
+    // A freed or garbage pointer (or another ABI's instance) has no logger to report to.
+    if handle(c) != Some(Handle::Instance(I::ABI)) {
+        return error;
+    }
+    // SAFETY: a live instance of this ABI (registered at instantiation, unregistered when
+    // freed); the standards forbid concurrent calls on one instance.
     let inst = unsafe { &mut *(c as *mut I) };
     if !allowed.contains(&inst.state()) {
         inst.log_error(&format!(

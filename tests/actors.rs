@@ -327,3 +327,62 @@ fn the_estimator_restart_log_is_bounded_without_fusions() {
         assert!(longest > 0 && longest <= CHECKPOINT_MAX_INPUTS, "{longest}");
     });
 }
+
+/// Collects the operator messages the watchdog sends guidance.
+struct Operators(
+    std::sync::Arc<std::sync::Mutex<Vec<deckland_models::flight::types::OperatorCommand>>>,
+);
+impl actix::Actor for Operators {
+    type Context = actix::Context<Self>;
+}
+impl actix::Handler<deckland::app::messages::OperatorMsg> for Operators {
+    type Result = ();
+    fn handle(&mut self, m: deckland::app::messages::OperatorMsg, _: &mut actix::Context<Self>) {
+        self.0.lock().unwrap().push(m.command);
+    }
+}
+
+/// Why (issue 16, item 13): `fly`'s watchdog counted the command timeout from start, so an
+/// autopilot first heard a second after start (no IMU, so no command, before it) had the
+/// approach aborted at 0.15 s, and the log called it `operator-abort`. What: with no command yet
+/// the watchdog waits (0.4 s, over twice the timeout); once commands flow and then stop, it takes
+/// over, and the abort it sends is the watchdog's own (`WatchdogAbort`, logged `watchdog`).
+#[test]
+fn the_watchdog_waits_for_the_first_command_and_names_its_abort() {
+    use actix::Actor;
+    use deckland::app::child::Clock;
+    use deckland::app::messages::HeartbeatMsg;
+    use deckland::app::world::Watchdog;
+    use deckland_models::flight::phases::Reason;
+    use deckland_models::flight::types::OperatorCommand;
+    use std::time::Duration;
+
+    let sent = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let seen = sent.clone();
+    actix::System::new().block_on(async move {
+        let cfg = SupervisionConfig::default();
+        assert!(cfg.command_timeout_s < 0.2);
+        let clock = Clock::start(0.0);
+        let ops = Operators(seen).start();
+        let mut w = Watchdog::new(cfg, clock);
+        w.guidance = Some(ops.recipient());
+        let w = w.start();
+        actix::clock::sleep(Duration::from_millis(400)).await;
+        assert!(
+            sent.lock().unwrap().is_empty(),
+            "aborted before any command"
+        );
+        w.send(HeartbeatMsg {
+            command_t: Some(clock.now()),
+            estimate_t: Some(clock.now()),
+        })
+        .await
+        .unwrap();
+        actix::clock::sleep(Duration::from_millis(400)).await;
+        assert_eq!(
+            sent.lock().unwrap().first(),
+            Some(&OperatorCommand::WatchdogAbort)
+        );
+    });
+    assert_eq!(Reason::Watchdog.name(), "watchdog");
+}

@@ -273,6 +273,7 @@ fn operator_name(c: OperatorCommand) -> &'static str {
         OperatorCommand::DisableAutonomy => "disable-autonomy",
         OperatorCommand::ResetEstimator => "reset-estimator",
         OperatorCommand::Abort => "abort",
+        OperatorCommand::WatchdogAbort => "watchdog-abort",
     }
 }
 
@@ -819,6 +820,7 @@ fn parse_operator(s: &str) -> anyhow::Result<OperatorCommand> {
         "disable-autonomy" => OperatorCommand::DisableAutonomy,
         "reset-estimator" => OperatorCommand::ResetEstimator,
         "abort" => OperatorCommand::Abort,
+        "watchdog-abort" => OperatorCommand::WatchdogAbort,
         _ => bail!("unknown operator command {s:?}"),
     })
 }

@@ -180,7 +180,10 @@ impl Handler<EndFlightMsg> for WorldActor {
 pub struct Watchdog {
     cfg: SupervisionConfig,
     clock: Clock,
-    last_command_t: f64,
+    /// When the last command left; `None` until the first: before it nothing flies (the IMU
+    /// stream, and so the flight stack, starts when the autopilot is first heard, which may be
+    /// long after start), and nothing is overdue.
+    last_command_t: Option<f64>,
     /// The newest offboard command flew on an estimate older than `estimate_timeout_s`.
     stale_estimate: bool,
     escalated: bool,
@@ -200,7 +203,7 @@ impl Watchdog {
         Watchdog {
             cfg,
             clock,
-            last_command_t: clock.now(),
+            last_command_t: None,
             stale_estimate: false,
             escalated: false,
             holding: false,
@@ -218,7 +221,10 @@ impl Watchdog {
             return;
         }
         let now = self.clock.now();
-        let stale = now - self.last_command_t > self.cfg.command_timeout_s || self.stale_estimate;
+        let stale = self
+            .last_command_t
+            .is_some_and(|t| now - t > self.cfg.command_timeout_s)
+            || self.stale_estimate;
         if self.escalated || stale {
             if !self.holding {
                 tracing::warn!(
@@ -229,7 +235,7 @@ impl Watchdog {
                 if let Some(g) = &self.guidance {
                     g.do_send(OperatorMsg {
                         t: now,
-                        command: OperatorCommand::Abort,
+                        command: OperatorCommand::WatchdogAbort,
                     });
                 }
             }
@@ -272,7 +278,7 @@ impl Handler<HeartbeatMsg> for Watchdog {
     type Result = ();
     fn handle(&mut self, m: HeartbeatMsg, _: &mut Context<Self>) {
         if let Some(tc) = m.command_t {
-            self.last_command_t = self.clock.now();
+            self.last_command_t = Some(self.clock.now());
             // An offboard command carries the time of its estimate; a hold needs none.
             self.stale_estimate = m
                 .estimate_t

@@ -208,6 +208,7 @@ pub fn operator_step(
             *last_fusion_seen = None;
         }
         OperatorCommand::Abort => guidance.request_abort(),
+        OperatorCommand::WatchdogAbort => guidance.request_watchdog_abort(),
     }
 }
 

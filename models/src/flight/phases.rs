@@ -70,6 +70,9 @@ pub enum Reason {
     /// The estimated deck is tilted beyond `max_deck_tilt_deg` from level.
     Implausible,
     OperatorAbort,
+    /// The onboard watchdog took over (no command left in time, or one flew on a stale
+    /// estimate).
+    Watchdog,
     EstimatorReset,
     Retry,
     /// A supervisor escalated a failure.
@@ -99,6 +102,7 @@ impl Reason {
             Reason::CovarianceTooLarge => "covariance-too-large",
             Reason::Implausible => "implausible",
             Reason::OperatorAbort => "operator-abort",
+            Reason::Watchdog => "watchdog",
             Reason::EstimatorReset => "estimator-reset",
             Reason::Retry => "retry",
             Reason::Escalation => "escalation",
@@ -541,6 +545,8 @@ pub struct Guidance {
     phase: Phase,
     autonomy: bool,
     abort_requested: bool,
+    /// The pending abort is the watchdog's, not the operator's.
+    watchdog_abort: bool,
     escalated: bool,
     retries: u32,
     /// Where the abort holds relative to the target (deck axes), taken from the first trusted
@@ -668,6 +674,7 @@ impl Guidance {
             phase: Phase::Idle,
             autonomy: false,
             abort_requested: false,
+            watchdog_abort: false,
             escalated: false,
             retries: 0,
             hold_gap: None,
@@ -724,6 +731,11 @@ impl Guidance {
     }
     pub fn request_abort(&mut self) {
         self.abort_requested = true;
+    }
+    /// The onboard watchdog took over: abort, logged as its reason.
+    pub fn request_watchdog_abort(&mut self) {
+        self.abort_requested = true;
+        self.watchdog_abort = true;
     }
     /// A supervisor reports a failure it could not contain: abort and stay aborted.
     pub fn escalate(&mut self) {
@@ -875,6 +887,7 @@ impl Guidance {
         }
         if self.abort_requested {
             self.abort_requested = false;
+            let by_watchdog = std::mem::take(&mut self.watchdog_abort);
             if matches!(
                 self.phase,
                 Phase::Approach | Phase::Touchdown | Phase::Tracking | Phase::Idle
@@ -882,6 +895,8 @@ impl Guidance {
                 let (reason, fly) = if self.escalated {
                     // The flight stack itself is failing: the autopilot holds.
                     (Reason::Escalation, None)
+                } else if by_watchdog {
+                    (Reason::Watchdog, trusted)
                 } else {
                     (Reason::OperatorAbort, trusted)
                 };

@@ -97,6 +97,9 @@ pub enum OperatorCommand {
     DisableAutonomy,
     ResetEstimator,
     Abort,
+    /// Not the operator's: the onboard watchdog took over (no command left in time, or commands
+    /// flew on a stale estimate) and aborts the approach, logged as `watchdog`.
+    WatchdogAbort,
 }
 
 /// What the autopilot reports about itself.

@@ -896,6 +896,92 @@ struct ChunkAt {
     crc: u32,
 }
 
+/// One message of a log: its channel's topic and its bytes.
+struct LogMessage {
+    topic: String,
+    data: Vec<u8>,
+}
+
+/// The messages of an MCAP file in the order written, through the `mcap` crate's sans-io reader
+/// with the limits its `MessageStream` does not set: a chunk's CRC checked before any of its
+/// records is parsed (a corrupt chunk otherwise declared records of 10¹⁸ bytes, which the reader
+/// tried to allocate), and no record longer than [`MAX_RECORD_BYTES`].
+struct Messages<'a> {
+    buf: &'a [u8],
+    reader: mcap::sans_io::linear_reader::LinearReader,
+    topics: BTreeMap<u16, String>,
+    done: bool,
+}
+
+impl<'a> Messages<'a> {
+    fn new(buf: &'a [u8]) -> Self {
+        use mcap::sans_io::linear_reader::{LinearReader, LinearReaderOptions};
+        let options = LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(MAX_RECORD_BYTES as usize);
+        Messages {
+            buf,
+            reader: LinearReader::new_with_options(options),
+            topics: BTreeMap::new(),
+            done: false,
+        }
+    }
+}
+
+impl Iterator for Messages<'_> {
+    type Item = Result<LogMessage, mcap::McapError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::records::Record;
+        use mcap::sans_io::linear_reader::LinearReadEvent;
+        if self.done {
+            return None;
+        }
+        while let Some(event) = self.reader.next_event() {
+            let record = match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.buf.len());
+                    self.reader.insert(n).copy_from_slice(&self.buf[..n]);
+                    self.reader.notify_read(n);
+                    self.buf = &self.buf[n..];
+                    continue;
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => mcap::parse_record(opcode, data),
+                Err(e) => Err(e),
+            };
+            match record {
+                Ok(Record::Channel(c)) => {
+                    self.topics.insert(c.id, c.topic);
+                }
+                Ok(Record::Message { header, data }) => {
+                    let Some(topic) = self.topics.get(&header.channel_id) else {
+                        self.done = true;
+                        return Some(Err(mcap::McapError::UnknownChannel(
+                            header.sequence,
+                            header.channel_id,
+                        )));
+                    };
+                    return Some(Ok(LogMessage {
+                        topic: topic.clone(),
+                        data: data.into_owned(),
+                    }));
+                }
+                // The summary repeats what the data section said.
+                Ok(Record::DataEnd(_)) => {
+                    self.done = true;
+                    return None;
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    self.done = true;
+                    return Some(Err(e));
+                }
+            }
+        }
+        None
+    }
+}
+
 /// The file's top-level records, scanned by their lengths alone.
 struct Layout {
     chunks: Vec<ChunkAt>,
@@ -934,6 +1020,17 @@ fn scan_records(bytes: &[u8]) -> anyhow::Result<Layout> {
                  any record of a flight log: the log is corrupt, not cut"
             );
         }
+        // The reader allocates a chunk's uncompressed size as soon as it has the header.
+        if opcode == CHUNK_OPCODE && bytes.len() >= at + 9 + 28 {
+            let size = u64::from_le_bytes(bytes[at + 9 + 16..at + 9 + 24].try_into().expect("8"));
+            if size > MAX_RECORD_BYTES {
+                bail!(
+                    "chunk {} at byte {at} declares {size} bytes uncompressed, more than any \
+                     chunk of a flight log: the log is corrupt",
+                    layout.chunks.len()
+                );
+            }
+        }
         let end = at + 9 + len as usize;
         if end > bytes.len() {
             layout.cut_at = Some(at as u64);
@@ -947,7 +1044,9 @@ fn scan_records(bytes: &[u8]) -> anyhow::Result<Layout> {
                 crc: u32::from_le_bytes(crc.try_into().expect("4 bytes")),
             });
         }
-        if opcode == FOOTER_OPCODE {
+        // The footer is the last record, before the closing magic (one elsewhere is damage,
+        // and the records after it are scanned too).
+        if opcode == FOOTER_OPCODE && bytes.len() == end + 8 {
             return Ok(layout);
         }
         at = end;
@@ -968,11 +1067,7 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
         bail!("{}: not MCAP (no MCAP magic at the start)", path.display());
     }
     let layout = scan_records(&bytes).with_context(|| format!("{}", path.display()))?;
-    let stream = mcap::MessageStream::new_with_options(
-        &bytes,
-        mcap::read::Options::ValidateChunkCrcs.into(),
-    )
-    .with_context(|| format!("{}: not MCAP", path.display()))?;
+    let stream = Messages::new(&bytes);
     let mut header = None;
     let mut estimator: Vec<(usize, EstimatorEvent)> = Vec::new();
     let mut guidance: Vec<(usize, GuidanceEvent)> = Vec::new();
@@ -1008,7 +1103,7 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
             }
             Err(e) => return Err(e).with_context(|| format!("{}: message {k}", path.display())),
         };
-        let topic = m.channel.topic.clone();
+        let topic = m.topic.clone();
         *counts.entry(topic.clone()).or_insert(0u64) += 1;
         let at = || format!("{}: message {k} on {topic}", path.display());
         let v: Value = serde_json::from_slice(&m.data).with_context(at)?;

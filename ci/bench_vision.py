@@ -16,14 +16,8 @@ import numpy as np
 REPEATS = 20
 
 
-def main():
-    frames_dir, threshold = sys.argv[1], float(sys.argv[2])
-    cv2.setNumThreads(1)
-    paths = sorted(glob.glob(os.path.join(frames_dir, "frame-*.pgm")))
-    if not paths:
-        sys.exit(f"no frames in {frames_dir}")
-    frames = [cv2.imread(p, cv2.IMREAD_GRAYSCALE) for p in paths]
-
+def simple_blob_detector(threshold):
+    """OpenCV's SimpleBlobDetector set up for small bright blobs above `threshold`."""
     p = cv2.SimpleBlobDetector_Params()
     p.filterByColor = True
     p.blobColor = 255
@@ -37,7 +31,18 @@ def main():
     p.filterByCircularity = False
     p.filterByConvexity = False
     p.filterByInertia = False
-    blob = cv2.SimpleBlobDetector_create(p)
+    return cv2.SimpleBlobDetector_create(p)
+
+
+def main():
+    frames_dir, threshold = sys.argv[1], float(sys.argv[2])
+    cv2.setNumThreads(1)
+    paths = sorted(glob.glob(os.path.join(frames_dir, "frame-*.pgm")))
+    if not paths:
+        sys.exit(f"no frames in {frames_dir}")
+    frames = [cv2.imread(p, cv2.IMREAD_GRAYSCALE) for p in paths]
+
+    blob = simple_blob_detector(threshold)
 
     def contours_moments(f):
         _, b = cv2.threshold(f, threshold, 255, cv2.THRESH_BINARY)

@@ -22,6 +22,8 @@ import sys
 import cv2
 import numpy as np
 
+from bench_vision import simple_blob_detector
+
 WIDTH, HEIGHT, LIGHTS = 752, 480, 4
 MATCH_PX = 1.5
 
@@ -94,20 +96,7 @@ def main():
     rng = np.random.default_rng(a.seed)
     cv2.setNumThreads(1)
 
-    p = cv2.SimpleBlobDetector_Params()
-    p.filterByColor = True
-    p.blobColor = 255
-    p.minThreshold = a.threshold
-    p.maxThreshold = 255
-    p.thresholdStep = 20
-    p.minRepeatability = 1
-    p.filterByArea = True
-    p.minArea = 1
-    p.maxArea = 20000
-    p.filterByCircularity = False
-    p.filterByConvexity = False
-    p.filterByInertia = False
-    sbd = cv2.SimpleBlobDetector_create(p)
+    sbd = simple_blob_detector(a.threshold)
 
     totals = {"deckland": ([], 0, 0), "simple_blob_detector": ([], 0, 0)}
 

@@ -433,6 +433,7 @@ impl AutopilotLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use deckland_models::flight::estimator::DeckEstimator;
     use mavlink::MavHeader;
     use mavlink::dialects::common::{HEARTBEAT_DATA, HIGHRES_IMU_DATA};
 
@@ -580,26 +581,6 @@ mod tests {
             last = s.t;
         }
         assert!((l.offset().unwrap() - 6.99).abs() < 1e-6);
-    }
-}
-
-#[cfg(test)]
-mod time_jump_tests {
-    use super::*;
-    use deckland_models::flight::estimator::DeckEstimator;
-    use mavlink::MavHeader;
-    use mavlink::dialects::common::HIGHRES_IMU_DATA;
-
-    fn rx(message: MavMessage) -> Received {
-        Received {
-            header: MavHeader {
-                system_id: 1,
-                component_id: 1,
-                sequence: 0,
-            },
-            message,
-            signed: false,
-        }
     }
 
     fn estimator() -> DeckEstimator {

@@ -382,6 +382,25 @@ pub const MAX_FAULT_TIME_S: f64 = super::scenario::MAX_DURATION_S;
 /// Slowest `slow` fault, s per message.
 pub const MAX_SLOW_PER_MESSAGE_S: f64 = 1.0;
 
+fn at_most(
+    index: usize,
+    field: &'static str,
+    value: f64,
+    limit: f64,
+    reason: &'static str,
+) -> Result<(), FaultPlanError> {
+    if value <= limit {
+        Ok(())
+    } else {
+        Err(FaultPlanError::Value {
+            index,
+            field,
+            value,
+            reason,
+        })
+    }
+}
+
 fn non_negative(index: usize, field: &'static str, value: f64) -> Result<(), FaultPlanError> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
@@ -421,47 +440,26 @@ fn validate_fault(index: usize, f: &Fault) -> Result<(), FaultPlanError> {
         }
         _ => {}
     }
-    if f.at > MAX_FAULT_TIME_S {
-        return Err(FaultPlanError::Value {
-            index,
-            field: "at",
-            value: f.at,
-            reason: "must be at most 3600 s (the longest flight)",
-        });
-    }
+    const LONGEST: &str = "must be at most 3600 s (the longest flight)";
+    at_most(index, "at", f.at, MAX_FAULT_TIME_S, LONGEST)?;
     if let Some(d) = f.kind.duration() {
         non_negative(index, "duration", d)?;
-        if d > MAX_FAULT_TIME_S {
-            return Err(FaultPlanError::Value {
-                index,
-                field: "duration",
-                value: d,
-                reason: "must be at most 3600 s (the longest flight)",
-            });
-        }
+        at_most(index, "duration", d, MAX_FAULT_TIME_S, LONGEST)?;
     }
     match &f.kind {
         FaultKind::Slow { per_message_s, .. } => {
             non_negative(index, "per_message_s", *per_message_s)?;
-            if *per_message_s > MAX_SLOW_PER_MESSAGE_S {
-                return Err(FaultPlanError::Value {
-                    index,
-                    field: "per_message_s",
-                    value: *per_message_s,
-                    reason: "must be at most 1 s (an actor slower than that is hung: use `hang`)",
-                });
-            }
+            at_most(
+                index,
+                "per_message_s",
+                *per_message_s,
+                MAX_SLOW_PER_MESSAGE_S,
+                "must be at most 1 s (an actor slower than that is hung: use `hang`)",
+            )?;
         }
         FaultKind::Delay { by_s, .. } => {
             non_negative(index, "by_s", *by_s)?;
-            if *by_s > MAX_FAULT_TIME_S {
-                return Err(FaultPlanError::Value {
-                    index,
-                    field: "by_s",
-                    value: *by_s,
-                    reason: "must be at most 3600 s (the longest flight)",
-                });
-            }
+            at_most(index, "by_s", *by_s, MAX_FAULT_TIME_S, LONGEST)?;
         }
         FaultKind::Spurious { per_frame, .. } => non_negative(index, "per_frame", *per_frame)?,
         FaultKind::ImuSpike { magnitude, .. } => non_negative(index, "magnitude", *magnitude)?,

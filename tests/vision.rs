@@ -794,8 +794,9 @@ fn motion_blur_and_horizon_band() {
 /// handed to the association it costs work and invites a wrong pairing. What: on rendered
 /// paper-moving frames with 10 glints a frame, the estimator's size gate (`light_radius_m`, the
 /// blob's half-maximum radius against a light's image at the farthest a light can be) rejects
-/// glints as the vehicle comes close, and never a landing light: every seed associates as many
-/// lights as with the gate off, and lands safe.
+/// glints as the vehicle comes close, and every seed associates no fewer lights than with the gate
+/// off (the flights diverge once a glint is rejected, so this bounds, rather than proves, that no
+/// landing light was rejected) and lands safe.
 #[test]
 fn glints_smaller_than_a_light_at_its_range_are_rejected_and_no_light_is() {
     let mut sc = scenario("paper-moving");

@@ -366,10 +366,16 @@ impl TailFile {
             return Ok(());
         }
         let pos = t.pos;
-        t.file.write_all(&PROVISIONAL_END)?;
+        let written = t.file.write_all(&PROVISIONAL_END);
+        // Back to where the next record goes, whether the end was written whole or not (a full
+        // disk): a partial end is cut off by the next write, which finds `ended` set.
         t.file.seek(SeekFrom::Start(pos))?;
         t.ended = true;
-        Ok(())
+        written
+    }
+
+    fn sync(&self) -> std::io::Result<()> {
+        self.lock()?.file.sync_all()
     }
 }
 
@@ -586,9 +592,10 @@ impl LogWriter {
 
     /// Writes the index and footer; the number of messages.
     pub fn finish(mut self) -> anyhow::Result<u64> {
-        self.w
-            .finish()
-            .with_context(|| format!("cannot write {}", self.path.display()))?;
+        let io = || format!("cannot write {}", self.path.display());
+        self.w.finish().with_context(io)?;
+        // On disk before anyone is told it is whole (`sim` renames it into place next).
+        self.tail.sync().with_context(io)?;
         Ok(self.count)
     }
 }
@@ -908,6 +915,9 @@ struct LogMessage {
 /// tried to allocate), and no record longer than [`MAX_RECORD_BYTES`].
 struct Messages<'a> {
     buf: &'a [u8],
+    /// Bytes handed to the reader so far: where an error arose, near enough to tell a cut (at the
+    /// scan's `cut_at`) from damage before it.
+    consumed: usize,
     reader: mcap::sans_io::linear_reader::LinearReader,
     topics: BTreeMap<u16, String>,
     done: bool,
@@ -921,6 +931,7 @@ impl<'a> Messages<'a> {
             .with_record_length_limit(MAX_RECORD_BYTES as usize);
         Messages {
             buf,
+            consumed: 0,
             reader: LinearReader::new_with_options(options),
             topics: BTreeMap::new(),
             done: false,
@@ -944,6 +955,7 @@ impl Iterator for Messages<'_> {
                     self.reader.insert(n).copy_from_slice(&self.buf[..n]);
                     self.reader.notify_read(n);
                     self.buf = &self.buf[n..];
+                    self.consumed += n;
                     continue;
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => mcap::parse_record(opcode, data),
@@ -999,6 +1011,12 @@ fn scan_records(bytes: &[u8]) -> anyhow::Result<Layout> {
         chunks: Vec::new(),
         cut_at: None,
     };
+    // A file that ends in a footer and the magic was finished: nothing of it is missing, so a
+    // record running past its end is damage, not a cut.
+    let finished = bytes.len() >= 8 + 29 + 8
+        && bytes.ends_with(b"\x89MCAP0\r\n")
+        && bytes[bytes.len() - 37] == FOOTER_OPCODE
+        && bytes[bytes.len() - 36..bytes.len() - 28] == 20u64.to_le_bytes();
     let mut at = 8usize;
     let mut n = 0usize;
     while at < bytes.len() {
@@ -1033,6 +1051,12 @@ fn scan_records(bytes: &[u8]) -> anyhow::Result<Layout> {
         }
         let end = at + 9 + len as usize;
         if end > bytes.len() {
+            if finished {
+                bail!(
+                    "record {n} at byte {at} (opcode {opcode:#04x}) runs past the end of a \
+                     finished log: the log is corrupt"
+                );
+            }
             layout.cut_at = Some(at as u64);
             break;
         }
@@ -1067,7 +1091,7 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
         bail!("{}: not MCAP (no MCAP magic at the start)", path.display());
     }
     let layout = scan_records(&bytes).with_context(|| format!("{}", path.display()))?;
-    let stream = Messages::new(&bytes);
+    let mut stream = Messages::new(&bytes);
     let mut header = None;
     let mut estimator: Vec<(usize, EstimatorEvent)> = Vec::new();
     let mut guidance: Vec<(usize, GuidanceEvent)> = Vec::new();
@@ -1075,7 +1099,8 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
     let mut commands: Vec<Value> = Vec::new();
     let mut counts = BTreeMap::new();
     let mut truncated = None;
-    for (k, m) in stream.enumerate() {
+    for k in 0.. {
+        let Some(m) = stream.next() else { break };
         let m = match m {
             Ok(m) => m,
             // A chunk whose bytes changed: corrupt, wherever it is (a cut chunk ends early instead).
@@ -1093,8 +1118,11 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
                 );
             }
             // A log cut off mid-chunk (the process died): keep what was whole. Only the end may
-            // be missing: the scan found where the file stops.
-            Err(e) if header.is_some() && layout.cut_at.is_some() => {
+            // be missing: the scan found where the file stops, and the reader failed there.
+            Err(e)
+                if header.is_some()
+                    && layout.cut_at.is_some_and(|at| stream.consumed as u64 > at) =>
+            {
                 truncated = Some(format!(
                     "after message {k}, at byte {}: {e}",
                     layout.cut_at.unwrap_or(0)

@@ -55,8 +55,8 @@ fn mutated(corpus: Vec<Vec<u8>>) -> impl Strategy<Value = Vec<u8>> {
     (
         0..n,
         0..n,
-        prop::collection::vec((any::<u16>(), any::<u8>()), 0..8),
-        any::<u16>(),
+        prop::collection::vec((any::<u32>(), any::<u8>()), 0..8),
+        any::<u32>(),
         prop::collection::vec(any::<u8>(), 0..64),
         0..4u8,
     )
@@ -154,8 +154,9 @@ fn mavlink_seeds() -> Vec<(String, Vec<u8>)> {
 
 /// Why: every byte of the autopilot and ground-station links comes from outside. What: corpus
 /// datagrams and their mutations through the plain, signing and serial decoders and on into
-/// the autopilot and ground-station components: no panic, every datagram counted, and every
-/// IMU sample passed on finite.
+/// the autopilot and ground-station components: no panic, each datagram counted by both
+/// datagram decoders and no byte counted twice by the serial one, and every IMU sample passed on
+/// finite.
 #[test]
 fn mavlink_datagrams_and_the_protocol_components() {
     let key = sha256(b"fuzz");
@@ -168,6 +169,8 @@ fn mavlink_datagrams_and_the_protocol_components() {
         signing.decode(d, &mut out);
         serial.push(d, &mut out);
         assert_eq!(plain.stats.datagrams, 1);
+        assert_eq!(signing.stats.datagrams, 1);
+        assert!(serial.decoder.stats.bytes + serial.skipped <= d.len() as u64);
         let mut ap = AutopilotLink::new(AutopilotLinkConfig::default(), 0.0);
         let mut gcs = GcsLink::new(1, 191, 0.0);
         for r in &out {
@@ -196,11 +199,15 @@ fn frame_seeds() -> Vec<(String, Vec<u8>)> {
 }
 
 /// Why: the camera frame stream comes from another process over TCP. What: corpus streams and
-/// their mutations read frame by frame: no panic, every frame read is whole (its pixels match
-/// its size), and a bad header ends the stream with an error.
+/// their mutations read frame by frame: no panic, and every frame read is whole (its pixels
+/// match its size); a stream whose first header is not `DKLF` is an error, not a frame.
 #[test]
 fn the_camera_frame_stream() {
     fuzz("frames", frame_seeds, |d| {
+        if d.len() >= 32 && &d[..4] != deckland::links::frames::MAGIC {
+            let first = deckland::links::frames::read_frame(&mut std::io::Cursor::new(d));
+            assert!(first.is_err(), "a bad magic read as a frame");
+        }
         let mut r = std::io::Cursor::new(d);
         for _ in 0..16 {
             match deckland::links::frames::read_frame(&mut r) {

@@ -125,8 +125,8 @@ impl SupervisionConfig {
                 ));
             }
         }
-        // A watchdog ticking faster than the IMU is work for nothing; at 10⁻¹² s it never let
-        // the flight advance.
+        // At 10⁻¹² s the watchdog never let the flight advance; 1 ms (1 kHz) is already faster
+        // than any command stream it guards.
         if self.watchdog_period_s < MIN_WATCHDOG_PERIOD_S {
             return Err(format!(
                 "supervision.watchdog_period_s: must be at least {MIN_WATCHDOG_PERIOD_S} s, got {}",

@@ -50,7 +50,8 @@ pub struct CodecStats {
     pub replayed: u64,
     /// Signed frames of a new stream more than a minute older than the signing clock.
     pub stale: u64,
-    /// Signed frames dated more than an hour ahead of a plausible wall clock.
+    /// Signed frames dated more than an hour ahead of a plausible wall clock (accepted by their
+    /// stream; the newest-received mark is raised only to an hour ahead).
     pub future: u64,
 }
 
@@ -69,10 +70,19 @@ fn wall_ticks() -> Option<u64> {
         .filter(|t| *t < TIMESTAMP_LIMIT)
 }
 
-/// A frame dated further than this ahead of a plausible wall clock is refused (counted as
-/// `future`): one frame dated a year ahead would otherwise raise the newest-received mark so far
-/// that every new stream of a correct ground station looks stale for the rest of the flight.
+/// A frame dated further than this ahead of a plausible wall clock is counted as `future`. No
+/// frame raises the newest-received mark past a plausible wall clock (the frame itself is judged
+/// by its stream as any): one frame dated a year ahead would otherwise raise the mark so far that
+/// every new stream of a correct ground station looks stale for the rest of the flight. The frame
+/// is not refused: a companion computer's clock can be hours behind (no RTC, no NTP at sea).
 const FUTURE_LIMIT_TICKS: u64 = 3600 * 100_000;
+
+/// The sending mark is persisted about this often (signing ticks); a reboot starts past it.
+const PERSIST_EVERY_TICKS: u64 = 1_000_000;
+
+/// One writer of `.clock` files at a time in the process: the sending and the receiving side of
+/// a link run on different threads and each reads, merges and writes the same file.
+static CLOCK_FILE_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Most streams kept in a `.clock` file.
 const MAX_PERSISTED_STREAMS: usize = 64;
@@ -191,6 +201,8 @@ impl Signing {
         if let Some(m) = read_marks(&path) {
             self.merge(&m);
             self.persisted = (self.tx_mark, self.rx_mark);
+            // The sending mark on disk may be up to one persist interval behind what was sent.
+            self.tx_mark = (self.tx_mark + PERSIST_EVERY_TICKS).min(TIMESTAMP_LIMIT - 1);
         }
         self.persist = Some(path);
         self
@@ -227,9 +239,10 @@ impl Signing {
             return;
         };
         let (tx, rx) = self.persisted;
-        if !received && self.tx_mark <= tx + 1_000_000 && self.rx_mark <= rx {
+        if !received && self.tx_mark <= tx + PERSIST_EVERY_TICKS && self.rx_mark <= rx {
             return;
         }
+        let _one_writer = CLOCK_FILE_LOCK.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(m) = read_marks(&p) {
             self.merge(&m);
         }
@@ -240,9 +253,9 @@ impl Signing {
         for ((link, sys, comp), t) in streams.into_iter().take(MAX_PERSISTED_STREAMS) {
             text.push_str(&format!("{link} {sys} {comp} {t}\n"));
         }
-        let tmp = p.with_extension("tmp");
+        let tmp = p.with_extension(format!("tmp{}", self.link_id));
         let ok = std::fs::File::create(&tmp)
-            .and_then(|mut f| f.write_all(text.as_bytes()))
+            .and_then(|mut f| f.write_all(text.as_bytes()).and_then(|()| f.sync_all()))
             .and_then(|()| std::fs::rename(&tmp, &p));
         match ok {
             Ok(()) => self.persisted = (self.tx_mark, self.rx_mark),
@@ -280,12 +293,16 @@ impl Signing {
             return None;
         }
         let t = raw.signature_timestamp();
-        if let Some(now) = wall_ticks()
-            && t > now + FUTURE_LIMIT_TICKS
-        {
-            stats.future += 1;
-            return None;
-        }
+        // The newest-received mark never runs ahead of a plausible wall clock.
+        let mark_cap = match wall_ticks() {
+            Some(now) => {
+                if t > now + FUTURE_LIMIT_TICKS {
+                    stats.future += 1;
+                }
+                t.min(now)
+            }
+            None => t,
+        };
         let stream = (raw.signature_link_id(), raw.system_id(), raw.component_id());
         match self.streams.get(&stream) {
             Some(&last) if t <= last => {
@@ -299,7 +316,7 @@ impl Signing {
             _ => {}
         }
         self.streams.insert(stream, t);
-        self.rx_mark = self.rx_mark.max(t);
+        self.rx_mark = self.rx_mark.max(mark_cap);
         self.persist(true);
         Some(true)
     }
@@ -661,8 +678,9 @@ mod tests {
     /// Why (issue 16, item 9): one validly signed frame dated a year ahead (a ground station
     /// whose clock was wrong, then corrected) raised the newest-received mark so far that every
     /// new stream of the correct ground station was "stale" for the rest of the flight. What: a
-    /// frame more than an hour ahead of a plausible wall clock is refused (`future`) and moves
-    /// no mark; the correct station's next stream is accepted.
+    /// frame more than an hour ahead of a plausible wall clock is accepted by its stream but
+    /// counted (`future`), and no frame raises the mark past the wall clock; the correct
+    /// station's next stream is accepted.
     #[test]
     fn a_frame_dated_far_ahead_locks_no_ground_station_out() {
         let dir = std::env::temp_dir().join(format!("deckland-future-{}", std::process::id()));
@@ -676,8 +694,9 @@ mod tests {
         let (mut buf, mut out) = (Vec::new(), Vec::new());
         ahead.encode(&heartbeat(), &mut buf);
         dec.decode(&buf, &mut out);
-        assert!(out.is_empty());
+        assert_eq!(out.len(), 1, "{:?}", dec.stats);
         assert_eq!(dec.stats.future, 1);
+        out.clear();
         // The correct ground station, on another link id (a new stream).
         let mut correct = Encoder::new(255, 190, Some(Signing::new(key, 8)));
         correct.encode(&heartbeat(), &mut buf);

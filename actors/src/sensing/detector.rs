@@ -14,9 +14,9 @@
 //! current estimate, over a window ±(4σ + 1) px, until the step is below 10⁻⁴ px. Its fixed
 //! point is the centre of any symmetric spot (Gaussian, disc, saturated, blurred along a line),
 //! whatever the truncation, and it weights noise down where the light is faint. The background
-//! and noise there are the median and the MAD of the ring around that window (robust to a
-//! neighbouring light in the ring); the blob's significance is its weighted flux over that
-//! noise (`min_snr`).
+//! and noise there are the mean and σ of the ring around that window clipped at 3σ about its
+//! median (robust to a neighbouring light in the ring); the blob's significance is its weighted
+//! flux over that noise (`min_snr`).
 
 use arrayvec::ArrayVec;
 use opencv::core::{self, Mat, Point, Point2d, Rect, TermCriteria, Vector};
@@ -487,18 +487,24 @@ fn refine(img: &GrayView, first: [f64; 2], sigma: f64, ring: usize) -> Option<Re
         }
     }
     let (s0, w2) = weighted;
-    // Pixels above half the peak, within the window's radius of the centroid.
+    // The peak and the pixels above half of it, within 2σ + 1 px of the centroid (a Gaussian
+    // spot's half maximum is at 1.18σ): a neighbour further out in the window, brighter, must
+    // not raise the half-peak level and shrink this blob.
+    let near = (2.0 * s + 1.0).powi(2);
+    let in_reach =
+        |x: usize, y: usize| (x as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2) <= near;
     let mut peak = 0.0f64;
     for y in win.y0..win.y1 {
-        for &v in img.row(y, win.x0, win.x1) {
-            peak = peak.max(v as f64 - background);
+        for (kx, &v) in img.row(y, win.x0, win.x1).iter().enumerate() {
+            if in_reach(win.x0 + kx, y) {
+                peak = peak.max(v as f64 - background);
+            }
         }
     }
     let mut above = 0usize;
     for y in win.y0..win.y1 {
         for (kx, &v) in img.row(y, win.x0, win.x1).iter().enumerate() {
-            let r2 = ((win.x0 + kx) as f64 - c[0]).powi(2) + (y as f64 - c[1]).powi(2);
-            if r2 <= (half * half) as f64 && v as f64 - background >= 0.5 * peak {
+            if in_reach(win.x0 + kx, y) && v as f64 - background >= 0.5 * peak {
                 above += 1;
             }
         }

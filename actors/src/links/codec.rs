@@ -38,8 +38,12 @@ pub struct CodecStats {
     pub datagrams: u64,
     pub bytes: u64,
     pub frames: u64,
-    /// Datagrams that held no valid frame (garbage, fragments, bad CRC, unknown ids).
+    /// Datagrams that held no valid frame and no frame failing its CRC (garbage, fragments,
+    /// unknown ids).
     pub empty_datagrams: u64,
+    /// Whole MAVLink 2 frames of a known message whose CRC failed (in datagrams that gave no
+    /// valid frame).
+    pub bad_crc: u64,
     /// MAVLink 1 frames (the links speak MAVLink 2 only).
     pub v1_frames: u64,
     /// Frames whose payload did not parse.
@@ -381,9 +385,50 @@ impl Decoder {
             }
         }
         if out.len() == before {
-            self.stats.empty_datagrams += 1;
+            match crc_failures(datagram) {
+                0 => self.stats.empty_datagrams += 1,
+                n => self.stats.bad_crc += n,
+            }
         }
     }
+}
+
+/// MAVLink's CRC (CRC-16/MCRF4XX, X.25), one byte at a time.
+fn crc_accumulate(crc: u16, b: u8) -> u16 {
+    let mut t = b ^ (crc & 0xff) as u8;
+    t ^= t << 4;
+    let t = t as u16;
+    (crc >> 8) ^ (t << 8) ^ (t << 3) ^ (t >> 4)
+}
+
+/// Whole MAVLink 2 frames of a known message in `d` whose checksum fails (the reader drops them
+/// without saying why): header, payload and the message's CRC extra, against the two bytes
+/// after the payload.
+fn crc_failures(d: &[u8]) -> u64 {
+    let mut n = 0;
+    let mut i = 0;
+    while i + 12 <= d.len() {
+        if d[i] != mavlink::MAV_STX_V2 {
+            i += 1;
+            continue;
+        }
+        let len = d[i + 1] as usize;
+        let end = i + 10 + len + 2;
+        let id = u32::from_le_bytes([d[i + 7], d[i + 8], d[i + 9], 0]);
+        if end > d.len() || MavMessage::default_message_from_id(id).is_none() {
+            i += 1;
+            continue;
+        }
+        let crc = d[i + 1..i + 10 + len]
+            .iter()
+            .chain(std::iter::once(&MavMessage::extra_crc(id)))
+            .fold(0xffff, |c, b| crc_accumulate(c, *b));
+        if crc.to_le_bytes() != [d[end - 2], d[end - 1]] {
+            n += 1;
+        }
+        i = end;
+    }
+    n
 }
 
 /// Decodes a byte stream (a serial port), where reads split frames anywhere: complete frames
@@ -703,6 +748,31 @@ mod tests {
         dec.decode(&buf, &mut out);
         assert_eq!(out.len(), 1, "{:?}", dec.stats);
         assert_eq!(dec.stats.stale, 0);
+    }
+
+    /// Why (issue 16, item 13): a datagram whose frame failed its CRC was counted as an empty
+    /// datagram, hiding a noisy link among garbage. What: our CRC of a valid frame matches the
+    /// encoder's (none counted), a frame with a payload byte flipped counts as `bad_crc` and not
+    /// as an empty datagram, and garbage still counts as empty.
+    #[test]
+    fn crc_failures_are_counted_as_such() {
+        let mut enc = Encoder::new(1, 1, None);
+        let mut dec = Decoder::new(None);
+        let (mut buf, mut out) = (Vec::new(), Vec::new());
+        enc.encode(&heartbeat(), &mut buf);
+        assert_eq!(crc_failures(&buf), 0);
+        dec.decode(&buf, &mut out);
+        assert_eq!(out.len(), 1);
+        buf[12] ^= 0x40;
+        dec.decode(&buf, &mut out);
+        assert_eq!(
+            (dec.stats.bad_crc, dec.stats.empty_datagrams),
+            (1, 0),
+            "{:?}",
+            dec.stats
+        );
+        dec.decode(b"not mavlink at all", &mut out);
+        assert_eq!((dec.stats.bad_crc, dec.stats.empty_datagrams), (1, 1));
     }
 
     #[test]

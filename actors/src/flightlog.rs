@@ -355,10 +355,6 @@ impl TailFile {
             .map_err(|_| std::io::Error::other("log file lock poisoned"))
     }
 
-    fn pos(&self) -> std::io::Result<u64> {
-        Ok(self.lock()?.pos)
-    }
-
     fn end_provisionally(&self) -> std::io::Result<()> {
         use std::io::{Seek, SeekFrom};
         let mut t = self.lock()?;
@@ -401,8 +397,6 @@ impl Write for TailFile {
 pub struct LogWriter {
     w: McapWriter,
     tail: TailFile,
-    /// The file's length when the provisional end was last written.
-    ended_at: u64,
     ids: BTreeMap<&'static str, u16>,
     path: std::path::PathBuf,
     count: u64,
@@ -452,7 +446,6 @@ impl LogWriter {
         let mut log = LogWriter {
             w,
             tail,
-            ended_at: 0,
             ids,
             path: path.to_path_buf(),
             count: 0,
@@ -500,14 +493,10 @@ impl LogWriter {
             )
             .with_context(|| format!("cannot write {}", self.path.display()))?;
         // The writer puts out bytes only when a chunk is whole (with its message indexes): then
-        // the file gets its provisional end.
-        let io = || format!("cannot write {}", self.path.display());
-        let pos = self.tail.pos().with_context(io)?;
-        if pos != self.ended_at {
-            self.tail.end_provisionally().with_context(io)?;
-            self.ended_at = pos;
-        }
-        Ok(())
+        // the file gets its provisional end (a no-op while nothing was written since the last).
+        self.tail
+            .end_provisionally()
+            .with_context(|| format!("cannot write {}", self.path.display()))
     }
 
     /// The next input the estimator handled.

@@ -486,13 +486,8 @@ pub unsafe extern "C" fn fmi2SetString(
 pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut *mut c_void) -> Status {
     guard(c, "fmi2GetFMUstate", ALL, |i| {
         // SAFETY: the host's writable slot.
-        match unsafe { i.s.save("fmi2", state) } {
-            Ok(()) => OK,
-            Err(why) => {
-                i.log(ERROR, "logStatusError", &format!("fmi2GetFMUstate: {why}"));
-                ERROR
-            }
-        }
+        let r = unsafe { i.s.save("fmi2", state) };
+        crate::session::answer(i, "fmi2GetFMUstate", r, OK, ERROR)
     })
 }
 
@@ -501,13 +496,8 @@ pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, state: *mut *mut c_void) 
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, state: *mut c_void) -> Status {
     guard(c, "fmi2SetFMUstate", ALL, |i| {
-        match i.s.restore("fmi2", state) {
-            Ok(()) => OK,
-            Err(why) => {
-                i.log(ERROR, "logStatusError", &format!("fmi2SetFMUstate: {why}"));
-                ERROR
-            }
-        }
+        let r = i.s.restore("fmi2", state);
+        crate::session::answer(i, "fmi2SetFMUstate", r, OK, ERROR)
     })
 }
 
@@ -517,13 +507,8 @@ pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, state: *mut c_void) -> St
 pub unsafe extern "C" fn fmi2FreeFMUstate(c: Component, state: *mut *mut c_void) -> Status {
     guard(c, "fmi2FreeFMUstate", ALL, |i| {
         // SAFETY: the host's slot.
-        match unsafe { Session::<State>::free("fmi2", state) } {
-            Ok(()) => OK,
-            Err(why) => {
-                i.log(ERROR, "logStatusError", &format!("fmi2FreeFMUstate: {why}"));
-                ERROR
-            }
-        }
+        let r = unsafe { Session::<State>::free("fmi2", state) };
+        crate::session::answer(i, "fmi2FreeFMUstate", r, OK, ERROR)
     })
 }
 

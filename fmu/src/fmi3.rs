@@ -526,13 +526,8 @@ pub unsafe extern "C" fn fmi3DoStep(
 pub unsafe extern "C" fn fmi3GetFMUState(c: Instance3, s: *mut *mut c_void) -> Status {
     guard(c, "fmi3GetFMUState", ALL, |i| {
         // SAFETY: the host's writable slot.
-        match unsafe { i.s.save("fmi3", s) } {
-            Ok(()) => OK,
-            Err(why) => {
-                i.log(ERROR, "logStatusError", &format!("fmi3GetFMUState: {why}"));
-                ERROR
-            }
-        }
+        let r = unsafe { i.s.save("fmi3", s) };
+        crate::session::answer(i, "fmi3GetFMUState", r, OK, ERROR)
     })
 }
 
@@ -541,13 +536,8 @@ pub unsafe extern "C" fn fmi3GetFMUState(c: Instance3, s: *mut *mut c_void) -> S
 #[unsafe(no_mangle)]
 pub unsafe extern "C" fn fmi3SetFMUState(c: Instance3, s: *mut c_void) -> Status {
     guard(c, "fmi3SetFMUState", ALL, |i| {
-        match i.s.restore("fmi3", s) {
-            Ok(()) => OK,
-            Err(why) => {
-                i.log(ERROR, "logStatusError", &format!("fmi3SetFMUState: {why}"));
-                ERROR
-            }
-        }
+        let r = i.s.restore("fmi3", s);
+        crate::session::answer(i, "fmi3SetFMUState", r, OK, ERROR)
     })
 }
 
@@ -557,13 +547,8 @@ pub unsafe extern "C" fn fmi3SetFMUState(c: Instance3, s: *mut c_void) -> Status
 pub unsafe extern "C" fn fmi3FreeFMUState(c: Instance3, s: *mut *mut c_void) -> Status {
     guard(c, "fmi3FreeFMUState", ALL, |i| {
         // SAFETY: the host's slot.
-        match unsafe { Session::<State>::free("fmi3", s) } {
-            Ok(()) => OK,
-            Err(why) => {
-                i.log(ERROR, "logStatusError", &format!("fmi3FreeFMUState: {why}"));
-                ERROR
-            }
-        }
+        let r = unsafe { Session::<State>::free("fmi3", s) };
+        crate::session::answer(i, "fmi3FreeFMUState", r, OK, ERROR)
     })
 }
 

@@ -266,6 +266,18 @@ pub fn guard<I: Guarded>(
     }
 }
 
+/// `ok` for `Ok`; else the reason logged through the host's logger, prefixed with `func`, and
+/// `error`.
+pub fn answer<I: Guarded>(i: &I, func: &str, r: Result<(), String>, ok: i32, error: i32) -> i32 {
+    match r {
+        Ok(()) => ok,
+        Err(why) => {
+            i.log_error(&format!("{func}: {why}"));
+            error
+        }
+    }
+}
+
 /// A call the FMU does not support: logged with the reason, answered `error`.
 pub fn unsupported<I: Guarded>(
     c: *mut c_void,

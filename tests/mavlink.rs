@@ -364,7 +364,8 @@ fn a_valid_frame_after_a_garbage_burst_is_handled_within_10_ms() {
 }
 
 /// A pymavlink ground station, signed: enables autonomy, resets, aborts, gets every
-/// COMMAND_ACK (unsupported commands answered so), and reads LANDING_TARGET, the estimate array,
+/// COMMAND_ACK (unsupported commands answered so, also those with ids outside the common dialect,
+/// which the `mavlink` crate cannot parse, each answered with its own id), and reads LANDING_TARGET, the estimate array,
 /// phase STATUSTEXTs and heartbeats.
 #[test]
 fn pymavlink_ground_station_interop() {
@@ -408,6 +409,12 @@ fn pymavlink_ground_station_interop() {
                     link.send(&buf).unwrap();
                 }
             }
+            for c in dec.take_unknown_commands() {
+                if let Some(result) = gcs.on_unknown_command(&c) {
+                    enc.encode_command_ack(&c, result, &mut buf);
+                    link.send(&buf).unwrap();
+                }
+            }
         }
         let now = t0.elapsed().as_secs_f64();
         if now >= next_tel && link.peer().is_some() {
@@ -437,9 +444,25 @@ fn pymavlink_ground_station_interop() {
         ]
     );
     let acks: Vec<_> = lines.iter().filter_map(|l| l.get("ack")).collect();
-    assert_eq!(acks.len(), 5, "{lines:?}");
-    let results: Vec<u64> = acks.iter().map(|a| a[1].as_u64().unwrap_or(99)).collect();
-    assert_eq!(results, vec![0, 0, 0, 3, 0], "accepted, …, unsupported");
+    assert_eq!(acks.len(), 8, "{lines:?}");
+    let answered: Vec<(u64, u64)> = acks
+        .iter()
+        .map(|a| (a[0].as_u64().unwrap_or(99), a[1].as_u64().unwrap_or(99)))
+        .collect();
+    assert_eq!(
+        answered,
+        vec![
+            (31010, 0),
+            (31011, 0),
+            (31012, 0),
+            (21, 3),
+            (31010, 0),
+            (42000, 3),
+            (0, 3),
+            (65535, 3)
+        ],
+        "accepted, …, unsupported; ids outside the dialect answered unsupported with their id"
+    );
     let summary = lines.last().unwrap();
     for t in [
         "LANDING_TARGET",

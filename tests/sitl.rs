@@ -382,6 +382,15 @@ fn fly_lands_safe_against_sitl_through_a_lossy_link() {
     );
     assert_eq!(f.fly_report["gcs_codec"]["unsigned_rejected"], 0);
     assert!(f.gcs["landing_targets"].as_u64().unwrap() > 10);
+    // A command id outside the common dialect is answered unsupported, with its id.
+    let acks = f.gcs["acks"].as_array().unwrap();
+    assert!(acks.iter().any(|a| a[0] == 42000 && a[1] == 3), "{}", f.gcs);
+    assert!(
+        f.fly_report["gcs_codec"]["unknown_commands"]
+            .as_u64()
+            .unwrap()
+            >= 1
+    );
 }
 
 /// Why: `--hover-thrust` (the normalised thrust the autopilot hovers at) is seldom known to

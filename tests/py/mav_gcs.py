@@ -1,8 +1,9 @@
 """A pymavlink ground station for tests/mavlink.rs.
 
 Usage: mav_gcs.py URL PASSPHRASE. With signing (key SHA-256(PASSPHRASE)): enables autonomy,
-resets the estimator, aborts, sends an unsupported command (MAV_CMD_NAV_LAND), disables autonomy, each waiting for
-its COMMAND_ACK; meanwhile reads telemetry. Prints one JSON line per ACK, and a summary line of
+resets the estimator, aborts, sends an unsupported command (MAV_CMD_NAV_LAND), disables autonomy,
+then sends three command ids outside the common dialect (42000, 0, 65535), each waiting for its
+COMMAND_ACK; meanwhile reads telemetry. Prints one JSON line per ACK, and a summary line of
 the telemetry it decoded.
 """
 import hashlib
@@ -47,7 +48,8 @@ def main():
     # Say hello first so a udpin peer learns our address.
     c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
     pump(time.monotonic() + 0.5)
-    for command, p1 in [(31010, 1), (31011, 0), (31012, 0), (21, 0), (31010, 0)]:
+    for command, p1 in [(31010, 1), (31011, 0), (31012, 0), (21, 0), (31010, 0),
+                        (42000, 0), (0, 0), (65535, 0)]:
         ack = None
         for _ in range(5):
             c.mav.command_long_send(1, 191, command, 0, p1, 0, 0, 0, 0, 0, 0)

@@ -1,7 +1,8 @@
 """A pymavlink ground station for the end-to-end landing (tests/sitl.rs).
 
 Usage: mav_gcs_fly.py URL TIMEOUT_S [PASSPHRASE]. Says hello, waits for the onboard application to
-report the tracking phase (STATUSTEXT), waits 1 s, enables autonomy (until acknowledged), then
+report the tracking phase (STATUSTEXT), sends a command id outside the common dialect (42000, until
+acknowledged), waits 1 s, enables autonomy (until acknowledged), then
 listens until the landed phase (or 3 s after touchdown) or the timeout. Prints one JSON summary line.
 """
 import hashlib
@@ -23,13 +24,16 @@ def main():
         c.setup_signing(hashlib.sha256(sys.argv[3].encode()).digest(), sign_outgoing=True, link_id=4)
     end = time.monotonic() + timeout
     texts, acks, targets = [], [], 0
-    tracking_at = enabled = None
-    next_hb = 0.0
+    tracking_at = enabled = unknown_acked = None
+    next_hb = next_unknown = 0.0
     while time.monotonic() < end:
         now = time.monotonic()
         if now >= next_hb:
             next_hb = now + 0.5
             c.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+        if tracking_at is not None and unknown_acked is None and now > next_unknown:
+            c.mav.command_long_send(1, 191, 42000, 0, 0, 0, 0, 0, 0, 0, 0)
+            next_unknown = now + 0.3
         if tracking_at is not None and enabled is None and now > tracking_at + 1.0:
             c.mav.command_long_send(1, 191, 31010, 0, 1, 0, 0, 0, 0, 0, 0)
             tracking_at = now  # retry each second until acknowledged
@@ -49,6 +53,8 @@ def main():
             acks.append([m.command, m.result])
             if m.command == 31010 and m.result == 0:
                 enabled = now
+            if m.command == 42000:
+                unknown_acked = now
         elif t == "LANDING_TARGET":
             targets += 1
     print(json.dumps({"texts": texts, "acks": acks, "landing_targets": targets,

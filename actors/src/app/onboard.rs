@@ -37,7 +37,7 @@ use super::{Configure, FlightActors, start_flight};
 use crate::links::autopilot::{
     AutopilotEvent, AutopilotLink, AutopilotLinkConfig, AutopilotLinkStats,
 };
-use crate::links::codec::{CodecStats, Encoder, Received, Signing};
+use crate::links::codec::{CodecStats, Encoder, Received, Signing, UnknownCommand};
 use crate::links::frames::read_frame;
 use crate::links::gcs::{GcsLink, GcsLinkStats};
 use crate::links::{AnyDecoder, Link, LinkAddress};
@@ -171,7 +171,12 @@ type Shared<T> = Arc<Mutex<T>>;
 
 #[derive(Message)]
 #[rtype(result = "()")]
-struct RxMsg(Vec<Received>, std::time::Instant);
+struct RxMsg {
+    messages: Vec<Received>,
+    /// COMMAND_LONGs whose command id the common dialect does not define.
+    unknown_commands: Vec<UnknownCommand>,
+    arrived: std::time::Instant,
+}
 
 /// Owns the autopilot protocol; turns its IMU into [`ImuMsg`] and commands into MAVLink.
 struct AutopilotBridge {
@@ -232,13 +237,15 @@ impl Handler<RxMsg> for AutopilotBridge {
     type Result = ();
     fn handle(&mut self, m: RxMsg, _: &mut Context<Self>) {
         let now = self.clock.now();
-        for r in &m.0 {
+        // An autopilot does not command its companion; unknown commands from it are only
+        // counted (the codec's `unknown_commands`).
+        for r in &m.messages {
             match self.link.on_message(now, r) {
                 Some(AutopilotEvent::Imu(s)) => {
                     self.imu.do_send(ImuMsg(s));
                     let mut l = self.imu_latency.lock().expect("latencies");
                     if l.len() < MAX_LATENCIES {
-                        l.push(m.1.elapsed().as_secs_f64());
+                        l.push(m.arrived.elapsed().as_secs_f64());
                     }
                 }
                 Some(AutopilotEvent::Status(s)) => self.guidance.do_send(AutopilotStatusMsg(s)),
@@ -281,11 +288,17 @@ struct GcsBridge {
 
 impl GcsBridge {
     fn send(&mut self, m: &mavlink::dialects::common::MavMessage) {
+        self.send_encoded(|enc, buf| enc.encode(m, buf));
+    }
+
+    /// Encodes (only once a ground station has been heard, so that no signing timestamp is
+    /// spent on nobody) and sends.
+    fn send_encoded(&mut self, encode: impl FnOnce(&mut Encoder, &mut Vec<u8>)) {
         let Some(p) = *self.peer.lock().expect("peer") else {
             return; // no ground station heard yet
         };
         self.tx.set_peer(p);
-        self.enc.encode(m, &mut self.buf);
+        encode(&mut self.enc, &mut self.buf);
         if let Err(e) = self.tx.send(&self.buf) {
             tracing::warn!("ground-station link: send failed: {e}");
         }
@@ -305,7 +318,7 @@ impl Handler<RxMsg> for GcsBridge {
             self.link.announce_again();
             self.next_telemetry = 0.0;
         }
-        for r in &m.0 {
+        for r in &m.messages {
             let (op, ack) = self.link.on_message(r);
             if let Some(command) = op {
                 tracing::info!(?command, "ground station");
@@ -316,6 +329,12 @@ impl Handler<RxMsg> for GcsBridge {
             }
             if let Some(a) = ack {
                 self.send(&a);
+            }
+        }
+        for c in &m.unknown_commands {
+            if let Some(result) = self.link.on_unknown_command(c) {
+                tracing::info!(command = c.command, "ground station: unsupported command");
+                self.send_encoded(|enc, buf| enc.encode_command_ack(c, result, buf));
             }
         }
         self.report.lock().expect("report").gcs = self.link.stats;
@@ -383,11 +402,16 @@ where
                         let arrived = std::time::Instant::now();
                         out.clear();
                         dec.decode(d, &mut out);
+                        let unknown = dec.take_unknown_commands();
                         if let Some(p) = link.peer() {
                             *peer.lock().expect("peer") = Some(p);
                         }
-                        if !out.is_empty() {
-                            to.do_send(RxMsg(std::mem::take(&mut out), arrived));
+                        if !out.is_empty() || !unknown.is_empty() {
+                            to.do_send(RxMsg {
+                                messages: std::mem::take(&mut out),
+                                unknown_commands: unknown.into_iter().collect(),
+                                arrived,
+                            });
                         }
                         on_stats(dec.stats());
                     }

@@ -19,7 +19,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use mavlink::dialects::common::MavMessage;
+use arrayvec::ArrayVec;
+use mavlink::dialects::common::{COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult};
 use mavlink::{MAVLinkMessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
 use serde::Serialize;
 
@@ -31,6 +32,27 @@ pub struct Received {
     /// The frame carried a valid signature.
     pub signed: bool,
 }
+
+/// A COMMAND_LONG whose command id the common dialect does not define (42000, 0, 65535): the
+/// `mavlink` crate's `MavCmd` cannot hold it, so the decoder keeps the fields an answer needs;
+/// the command protocol answers it `MAV_RESULT_UNSUPPORTED`
+/// (<https://mavlink.io/en/services/command.html>).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UnknownCommand {
+    pub header: MavHeader,
+    pub command: u16,
+    pub target_system: u8,
+    pub target_component: u8,
+    /// The frame carried a valid signature.
+    pub signed: bool,
+}
+
+/// COMMAND_LONG's message id and the offsets of its command, target system and target component
+/// in the payload (fields in MAVLink wire order: seven `f32` params first).
+const COMMAND_LONG_ID: u32 = 76;
+const COMMAND_LONG_FIELDS: (usize, usize, usize) = (28, 30, 31);
+/// Unknown commands kept until the decoder's user takes them; more are counted as `bad_payloads`.
+const MAX_UNKNOWN_COMMANDS: usize = 16;
 
 /// Counters of a decoder; nothing it drops goes uncounted.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
@@ -48,6 +70,9 @@ pub struct CodecStats {
     pub v1_frames: u64,
     /// Frames whose payload did not parse.
     pub bad_payloads: u64,
+    /// COMMAND_LONG frames with a command id outside the common dialect, handed on as
+    /// [`UnknownCommand`]s.
+    pub unknown_commands: u64,
     pub unsigned_rejected: u64,
     pub bad_signature: u64,
     /// Signed frames whose timestamp was not newer than the last of their stream.
@@ -331,6 +356,7 @@ impl Signing {
 pub struct Decoder {
     pub signing: Option<Signing>,
     pub stats: CodecStats,
+    unknown_commands: ArrayVec<UnknownCommand, MAX_UNKNOWN_COMMANDS>,
 }
 
 impl Decoder {
@@ -338,7 +364,13 @@ impl Decoder {
         Decoder {
             signing,
             stats: CodecStats::default(),
+            unknown_commands: ArrayVec::new(),
         }
+    }
+
+    /// The COMMAND_LONGs of unknown command ids decoded since the last call.
+    pub fn take_unknown_commands(&mut self) -> ArrayVec<UnknownCommand, MAX_UNKNOWN_COMMANDS> {
+        std::mem::take(&mut self.unknown_commands)
     }
 
     /// Appends the valid messages of one datagram to `out`; counts the rest.
@@ -346,6 +378,7 @@ impl Decoder {
         self.stats.datagrams += 1;
         self.stats.bytes += datagram.len() as u64;
         let before = out.len();
+        let unknown_before = self.unknown_commands.len();
         let mut reader = mavlink::MavlinkReader::new(datagram);
         // The reader makes progress on every frame it returns and stops at the end of the
         // datagram; the bound is a guard only.
@@ -381,10 +414,33 @@ impl Decoder {
                         signed,
                     });
                 }
+                // Every other field of COMMAND_LONG is a float or a byte: only the command id
+                // can fail to parse.
+                Err(_) if raw.message_id() == COMMAND_LONG_ID => {
+                    let mut p = [0u8; 33]; // MAVLink 2 trims trailing zero bytes
+                    let n = raw.payload().len().min(p.len());
+                    p[..n].copy_from_slice(&raw.payload()[..n]);
+                    let (c, ts, tc) = COMMAND_LONG_FIELDS;
+                    let cmd = UnknownCommand {
+                        header: MavHeader {
+                            system_id: raw.system_id(),
+                            component_id: raw.component_id(),
+                            sequence: raw.sequence(),
+                        },
+                        command: u16::from_le_bytes([p[c], p[c + 1]]),
+                        target_system: p[ts],
+                        target_component: p[tc],
+                        signed,
+                    };
+                    match self.unknown_commands.try_push(cmd) {
+                        Ok(()) => self.stats.unknown_commands += 1,
+                        Err(_) => self.stats.bad_payloads += 1,
+                    }
+                }
                 Err(_) => self.stats.bad_payloads += 1,
             }
         }
-        if out.len() == before {
+        if out.len() == before && self.unknown_commands.len() == unknown_before {
             match crc_failures(datagram) {
                 0 => self.stats.empty_datagrams += 1,
                 n => self.stats.bad_crc += n,
@@ -528,6 +584,38 @@ impl Encoder {
 
     /// One frame, into `buf` (cleared first).
     pub fn encode(&mut self, message: &MavMessage, buf: &mut Vec<u8>) {
+        self.encode_with_first_field(message, None, buf);
+    }
+
+    /// The COMMAND_ACK answering `to` with `result`. The command id is written into the frame's
+    /// payload (its first field) by hand, so that an id outside the common dialect is answered
+    /// too: the message is encoded with a stand-in id, then its first two payload bytes are
+    /// replaced and the checksum is computed again, before signing.
+    pub fn encode_command_ack(
+        &mut self,
+        to: &UnknownCommand,
+        result: MavResult,
+        buf: &mut Vec<u8>,
+    ) {
+        let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            // Both bytes nonzero (0x7922), so MAVLink 2's trimming of trailing zeros never
+            // shortens the payload below the field replaced.
+            command: MavCmd::MAV_CMD_USER_1,
+            result,
+            progress: 0,
+            result_param2: 0,
+            target_system: to.header.system_id as u8,
+            target_component: to.header.component_id,
+        });
+        self.encode_with_first_field(&ack, Some(to.command.to_le_bytes()), buf);
+    }
+
+    fn encode_with_first_field(
+        &mut self,
+        message: &MavMessage,
+        first_field: Option<[u8; 2]>,
+        buf: &mut Vec<u8>,
+    ) {
         let header = MavHeader {
             system_id: self.system_id,
             component_id: self.component_id,
@@ -535,12 +623,21 @@ impl Encoder {
         };
         self.sequence = self.sequence.wrapping_add(1);
         let mut raw = MAVLinkV2MessageRaw::new();
-        match self.signing.as_mut() {
-            Some(s) => {
-                raw.serialize_message_for_signing(header, message);
-                s.sign(&mut raw);
-            }
+        match self.signing {
+            Some(_) => raw.serialize_message_for_signing(header, message),
             None => raw.serialize_message(header, message),
+        }
+        if let Some(bytes) = first_field {
+            let at = 1 + raw.header().len();
+            let crc_at = at + raw.payload_length() as usize;
+            let f = raw.as_mut_slice();
+            f[at..at + 2].copy_from_slice(&bytes);
+            let crc =
+                mavlink::calculate_crc(&f[1..crc_at], MavMessage::extra_crc(message.message_id()));
+            f[crc_at..crc_at + 2].copy_from_slice(&crc.to_le_bytes());
+        }
+        if let Some(s) = self.signing.as_mut() {
+            s.sign(&mut raw);
         }
         buf.clear();
         buf.extend_from_slice(raw.raw_bytes());
@@ -679,6 +776,85 @@ mod tests {
         dec.decode(&buf, &mut out);
         assert_eq!(dec.stats.unsigned_rejected, 1);
         assert_eq!(out.len(), 1);
+    }
+
+    /// A COMMAND_LONG from (255, 190) to (1, 191) with any command id: encoded with a stand-in,
+    /// its command bytes replaced, the checksum recomputed and the frame signed when asked.
+    fn command_long_with_id(id: u16, signing: Option<&mut Signing>) -> Vec<u8> {
+        use mavlink::dialects::common::COMMAND_LONG_DATA;
+        let m = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_USER_1,
+            target_system: 1,
+            target_component: 191,
+            param1: 2.5,
+            ..Default::default()
+        });
+        let header = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 7,
+        };
+        let mut raw = MAVLinkV2MessageRaw::new();
+        match signing {
+            Some(_) => raw.serialize_message_for_signing(header, &m),
+            None => raw.serialize_message(header, &m),
+        }
+        let len = raw.payload_length() as usize;
+        let f = raw.as_mut_slice();
+        f[10 + 28..10 + 30].copy_from_slice(&id.to_le_bytes());
+        let crc = mavlink::calculate_crc(&f[1..10 + len], MavMessage::extra_crc(76));
+        f[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
+        if let Some(s) = signing {
+            s.sign(&mut raw);
+        }
+        raw.raw_bytes().to_vec()
+    }
+
+    /// Why: the command protocol answers every command, and a ground station sending an id our
+    /// dialect does not know (42000, 0, 65535) otherwise waits for an ACK that never comes,
+    /// retrying. What: the decoder hands such a signed COMMAND_LONG on with its id, targets and
+    /// sender; the ACK the encoder writes for it carries that id and `MAV_RESULT_UNSUPPORTED`,
+    /// with a valid checksum and signature (our decoder checks both before it fails to parse
+    /// the id, counting a bad payload and no bad signature); unsigned, it is refused as any.
+    #[test]
+    fn commands_of_unknown_ids_are_decoded_raw_and_answered_with_their_id() {
+        let key = sha256(b"deck");
+        let mut gcs_signing = Signing::new(key, 4);
+        let mut dec = Decoder::new(Some(Signing::new(key, 0)));
+        let mut out = Vec::new();
+        for id in [42000u16, 0, 65535] {
+            dec.decode(&command_long_with_id(id, Some(&mut gcs_signing)), &mut out);
+            let got = dec.take_unknown_commands();
+            assert_eq!(got.len(), 1, "{id}: {:?}", dec.stats);
+            let c = got[0];
+            assert_eq!(
+                (c.command, c.target_system, c.target_component, c.signed),
+                (id, 1, 191, true)
+            );
+            assert_eq!((c.header.system_id, c.header.component_id), (255, 190));
+
+            let mut enc = Encoder::new(1, 191, Some(Signing::new(key, 5)));
+            let mut buf = Vec::new();
+            enc.encode_command_ack(&c, MavResult::MAV_RESULT_UNSUPPORTED, &mut buf);
+            assert_eq!(buf[7..10], [77, 0, 0], "COMMAND_ACK");
+            assert_eq!(u16::from_le_bytes([buf[10], buf[11]]), id);
+            assert_eq!(buf[12], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+            assert!(frame_crc_ok(&buf));
+            let mut gcs_dec = Decoder::new(Some(Signing::new(key, 0)));
+            gcs_dec.decode(&buf, &mut out);
+            let s = gcs_dec.stats;
+            let known = MavCmd::MAV_CMD_USER_1 as u16;
+            // Our own dialect cannot hold the id either, except for a known one.
+            assert_eq!(
+                (s.bad_signature, s.bad_payloads),
+                (0, u64::from(id != known))
+            );
+        }
+        assert!(out.is_empty());
+        assert_eq!(dec.stats.unknown_commands, 3);
+        dec.decode(&command_long_with_id(42000, None), &mut out);
+        assert!(dec.take_unknown_commands().is_empty());
+        assert_eq!(dec.stats.unsigned_rejected, 1);
     }
 
     #[test]

@@ -9,9 +9,9 @@
 //! | `MAV_CMD_USER_2` | 31011 | – | reset the deck estimator |
 //! | `MAV_CMD_USER_3` | 31012 | – | abort the approach |
 //!
-//! Other commands of the common dialect to us are answered `MAV_RESULT_UNSUPPORTED`; command
-//! ids outside it do not parse and are counted by the decoder (`bad_payloads`); commands to
-//! other systems are ignored. Telemetry: HEARTBEAT at 1 Hz; LANDING_TARGET with the deck position relative to the
+//! Other commands to us are answered `MAV_RESULT_UNSUPPORTED`, also those with ids outside the
+//! common dialect (the decoder hands them on as [`UnknownCommand`]s); commands to other systems
+//! are ignored. Telemetry: HEARTBEAT at 1 Hz; LANDING_TARGET with the deck position relative to the
 //! vehicle in body axes (`MAV_FRAME_BODY_FRD`, `position_valid`), so an autopilot's own precision
 //! landing can use it; DEBUG_FLOAT_ARRAY `deck_est` (array id 1) with the 12 states and their 12
 //! standard deviations; STATUSTEXT on each phase change.
@@ -26,7 +26,7 @@ use serde::Serialize;
 use deckland_models::flight::phases::{Phase, Reason};
 use deckland_models::flight::types::{DeckEstimate, OperatorCommand};
 
-use super::codec::Received;
+use super::codec::{Received, UnknownCommand};
 
 pub const CMD_AUTONOMY: u16 = 31010;
 pub const CMD_RESET_ESTIMATOR: u16 = 31011;
@@ -73,9 +73,7 @@ impl GcsLink {
         let MavMessage::COMMAND_LONG(c) = &r.message else {
             return (None, None);
         };
-        let to_us = (c.target_system == self.system_id || c.target_system == 0)
-            && (c.target_component == self.component_id || c.target_component == 0);
-        if !to_us {
+        if !self.is_for_us(c.target_system, c.target_component) {
             self.stats.not_for_us += 1;
             return (None, None);
         }
@@ -94,6 +92,23 @@ impl GcsLink {
             MavResult::MAV_RESULT_UNSUPPORTED
         };
         (op, Some(super::command_ack(r, c.command, result)))
+    }
+
+    /// A command with an id outside the common dialect: `MAV_RESULT_UNSUPPORTED` when it is for
+    /// us (the caller encodes the answer with `Encoder::encode_command_ack`).
+    pub fn on_unknown_command(&mut self, c: &UnknownCommand) -> Option<MavResult> {
+        if !self.is_for_us(c.target_system, c.target_component) {
+            self.stats.not_for_us += 1;
+            return None;
+        }
+        self.stats.commands += 1;
+        self.stats.unsupported += 1;
+        Some(MavResult::MAV_RESULT_UNSUPPORTED)
+    }
+
+    fn is_for_us(&self, system: u8, component: u8) -> bool {
+        (system == self.system_id || system == 0)
+            && (component == self.component_id || component == 0)
     }
 
     /// Telemetry at `now` for the latest estimate and phase: a heartbeat when due, the landing
@@ -223,6 +238,40 @@ mod tests {
         );
         assert_eq!(g.on_message(&cmd(CMD_ABORT, 0.0, 9)), (None, None));
         assert_eq!(g.stats.not_for_us, 1);
+    }
+
+    /// Why: a command id outside the common dialect is still a command, and the protocol
+    /// answers each one. What: to us (or broadcast) it is unsupported and counted; to another
+    /// system it is ignored as any command is.
+    #[test]
+    fn commands_of_unknown_ids_are_unsupported() {
+        let mut g = GcsLink::new(1, 191, 0.0);
+        let c = |command, target_system| UnknownCommand {
+            header: MavHeader {
+                system_id: 255,
+                component_id: 190,
+                sequence: 0,
+            },
+            command,
+            target_system,
+            target_component: 0,
+            signed: true,
+        };
+        for id in [42000, 0, 65535] {
+            assert_eq!(
+                g.on_unknown_command(&c(id, 1)),
+                Some(MavResult::MAV_RESULT_UNSUPPORTED)
+            );
+        }
+        assert_eq!(
+            g.on_unknown_command(&c(42000, 0)),
+            Some(MavResult::MAV_RESULT_UNSUPPORTED)
+        );
+        assert_eq!(g.on_unknown_command(&c(42000, 9)), None);
+        assert_eq!(
+            (g.stats.commands, g.stats.unsupported, g.stats.not_for_us),
+            (4, 4, 1)
+        );
     }
 
     #[test]

@@ -12,7 +12,8 @@ pub mod udp;
 use std::net::SocketAddr;
 use std::time::Duration;
 
-use codec::{CodecStats, Decoder, Received, Signing, StreamDecoder};
+use arrayvec::ArrayVec;
+use codec::{CodecStats, Decoder, Received, Signing, StreamDecoder, UnknownCommand};
 
 /// Where a link goes: `udpin:`/`udpout:`/`udp:HOST:PORT`, or `serial:PATH:BAUD`.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -110,6 +111,14 @@ impl AnyDecoder {
         match self {
             AnyDecoder::Datagram(d) => d.decode(bytes, out),
             AnyDecoder::Stream(d) => d.push(bytes, out),
+        }
+    }
+
+    /// The COMMAND_LONGs of unknown command ids decoded since the last call.
+    pub fn take_unknown_commands(&mut self) -> ArrayVec<UnknownCommand, 16> {
+        match self {
+            AnyDecoder::Datagram(d) => d.take_unknown_commands(),
+            AnyDecoder::Stream(d) => d.decoder.take_unknown_commands(),
         }
     }
 

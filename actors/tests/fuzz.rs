@@ -143,7 +143,18 @@ fn mavlink_seeds() -> Vec<(String, Vec<u8>)> {
     });
     let mut two = datagram(&mut plain, &imu);
     two.extend(datagram(&mut plain, &att));
+    // A COMMAND_LONG of id 42000, outside the common dialect: the stand-in id replaced in the
+    // payload (bytes 28..30 after the 10-byte header) and the checksum recomputed.
+    let mut unknown = datagram(&mut Encoder::new(255, 190, None), &cmd);
+    let len = unknown[1] as usize;
+    unknown[10 + 28..10 + 30].copy_from_slice(&42000u16.to_le_bytes());
+    let crc = mavlink::calculate_crc(
+        &unknown[1..10 + len],
+        <MavMessage as mavlink::Message>::extra_crc(76),
+    );
+    unknown[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
     vec![
+        ("unknown-command.bin".into(), unknown),
         ("heartbeat.bin".into(), datagram(&mut plain, &hb)),
         ("imu-attitude.bin".into(), two),
         ("timesync.bin".into(), datagram(&mut plain, &ts)),
@@ -179,6 +190,19 @@ fn mavlink_datagrams_and_the_protocol_components() {
                 assert!(s.t.is_finite() && s.specific_force.iter().all(|v| v.is_finite()));
             }
             let _ = gcs.on_message(r);
+        }
+        // An unknown command's answer is a whole frame with a valid checksum, carrying its id.
+        let mut enc = Encoder::new(1, 191, None);
+        let mut ack = Vec::new();
+        for c in plain.take_unknown_commands() {
+            if let Some(result) = gcs.on_unknown_command(&c) {
+                enc.encode_command_ack(&c, result, &mut ack);
+                let mut check = Decoder::new(None);
+                check.decode(&ack, &mut out);
+                let s = check.stats;
+                assert_eq!((s.bad_crc, s.v1_frames), (0, 0));
+                assert_eq!(u16::from_le_bytes([ack[10], ack[11]]), c.command);
+            }
         }
     });
 }

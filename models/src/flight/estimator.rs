@@ -723,12 +723,13 @@ impl DeckEstimator {
         // A lock that fused fewer lights than the pattern has in every one of the last
         // `CHALLENGE_EVERY` frames is challenged: three lights that persist (ship lights moving
         // with the deck) can hold a wrong pose that no fusion contradicts, while the landing
-        // lights stand unexplained elsewhere in the frame. A fresh search that finds a pose
-        // within the noise explaining more lights, away from the lock, in `CHALLENGE_WINS`
-        // challenges in a row (a coincidence of clutter does not persist) replaces it: an
-        // initialisation afresh.
+        // lights stand unexplained elsewhere in the frame; and a lock knocked off by an IMU
+        // spike fuses nothing at all, its gate too narrow for the lights it now mispredicts. A
+        // fresh search that finds a pose within the noise explaining more lights, which the
+        // lock cannot be ([`contradicts_lock`]), in `CHALLENGE_WINS` challenges in a row (a
+        // coincidence of clutter does not persist) replaces it: an initialisation afresh.
         let mut start = start;
-        if let Some((x, _, _)) = &start {
+        if let Some((x, p, _)) = &start {
             self.since_challenge += 1;
             if self.since_challenge >= CHALLENGE_EVERY {
                 let held = self.held_max;
@@ -742,9 +743,7 @@ impl DeckEstimator {
                     if let Ok(sol) = self.search_pose(&dets, &r_ih_frame)
                         && sol.matched > held
                     {
-                        let r = x.fixed_rows::<3>(POS).into_owned();
-                        won = (sol.r - r).norm() > 0.1 * r.norm().max(1e-3)
-                            || wrap_pi(sol.euler.z - x[ATT + 2]).abs() > 0.35;
+                        won = contradicts_lock(&sol, x, p);
                     }
                 }
                 self.challenger_wins = if won { self.challenger_wins + 1 } else { 0 };
@@ -1129,6 +1128,32 @@ const LAYOUT_CHECK_MIN_MARKERS: usize = 4;
 /// association: about 3σ RMS per bearing (a wrong light is off by the gate's width, 4σ and more,
 /// and the pose cannot follow it without pulling the others off).
 const POSTERIOR_FIT_MAX: f64 = 9.0;
+
+/// χ² (6 dof) beyond which a solved pose and a lock's pose are not one pose: 99.9 %.
+const LOCK_CONTRADICTED_CHI2: f64 = 22.46;
+
+/// Whether the challenger `sol` and the lock `(x, p)` cannot be the same pose: far apart in
+/// space (10 % of the range, or 0.35 rad of heading: a wrong light pattern) or, closer, outside
+/// their joint uncertainty (the squared Mahalanobis distance of `[r, Θ]` over the lock's
+/// covariance plus the solve's beyond [`LOCK_CONTRADICTED_CHI2`]). The second catches a lock
+/// knocked off in attitude alone (an IMU spike tilts it by a few degrees, which moves no light
+/// by 10 % of the range, yet puts every light outside the association gate).
+fn contradicts_lock(sol: &pose::PoseSolution, x: &FilterVector, p: &FilterMatrix) -> bool {
+    let r = x.fixed_rows::<3>(POS).into_owned();
+    if (sol.r - r).norm() > 0.1 * r.norm().max(1e-3)
+        || wrap_pi(sol.euler.z - x[ATT + 2]).abs() > 0.35
+    {
+        return true;
+    }
+    let mut d = SVector::<f64, 6>::zeros();
+    d.fixed_rows_mut::<3>(0).copy_from(&(sol.r - r));
+    for i in 0..3 {
+        d[3 + i] = wrap_pi(sol.euler[i] - x[ATT + i]);
+    }
+    let s = p.fixed_view::<6, 6>(POS, POS) + sol.cov;
+    s.cholesky()
+        .is_some_and(|c| d.dot(&c.solve(&d)) > LOCK_CONTRADICTED_CHI2)
+}
 
 /// Global nearest-neighbour assignment of detections to markers: each marker takes at most one
 /// gated detection and each detection at most one marker; the assignment with the most matches

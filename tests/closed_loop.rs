@@ -201,8 +201,10 @@ fn a_wrong_thrust_scale_is_learnt_and_the_landing_is_safe() {
 }
 
 /// Why: an abort once flew on the estimate that had just failed, 3.7 m and 86° wrong, into the
-/// water. What: IMU spikes mid-approach corrupt the estimate (0.5 m/s² and rad/s on every axis
-/// for 0.4 s, inside the spike gates); the approach aborts (lost track or implausible), the
+/// water. What: IMU spikes mid-approach corrupt the estimate (0.45 m/s² and rad/s on every axis
+/// for 0.4 s, random signs: steps of 0.9 inside the spike gates, so nothing refuses them; at 0.5
+/// the steps reach the gate and the estimator's disturbance doubt carries it through without
+/// an abort); the approach aborts (lost track or implausible), the
 /// autopilot holds until a new estimate has proven itself, and then the abort holds above the
 /// deck: over every abort the vehicle never comes closer to the deck than where the abort began
 /// by more than braking from its descent takes (10 cm, as the sitl tests allow), and each flight
@@ -214,7 +216,7 @@ fn an_abort_on_a_failed_estimate_never_descends_toward_the_deck() {
     let sc = scenario("paper-moving");
     let plan: FaultPlan = toml::from_str(
         "[[faults]]\nat = 6.0\ntarget = \"imu\"\nkind = \"imu-spike\"\nduration = 0.4\n\
-         magnitude = 0.5\n",
+         magnitude = 0.45\n",
     )
     .unwrap();
     let mut aborts = 0;

@@ -411,6 +411,41 @@ fn sensor_faults_reach_the_estimator_and_are_survived() {
     assert!(s.safe, "landing safe: {:?}", s.outcome);
 }
 
+/// Why: an IMU spike late in the approach (±0.7 rad/s and m/s² on each axis, random signs, for
+/// 80 ms) tilted the estimate by a few degrees: every light then fell outside the association
+/// gate, nothing more was fused, and the vehicle flew the wrong estimate down (13 % and 15 % of
+/// landings unsafe with the spike at 8.5 s and 9.3 s; random-fault run 73). What: the samples
+/// accepted between refused spikes add the disturbance's doubt to the covariance, so the gate
+/// takes the lights again; a lock that fuses nothing is replaced by a fresh pose outside its
+/// uncertainty. Claim: over 40 seeds at each spike time, no landing is unsafe (a wave-off is
+/// allowed), and the doubt was added.
+#[test]
+fn an_imu_spike_late_in_the_approach_is_survived() {
+    use deckland_models::world::faults::FaultPlan;
+    use rayon::prelude::*;
+    let sc = scenario("paper-moving");
+    let mut doubted = 0;
+    for at in [8.5, 9.3] {
+        let plan: FaultPlan = toml::from_str(&format!(
+            "[[faults]]\nat = {at}\ntarget = \"imu\"\nkind = \"imu-spike\"\n\
+             duration = 0.08\nmagnitude = 0.7\n"
+        ))
+        .unwrap();
+        let runs: Vec<_> = (100_000..100_040u64)
+            .into_par_iter()
+            .map(|seed| {
+                Lockstep::with_faults(&sc, opts(seed), &plan)
+                    .unwrap()
+                    .run()
+                    .summary
+            })
+            .collect();
+        none_unsafe(&runs);
+        doubted += runs.iter().map(|s| s.estimator.imu_doubted).sum::<u64>();
+    }
+    assert!(doubted > 0, "the spikes opened no disturbance");
+}
+
 /// Why: the IMU gate once refused real flight (a body rate that steps with the command, a
 /// vibrating gyro) because the filter differenced the gyro. What: mid-approach, a gyro that steps
 /// by 0.8 rad/s and stays there is taken at once, and so is a vibrating gyro (0.02 rad/s per

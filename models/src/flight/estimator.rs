@@ -14,7 +14,7 @@
 //! sample.
 
 use arrayvec::ArrayVec;
-use nalgebra::{Matrix2, Matrix3, SVector, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, SMatrix, SVector, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::camera::Mount;
@@ -22,7 +22,7 @@ use super::deck_model::{
     ACCEL_BIAS, FilterMatrix, FilterVector, NF, NW, NoiseVector, ProcessInput, ROTATION_FIRST,
     StructuredStep, VEL_INERTIAL, paper_covariance, paper_state, predict_markers,
 };
-use super::frames::{gravity_ned, quat_to_r, wrap_pi};
+use super::frames::{euler_rates_matrix, euler_to_r, gravity_ned, quat_to_r, skew, wrap_pi};
 use super::pose::{self, MAX_INIT_DETECTIONS, PoseProblem};
 use super::types::{ATT, DeckEstimate, Frame, ImuSample, MAX_DETECTIONS, MAX_MARKERS, POS, RATE};
 use super::ukf::{Innovation, Ukf, UkfError, UkfParams, UkfStats};
@@ -140,6 +140,10 @@ pub struct EstimatorStats {
     pub imu_rejected_time_jump: u64,
     #[serde(default)]
     pub imu_time_jumps: u64,
+    /// Accepted samples inside an IMU disturbance (spikes refused around them), whose interval
+    /// added the disturbance's doubt to the covariance.
+    #[serde(default)]
+    pub imu_doubted: u64,
     pub frames_received: u64,
     pub frames_fused: u64,
     pub frames_without_match: u64,
@@ -199,7 +203,36 @@ struct Entry {
     input: ProcessInput,
     r_hi: Matrix3<f64>,
     state: Option<(FilterVector, FilterMatrix)>,
+    /// How much this sample's interval is doubted (an IMU disturbance), if at all.
+    doubt: Option<ImuDoubt>,
 }
+
+/// The variance a disturbed IMU may have added over one sample's interval: of the rotation the
+/// gyro's error integrates to (rad²) and of the velocity the accelerometer's does ((m/s)²).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct ImuDoubt {
+    gyro_var: f64,
+    accel_var: f64,
+}
+
+/// An IMU disturbance in progress: samples refused as spikes say the sensor is not reading the
+/// motion, and the samples accepted between them (each within the step gate of the last) may be
+/// off by as much, all the same way (a spike under the gate from the last clean sample is
+/// accepted, and becomes the reference the next are judged by). From `since` (the last sample
+/// before the first refusal, itself suspect) until `IMU_QUIET_S` after the last refusal, the
+/// error is modelled as a constant rate and specific-force offset of σ = half the largest step
+/// refused (a spike of ±m steps by 2m), so the rotation and velocity it integrates to grow as
+/// σ·t, and the covariance with them: the lights' gate widens to take the lights again.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Disturbance {
+    since: f64,
+    last_refusal: f64,
+    sigma_gyro: f64,
+    sigma_accel: f64,
+}
+
+/// An IMU disturbance ends this long after its last refused sample, s.
+const IMU_QUIET_S: f64 = 0.05;
 
 /// A fixed-capacity ring of history entries, oldest first.
 #[derive(Clone, Debug)]
@@ -278,6 +311,7 @@ pub struct DeckEstimator {
     history: History,
     pending: ArrayVec<Frame, PENDING>,
     step_rejections: u32,
+    disturbance: Option<Disturbance>,
     /// Samples in a row off the time base, and the newest of them.
     off_time_base: Option<(u32, f64)>,
     last_fused_capture: f64,
@@ -402,6 +436,7 @@ impl DeckEstimator {
             history: History::new(),
             pending: ArrayVec::new(),
             step_rejections: 0,
+            disturbance: None,
             off_time_base: None,
             last_fused_capture: f64::NEG_INFINITY,
             anchor: None,
@@ -562,6 +597,7 @@ impl DeckEstimator {
             self.stats.imu_time_jumps += 1;
             self.reset();
             self.history.clear();
+            self.disturbance = None;
             prev = None;
         }
         self.off_time_base = None;
@@ -578,11 +614,38 @@ impl DeckEstimator {
             if spike && self.step_rejections < self.cfg.imu_step_rejections_max {
                 self.step_rejections += 1;
                 self.stats.imu_rejected_step += 1;
+                let d = self.disturbance.get_or_insert(Disturbance {
+                    since: p.imu.t,
+                    last_refusal: s.t,
+                    sigma_gyro: 0.0,
+                    sigma_accel: 0.0,
+                });
+                d.last_refusal = s.t;
+                d.sigma_gyro = d.sigma_gyro.max(0.5 * dw);
+                d.sigma_accel = d.sigma_accel.max(0.5 * df);
                 return Err(ImuRejection::Spike);
             }
         }
         self.step_rejections = 0;
         self.stats.imu_accepted += 1;
+        if self
+            .disturbance
+            .is_some_and(|d| s.t - d.last_refusal > IMU_QUIET_S)
+        {
+            self.disturbance = None;
+        }
+        let doubt = match (&self.disturbance, &prev) {
+            (Some(d), Some(p)) => {
+                self.stats.imu_doubted += 1;
+                // (σ·T₁)² − (σ·T₀)²: a constant offset's integral, grown over this interval.
+                let grown = (s.t - d.since).powi(2) - (p.imu.t - d.since).max(0.0).powi(2);
+                Some(ImuDoubt {
+                    gyro_var: d.sigma_gyro.powi(2) * grown,
+                    accel_var: d.sigma_accel.powi(2) * grown,
+                })
+            }
+            _ => None,
+        };
         let r_ih = quat_to_r(&s.attitude);
         let r_hi = r_ih.transpose();
         // The sample's specific force and rate are means over the interval it closes; so is the
@@ -601,6 +664,7 @@ impl DeckEstimator {
             input,
             r_hi,
             state: None,
+            doubt,
         };
         let mut failed = false;
         if let Some(p) = &prev
@@ -611,6 +675,9 @@ impl DeckEstimator {
                 .propagate(&mut f, &input, &p.r_hi, s.t - p.imu.t)
                 .is_ok();
             self.absorb(&mut f);
+            if let Some(d) = &doubt {
+                add_doubt(&mut f.p, &f.x, d, 1.0);
+            }
             if ok {
                 entry.state = Some((f.x, f.p));
             } else {
@@ -759,9 +826,16 @@ impl DeckEstimator {
                 let mut f = Ukf::new(x, p, self.cfg.ukf, ANGLES).with_factor_order(ROTATION_FIRST);
                 let dt = frame.t_capture - t0;
                 let r = match self.propagate(&mut f, &u_c, &entry.r_hi, dt) {
-                    Ok(()) => self
-                        .update(&mut f, &omega_rates, &dets, frame.t_capture)
-                        .map(|fused| (f, fused)),
+                    Ok(()) => {
+                        // The part of the next sample's doubt that falls before the capture.
+                        if let Some(n) = &next
+                            && let Some(d) = &n.doubt
+                        {
+                            add_doubt(&mut f.p, &f.x, d, dt / (n.imu.t - entry.imu.t));
+                        }
+                        self.update(&mut f, &omega_rates, &dets, frame.t_capture)
+                            .map(|fused| (f, fused))
+                    }
                     Err(e) => Err(e),
                 };
                 self.absorb(&mut f);
@@ -797,6 +871,11 @@ impl DeckEstimator {
                 .propagate(&mut f, &e.input, &r_prev, e.imu.t - t_prev)
                 .is_ok();
             self.absorb(&mut f);
+            if let Some(d) = &e.doubt {
+                // The whole interval, or (the first, split by the capture) its part after it.
+                let prev_t = self.history.get(i - 1).imu.t;
+                add_doubt(&mut f.p, &f.x, d, (e.imu.t - t_prev) / (e.imu.t - prev_t));
+            }
             if !ok {
                 self.stats.filter_errors += 1;
                 return;
@@ -1128,6 +1207,29 @@ const LAYOUT_CHECK_MIN_MARKERS: usize = 4;
 /// association: about 3σ RMS per bearing (a wrong light is off by the gate's width, 4σ and more,
 /// and the pose cannot follow it without pulling the others off).
 const POSTERIOR_FIT_MAX: f64 = 9.0;
+
+/// Adds `fraction` of a sample interval's doubt to the covariance `p` at the state `x`: a rate
+/// error `δω` moves `r` by `r × δω`, `Θ` by `−E·R_hdᵀ·δω` ((13)) and `v` by `v × δω` per unit
+/// time, and a specific-force error moves `v` by `−δf` ((11)); each is added with the variance
+/// the disturbance grew by over the interval.
+fn add_doubt(p: &mut FilterMatrix, x: &FilterVector, d: &ImuDoubt, fraction: f64) {
+    if !(fraction.is_finite() && fraction > 0.0) {
+        return;
+    }
+    let r = x.fixed_rows::<3>(POS).into_owned();
+    let v = x.fixed_rows::<3>(VEL_INERTIAL).into_owned();
+    let (phi, theta, psi) = (x[ATT], x[ATT + 1], x[ATT + 2]);
+    let mut g = SMatrix::<f64, NF, 3>::zeros();
+    g.fixed_view_mut::<3, 3>(POS, 0).copy_from(&skew(&r));
+    g.fixed_view_mut::<3, 3>(ATT, 0)
+        .copy_from(&-(euler_rates_matrix(phi, theta) * euler_to_r(phi, theta, psi).transpose()));
+    g.fixed_view_mut::<3, 3>(VEL_INERTIAL, 0)
+        .copy_from(&skew(&v));
+    *p += g * g.transpose() * (d.gyro_var * fraction);
+    for i in 0..3 {
+        p[(VEL_INERTIAL + i, VEL_INERTIAL + i)] += d.accel_var * fraction;
+    }
+}
 
 /// χ² (6 dof) beyond which a solved pose and a lock's pose are not one pose: 99.9 %.
 const LOCK_CONTRADICTED_CHI2: f64 = 22.46;

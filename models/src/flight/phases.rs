@@ -851,7 +851,18 @@ impl Guidance {
         let est = inp.estimate.filter(|e| e.x.iter().all(|v| v.is_finite()));
         let rel = inp.rel.filter(|r| r.is_finite() && est.is_some());
         // An initialisation sets the estimator's capture time but reports no fusion: with any
-        // number of lights enough, the estimator's time is the one that also counts it.
+        // number of lights enough, the estimator's time is the one that also counts it. With more
+        // required, a new estimate's initialisation counts as a fusion of the pose's lights (it
+        // solved a pose from `POSE_LIGHTS` or more): else an estimate dropped in an abort for
+        // stale vision is followed by one that is stale from its first tick, dropped in turn,
+        // every frame, and the abort never retries.
+        if est.is_some()
+            && self.estimate_since.is_none()
+            && self.well_fused.is_none()
+            && self.cfg.min_fused_markers <= POSE_LIGHTS
+        {
+            self.well_fused = inp.last_fused_capture;
+        }
         let fresh_capture = if self.cfg.min_fused_markers > 1 {
             self.well_fused
         } else {
@@ -1484,6 +1495,66 @@ mod tests {
         assert!(
             tick(&mut g, 0.5).reset_estimator,
             "a converged estimate that grew is dropped"
+        );
+    }
+
+    /// Why: with vision trusted only from fusions of two lights or more (`min_fused_markers`),
+    /// an initialisation reports no fusion, so in an abort a new estimate was stale from its
+    /// first tick and dropped, the next one too, every frame (1552 resets in one flight of the
+    /// lively deck: 23 of 200 landings ended aborted, never retrying). What: in an abort, a new
+    /// estimate with its initialisation's capture time and no fusion yet is kept, is fresh
+    /// through its first `lost_track_s`, and once that passes with no fusion it is dropped.
+    #[test]
+    fn an_abort_keeps_a_new_estimate_whose_initialisation_is_its_only_view() {
+        use crate::flight::core::{EstimatorOutput, guidance_step};
+        let mut c = cfg();
+        c.min_fused_markers = 2;
+        let gc = GuidanceConfig {
+            k: 0.3,
+            t_g: 8.0,
+            touchdown_point: [0.0; 3],
+            cg_height: 0.1,
+        };
+        let mut g = Guidance::new(&c, &gc, TouchdownModel::at(0.1)).unwrap();
+        let mut ev = ArrayVec::new();
+        g.set_autonomy(true);
+        g.request_abort();
+        g.step(
+            &GuidanceInput {
+                t: 0.0,
+                estimate: None,
+                rel: None,
+                last_fused_capture: None,
+                landed: false,
+            },
+            &mut ev,
+        );
+        assert_eq!(g.phase(), Phase::Abort);
+        let mut seen = None;
+        let init_capture = 0.05;
+        let tick = |g: &mut Guidance, seen: &mut Option<f64>, t: f64| {
+            let out = EstimatorOutput {
+                t,
+                estimate: Some(estimate(t, 0.01)),
+                imu: Some(crate::flight::types::ImuSample {
+                    t,
+                    specific_force: Vector3::new(0.0, 0.0, -9.81),
+                    gyro: Vector3::zeros(),
+                    attitude: nalgebra::UnitQuaternion::identity(),
+                }),
+                accel_bias: None,
+                last_fused_capture: Some(init_capture),
+                fusion: None,
+            };
+            guidance_step(g, seen, false, &out).0
+        };
+        for k in 1..=19 {
+            let out = tick(&mut g, &mut seen, init_capture + 0.05 * k as f64);
+            assert!(!out.reset_estimator, "tick {k}: the new estimate is kept");
+        }
+        assert!(
+            tick(&mut g, &mut seen, init_capture + 1.1).reset_estimator,
+            "no fusion within lost_track_s: stale, dropped"
         );
     }
 

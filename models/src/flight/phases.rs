@@ -1437,16 +1437,15 @@ mod tests {
         assert!(!g.nis.proven());
     }
 
-    /// Why: in an abort, an estimate whose covariance has grown past the bound is dropped, but an
-    /// estimate just initialised starts with a large covariance; dropping it too would keep the
-    /// abort from ever re-acquiring. What: a new estimate above the bound is kept (and not flown),
-    /// the same estimate once converged and grown again is dropped.
-    #[test]
-    fn an_abort_drops_a_grown_estimate_but_lets_a_new_one_converge() {
-        use crate::flight::core::{EstimatorOutput, guidance_step};
-        use crate::flight::estimator::FusionReport;
-        use crate::flight::types::ImuSample;
-        let mut g = guidance();
+    /// Guidance of `c` in an abort entered with no estimate.
+    fn aborted(c: &PhaseConfig) -> Guidance {
+        let gc = GuidanceConfig {
+            k: 0.3,
+            t_g: 8.0,
+            touchdown_point: [0.0; 3],
+            cg_height: 0.1,
+        };
+        let mut g = Guidance::new(c, &gc, TouchdownModel::at(0.1)).unwrap();
         let mut ev = ArrayVec::new();
         g.set_autonomy(true);
         g.request_abort();
@@ -1461,30 +1460,58 @@ mod tests {
             &mut ev,
         );
         assert_eq!(g.phase(), Phase::Abort);
+        g
+    }
+
+    /// The estimator's output at `t`: an estimate of position σ `sigma`, a level IMU at rest.
+    fn estimator_output(
+        t: f64,
+        sigma: f64,
+        last_fused_capture: f64,
+        fusion: Option<crate::flight::estimator::FusionReport>,
+    ) -> crate::flight::core::EstimatorOutput {
+        crate::flight::core::EstimatorOutput {
+            t,
+            estimate: Some(estimate(t, sigma)),
+            imu: Some(crate::flight::types::ImuSample {
+                t,
+                specific_force: Vector3::new(0.0, 0.0, -9.81),
+                gyro: Vector3::zeros(),
+                attitude: nalgebra::UnitQuaternion::identity(),
+            }),
+            accel_bias: None,
+            last_fused_capture: Some(last_fused_capture),
+            fusion,
+        }
+    }
+
+    /// Why: in an abort, an estimate whose covariance has grown past the bound is dropped, but an
+    /// estimate just initialised starts with a large covariance; dropping it too would keep the
+    /// abort from ever re-acquiring. What: a new estimate above the bound is kept (and not flown),
+    /// the same estimate once converged and grown again is dropped.
+    #[test]
+    fn an_abort_drops_a_grown_estimate_but_lets_a_new_one_converge() {
+        use crate::flight::core::guidance_step;
+        use crate::flight::estimator::FusionReport;
+        let mut g = aborted(&cfg());
         let mut seen = None;
         let mut t = 0.0;
         let mut tick = |g: &mut Guidance, sigma: f64| {
             t += 0.05;
-            let out = EstimatorOutput {
-                t,
-                estimate: Some(estimate(t, sigma)),
-                imu: Some(ImuSample {
-                    t,
-                    specific_force: Vector3::new(0.0, 0.0, -9.81),
-                    gyro: Vector3::zeros(),
-                    attitude: nalgebra::UnitQuaternion::identity(),
-                }),
-                accel_bias: None,
-                last_fused_capture: Some(t),
-                fusion: Some(FusionReport {
-                    initialisation: 1,
-                    t_capture: t,
-                    markers: 4,
-                    rows: 16,
-                    nis: 16.0,
-                }),
+            let fusion = FusionReport {
+                initialisation: 1,
+                t_capture: t,
+                markers: 4,
+                rows: 16,
+                nis: 16.0,
             };
-            guidance_step(g, &mut seen, false, &out).0
+            guidance_step(
+                g,
+                &mut seen,
+                false,
+                &estimator_output(t, sigma, t, Some(fusion)),
+            )
+            .0
         };
         for _ in 0..6 {
             let out = tick(&mut g, 0.5);
@@ -1506,47 +1533,20 @@ mod tests {
     /// through its first `lost_track_s`, and once that passes with no fusion it is dropped.
     #[test]
     fn an_abort_keeps_a_new_estimate_whose_initialisation_is_its_only_view() {
-        use crate::flight::core::{EstimatorOutput, guidance_step};
+        use crate::flight::core::guidance_step;
         let mut c = cfg();
         c.min_fused_markers = 2;
-        let gc = GuidanceConfig {
-            k: 0.3,
-            t_g: 8.0,
-            touchdown_point: [0.0; 3],
-            cg_height: 0.1,
-        };
-        let mut g = Guidance::new(&c, &gc, TouchdownModel::at(0.1)).unwrap();
-        let mut ev = ArrayVec::new();
-        g.set_autonomy(true);
-        g.request_abort();
-        g.step(
-            &GuidanceInput {
-                t: 0.0,
-                estimate: None,
-                rel: None,
-                last_fused_capture: None,
-                landed: false,
-            },
-            &mut ev,
-        );
-        assert_eq!(g.phase(), Phase::Abort);
+        let mut g = aborted(&c);
         let mut seen = None;
         let init_capture = 0.05;
         let tick = |g: &mut Guidance, seen: &mut Option<f64>, t: f64| {
-            let out = EstimatorOutput {
-                t,
-                estimate: Some(estimate(t, 0.01)),
-                imu: Some(crate::flight::types::ImuSample {
-                    t,
-                    specific_force: Vector3::new(0.0, 0.0, -9.81),
-                    gyro: Vector3::zeros(),
-                    attitude: nalgebra::UnitQuaternion::identity(),
-                }),
-                accel_bias: None,
-                last_fused_capture: Some(init_capture),
-                fusion: None,
-            };
-            guidance_step(g, seen, false, &out).0
+            guidance_step(
+                g,
+                seen,
+                false,
+                &estimator_output(t, 0.01, init_capture, None),
+            )
+            .0
         };
         for k in 1..=19 {
             let out = tick(&mut g, &mut seen, init_capture + 0.05 * k as f64);

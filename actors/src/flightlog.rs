@@ -17,7 +17,7 @@ use std::path::Path;
 use anyhow::{Context, anyhow, bail};
 use arrayvec::ArrayVec;
 use deckland_models::flight::FlightConfig;
-use deckland_models::flight::phases::{Phase, PhaseEvent};
+use deckland_models::flight::phases::{Decision, Phase, PhaseEvent};
 use deckland_models::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use deckland_models::flight::types::{
     AutopilotStatus, Command, Detection, Frame, ImuSample, NX, OperatorCommand, StateVector,
@@ -196,12 +196,35 @@ fn schema(name: &str) -> Value {
             ("yaw", number()),
             ("estimate", json!({"type": "boolean"})),
         ]),
-        "deckland.PhaseChange" => object(&[
-            t,
-            ("from", string()),
-            ("to", string()),
-            ("reason", string()),
-        ]),
+        "deckland.PhaseChange" => {
+            let mut o = object(&[
+                t,
+                ("from", string()),
+                ("to", string()),
+                ("reason", string()),
+            ]);
+            // Optional: the numbers a commit, wave-off or contact-check decision saw.
+            let bool_ = json!({"type": "boolean"});
+            o["properties"]["detail"] = json!({"oneOf": [
+                object(&[
+                    ("kind", json!({"const": "window"})),
+                    ("t", number()),
+                    ("heave_rate_bound", number()),
+                    ("tilt_bound_deg", number()),
+                    ("pass", bool_.clone()),
+                ]),
+                object(&[
+                    ("kind", json!({"const": "contact"})),
+                    ("t_c", number()),
+                    ("vertical_speed", number()),
+                    ("horizontal_speed", number()),
+                    ("miss", number()),
+                    ("tilt_deg", number()),
+                    ("pass", bool_),
+                ]),
+            ]});
+            o
+        }
         "deckland.SupervisionEvent" => object(&[
             t,
             ("child", string()),
@@ -564,7 +587,20 @@ impl LogWriter {
     }
 
     pub fn phase(&mut self, e: &PhaseEvent) -> anyhow::Result<()> {
-        let v = json!({"t": num(e.t), "from": tag(&e.from), "to": tag(&e.to), "reason": tag(&e.reason)});
+        let mut v = json!({"t": num(e.t), "from": tag(&e.from), "to": tag(&e.to), "reason": tag(&e.reason)});
+        match &e.detail {
+            Some(Decision::Window(w)) => {
+                v["detail"] = json!({"kind": "window", "t": num(w.t),
+                    "heave_rate_bound": num(w.heave_rate_bound), "tilt_bound_deg": num(w.tilt_bound_deg),
+                    "pass": w.pass});
+            }
+            Some(Decision::Contact(c)) => {
+                v["detail"] = json!({"kind": "contact", "t_c": num(c.t_c),
+                    "vertical_speed": num(c.vertical_speed), "horizontal_speed": num(c.horizontal_speed),
+                    "miss": num(c.miss), "tilt_deg": num(c.tilt_deg), "pass": c.pass});
+            }
+            None => {}
+        }
         self.put("/phase", e.t, v)
     }
 
@@ -1262,6 +1298,83 @@ mod tests {
         let mut old = v.clone();
         old["detections"][0].as_object_mut().unwrap().remove("size");
         assert_eq!(parse_frame(&old).unwrap().detections[0].size_rad, None);
+    }
+
+    /// Why (issue 14): every decision goes to `/phase` with its reason, and a wave-off on a
+    /// contact check could not be told apart (miss, tilt or speed) without the numbers it saw.
+    /// What: a phase change with a decision's numbers is logged with them (non-finite bounds by
+    /// name), one without has no `detail`, and each detail's fields are those its schema lists.
+    #[test]
+    fn a_phase_change_is_logged_with_what_its_decision_saw() {
+        use deckland_models::flight::phases::{ContactPrediction, Reason, WindowTest};
+        let dir = std::env::temp_dir().join(format!("deckland-phase-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("phase.mcap");
+        let header = LogHeader {
+            program: "sim",
+            scenario: "test".into(),
+            seed: None,
+            runner: "lockstep".into(),
+            flight: None,
+        };
+        let contact = ContactPrediction {
+            t_c: 0.8,
+            vertical_speed: 0.25,
+            horizontal_speed: 0.05,
+            miss: 0.081,
+            tilt_deg: 11.8,
+            pass: false,
+        };
+        let window = WindowTest {
+            t: 3.0,
+            heave_rate_bound: f64::INFINITY,
+            tilt_bound_deg: 7.5,
+            pass: false,
+        };
+        let event = |t, reason, detail| PhaseEvent {
+            t,
+            from: Phase::Approach,
+            to: Phase::Abort,
+            reason,
+            detail,
+        };
+        let mut w = LogWriter::create(&path, &header, &FaultPlan::default(), STREAM_CHUNK).unwrap();
+        w.phase(&event(1.0, Reason::LostTrack, None)).unwrap();
+        w.phase(&event(
+            2.0,
+            Reason::ContactCheck,
+            Some(Decision::Contact(contact)),
+        ))
+        .unwrap();
+        w.phase(&event(3.0, Reason::WaveOff, Some(Decision::Window(window))))
+            .unwrap();
+        w.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let logged: Vec<Value> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == "/phase")
+            .map(|m| serde_json::from_slice(&m.data).unwrap())
+            .collect();
+        assert_eq!(logged.len(), 3);
+        assert!(logged[0].get("detail").is_none());
+        let d = &logged[1]["detail"];
+        assert_eq!(
+            (d["kind"].as_str(), d["miss"].as_f64()),
+            (Some("contact"), Some(0.081))
+        );
+        assert_eq!(d["tilt_deg"].as_f64(), Some(11.8));
+        assert_eq!(logged[2]["detail"]["heave_rate_bound"], "inf");
+        let schema = schema("deckland.PhaseChange");
+        for (d, variant) in [(&logged[1]["detail"], 1), (&logged[2]["detail"], 0)] {
+            let s = &schema["properties"]["detail"]["oneOf"][variant];
+            let mut want: Vec<_> = s["properties"].as_object().unwrap().keys().collect();
+            let mut got: Vec<_> = d.as_object().unwrap().keys().collect();
+            want.sort();
+            got.sort();
+            assert_eq!(got, want, "{d} against {s}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     /// Why (issue 16, item 8): a `fly` killed mid-flight left its last chunk behind a length of

@@ -150,10 +150,11 @@ impl AnyModel {
                 let before = m.phase();
                 m.step(t)?;
                 let after = m.phase();
-                // The reason as the flight log names it (`/phase`).
-                let why = m
-                    .last_reason
-                    .map_or(String::new(), |r| format!(" ({})", r.name()));
+                // The reason as the flight log names it (`/phase`), and what the decision saw.
+                let why = m.last_event.map_or(String::new(), |e| match e.detail {
+                    Some(d) => format!(" ({}; {})", e.reason.name(), d.describe()),
+                    None => format!(" ({})", e.reason.name()),
+                });
                 Ok((before != after).then(|| format!("t={t}: phase {before} -> {after}{why}")))
             }
             AnyModel::Ship(m) => m.step(t, h),

@@ -9,7 +9,7 @@
 use arrayvec::ArrayVec;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use deckland_models::flight::phases::{Phase, Reason};
+use deckland_models::flight::phases::{Phase, PhaseEvent};
 use deckland_models::flight::types::{
     AutopilotStatus, CommandMode, Detection, Frame, ImuSample, MAX_DETECTIONS as FRAME_MAX,
     OperatorCommand,
@@ -55,8 +55,8 @@ pub struct Model {
     base: FlightConfig,
     /// IMU samples the core rejected (non-finite, out of range, out of order).
     pub imu_rejected: u64,
-    /// The reason of the newest phase change, for the logger.
-    pub last_reason: Option<Reason>,
+    /// The newest phase change (its reason and what its decision saw), for the logger.
+    pub last_event: Option<PhaseEvent>,
 }
 
 pub fn phase_index(p: Phase) -> i32 {
@@ -107,7 +107,7 @@ impl Model {
             refs,
             base,
             imu_rejected: 0,
-            last_reason: None,
+            last_event: None,
         };
         m.values.reals[m.refs.nis] = f64::NAN;
         m
@@ -230,7 +230,7 @@ impl Model {
         });
         let tick = core.tick(t);
         if let Some(e) = tick.events.last() {
-            self.last_reason = Some(e.reason);
+            self.last_event = Some(*e);
         }
         let valid = tick.estimate.is_some();
         self.values.bools[rf.estimate_valid] = valid;

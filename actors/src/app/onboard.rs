@@ -25,7 +25,7 @@ use anyhow::Context as _;
 use serde::Serialize;
 
 use deckland_models::flight::FlightCore;
-use deckland_models::flight::phases::{Phase, Reason};
+use deckland_models::flight::phases::{Phase, PhaseEvent};
 use deckland_models::flight::vision::{CameraFrame, ImageFrame};
 use deckland_models::world::runner::RunOptions;
 use deckland_models::world::scenario::{CameraModel, Scenario};
@@ -279,7 +279,8 @@ struct GcsBridge {
     report: Shared<OnboardReport>,
     last_phase: Option<Phase>,
     /// The reason of the newest phase change, for the ground station's STATUSTEXT.
-    last_reason: Option<Reason>,
+    /// The newest phase change, for the ground station's STATUSTEXT.
+    last_event: Option<PhaseEvent>,
     done: Shared<Option<tokio::sync::oneshot::Sender<()>>>,
     landed_at: Option<f64>,
     /// The ground station last heard from: a new one gets the current phase at once.
@@ -347,7 +348,7 @@ impl Handler<TickLogMsg> for GcsBridge {
         let now = self.clock.now();
         let phase = m.guidance.g.phase;
         if let Some(e) = m.guidance.events.last() {
-            self.last_reason = Some(e.reason);
+            self.last_event = Some(*e);
         }
         self.report.lock().expect("report").estimator = m.guidance.est.stats;
         if self.last_phase != Some(phase) {
@@ -372,7 +373,7 @@ impl Handler<TickLogMsg> for GcsBridge {
         let est = m.guidance.est.out.estimate;
         for msg in self
             .link
-            .telemetry(now, est.as_ref(), phase, self.last_reason)
+            .telemetry(now, est.as_ref(), phase, self.last_event.as_ref())
         {
             self.send(&msg);
         }
@@ -587,7 +588,7 @@ pub fn run_onboard(
             next_telemetry: 0.0,
             report: report.clone(),
             last_phase: None,
-            last_reason: None,
+            last_event: None,
             done: done.clone(),
             landed_at: None,
             known_peer: None,

@@ -23,7 +23,7 @@ use mavlink::dialects::common::{
 };
 use serde::Serialize;
 
-use deckland_models::flight::phases::{Phase, Reason};
+use deckland_models::flight::phases::{Phase, PhaseEvent};
 use deckland_models::flight::types::{DeckEstimate, OperatorCommand};
 
 use super::codec::{Received, UnknownCommand};
@@ -113,14 +113,15 @@ impl GcsLink {
 
     /// Telemetry at `now` for the latest estimate and phase: a heartbeat when due, the landing
     /// target and estimate when there is one, a STATUSTEXT when the phase changed, with the
-    /// `reason` of the change when given (a wave-off says why).
+    /// reason of the change `why` when given (a wave-off says why), and a second with the numbers
+    /// its decision saw when it has them (a contact check's predicted miss, tilt and speeds).
     pub fn telemetry(
         &mut self,
         now: f64,
         estimate: Option<&DeckEstimate>,
         phase: Phase,
-        reason: Option<Reason>,
-    ) -> ArrayVec<MavMessage, 4> {
+        why: Option<&PhaseEvent>,
+    ) -> ArrayVec<MavMessage, 5> {
         let mut out = ArrayVec::new();
         if now >= self.next_heartbeat {
             self.next_heartbeat = now + 1.0;
@@ -129,14 +130,17 @@ impl GcsLink {
         if self.last_phase != Some(phase) {
             let from = self.last_phase.map_or("start", |p| p.name());
             self.last_phase = Some(phase);
-            let why = reason.map_or(String::new(), |r| format!(" ({})", r.name()));
-            let text = format!("deckland: {from} -> {}{why}", phase.name());
-            out.push(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-                severity: MavSeverity::MAV_SEVERITY_NOTICE,
-                text: text.as_str().into(),
-                id: 0,
-                chunk_seq: 0,
-            }));
+            let reason = why.map_or(String::new(), |e| format!(" ({})", e.reason.name()));
+            let text = format!("deckland: {from} -> {}{reason}", phase.name());
+            let detail = why.and_then(|e| e.detail).map(|d| d.describe());
+            for text in std::iter::once(text).chain(detail) {
+                out.push(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                    severity: MavSeverity::MAV_SEVERITY_NOTICE,
+                    text: text.as_str().into(),
+                    id: 0,
+                    chunk_seq: 0,
+                }));
+            }
         }
         if let Some(e) = estimate {
             let r = e.r();
@@ -178,6 +182,7 @@ impl GcsLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use deckland_models::flight::phases::{ContactPrediction, Decision, Reason};
     use mavlink::MavHeader;
     use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd};
     use nalgebra::{SMatrix, SVector};
@@ -305,14 +310,37 @@ mod tests {
         // No heartbeat or status text again within the second.
         let again = g.telemetry(0.5, Some(&e), Phase::Tracking, None);
         assert_eq!(again.len(), 2);
-        // A wave-off says why.
-        let out = g.telemetry(0.6, None, Phase::Abort, Some(Reason::ContactCheck));
-        let MavMessage::STATUSTEXT(s) = &out[0] else {
-            panic!("{out:?}")
+        // A wave-off says why, and what its decision saw.
+        let contact = ContactPrediction {
+            t_c: 0.8,
+            vertical_speed: 0.25,
+            horizontal_speed: 0.05,
+            miss: 0.081,
+            tilt_deg: 11.8,
+            pass: false,
         };
+        let e = PhaseEvent {
+            t: 0.6,
+            from: Phase::Touchdown,
+            to: Phase::Abort,
+            reason: Reason::ContactCheck,
+            detail: Some(Decision::Contact(contact)),
+        };
+        let out = g.telemetry(0.6, None, Phase::Abort, Some(&e));
+        let texts: Vec<_> = out
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(s) => Some(s.text.to_str().unwrap().to_owned()),
+                _ => None,
+            })
+            .collect();
         assert_eq!(
-            s.text.to_str().unwrap(),
-            "deckland: tracking -> abort (contact-check)"
+            texts,
+            [
+                "deckland: tracking -> abort (contact-check)",
+                "contact: miss 0.08 tilt 11.8 v 0.25/0.05"
+            ]
         );
+        assert!(texts.iter().all(|t| t.len() <= 50), "one STATUSTEXT each");
     }
 }

@@ -121,6 +121,34 @@ pub struct PhaseEvent {
     pub from: Phase,
     pub to: Phase,
     pub reason: Reason,
+    /// The numbers the decision was taken on: the window test of a commit or a wave-off, the
+    /// predicted contact of a failed contact check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detail: Option<Decision>,
+}
+
+/// What a commit, wave-off or contact-check decision saw.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Decision {
+    Window(WindowTest),
+    Contact(ContactPrediction),
+}
+
+impl Decision {
+    /// One line for a ground station (at most 50 characters: one STATUSTEXT).
+    pub fn describe(&self) -> String {
+        match self {
+            Decision::Window(w) => format!(
+                "window: heave {:.2} m/s, tilt {:.1} deg",
+                w.heave_rate_bound, w.tilt_bound_deg
+            ),
+            Decision::Contact(c) => format!(
+                "contact: miss {:.2} tilt {:.1} v {:.2}/{:.2}",
+                c.miss, c.tilt_deg, c.vertical_speed, c.horizontal_speed
+            ),
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -757,12 +785,18 @@ impl Guidance {
             self.flown_initialisation = self.nis.initialisation();
         }
         if self.phase != to {
+            let detail = match reason {
+                Reason::ContactCheck => self.last_contact.map(Decision::Contact),
+                Reason::Committed | Reason::WaveOff => self.last_window.map(Decision::Window),
+                _ => None,
+            };
             if !events.is_full() {
                 events.push(PhaseEvent {
                     t,
                     from: self.phase,
                     to,
                     reason,
+                    detail,
                 });
             }
             self.phase = to;
@@ -1645,6 +1679,7 @@ mod tests {
             (Phase::Approach, Reason::Committed)
         );
         assert!(g.last_window.is_some_and(|w| w.pass));
+        assert_eq!(ev[0].detail, g.last_window.map(Decision::Window));
         assert!(g.tau().is_active() && o.mode == Some(ControlMode::Follow));
         // Committed: the approach does not stop at the commit height again.
         let (o, _) = step(&mut g, 3.1, Some(&e), Some(&rel(-0.4)), 3.1);
@@ -1757,6 +1792,8 @@ mod tests {
         );
         assert!(matches!(o.mode, Some(ControlMode::Hold { .. })), "{o:?}");
         assert!(g.last_contact.is_some_and(|p| !p.pass && p.tilt_deg > 8.5));
+        // The event carries what the check saw (for `/phase`, STATUSTEXT and the FMU's logger).
+        assert_eq!(ev[0].detail, g.last_contact.map(Decision::Contact));
         // A level, still deck: touchdown.
         let e = estimate(0.0, 0.01);
         let mut g = with_check();

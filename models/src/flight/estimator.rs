@@ -229,6 +229,8 @@ struct Disturbance {
     last_refusal: f64,
     sigma_gyro: f64,
     sigma_accel: f64,
+    /// The σ (gyro, accelerometer) the accepted samples so far were doubted with.
+    applied: (f64, f64),
 }
 
 /// An IMU disturbance ends this long after its last refused sample, s.
@@ -614,11 +616,20 @@ impl DeckEstimator {
             if spike && self.step_rejections < self.cfg.imu_step_rejections_max {
                 self.step_rejections += 1;
                 self.stats.imu_rejected_step += 1;
+                // One that ended (quiet for `IMU_QUIET_S`, with no sample accepted to close it)
+                // is not carried on: a new one starts here.
+                if self
+                    .disturbance
+                    .is_some_and(|d| s.t - d.last_refusal > IMU_QUIET_S)
+                {
+                    self.disturbance = None;
+                }
                 let d = self.disturbance.get_or_insert(Disturbance {
                     since: p.imu.t,
                     last_refusal: s.t,
                     sigma_gyro: 0.0,
                     sigma_accel: 0.0,
+                    applied: (0.0, 0.0),
                 });
                 d.last_refusal = s.t;
                 d.sigma_gyro = d.sigma_gyro.max(0.5 * dw);
@@ -634,14 +645,18 @@ impl DeckEstimator {
         {
             self.disturbance = None;
         }
-        let doubt = match (&self.disturbance, &prev) {
+        let doubt = match (&mut self.disturbance, &prev) {
             (Some(d), Some(p)) => {
                 self.stats.imu_doubted += 1;
-                // (σ·T₁)² − (σ·T₀)²: a constant offset's integral, grown over this interval.
-                let grown = (s.t - d.since).powi(2) - (p.imu.t - d.since).max(0.0).powi(2);
+                // (σ·T₁)² − (σ₀·T₀)²: a constant offset's integral grown over this interval, σ₀
+                // the σ the intervals before were doubted with (a larger spike refused since
+                // raises the whole disturbance's σ, so the total is always σ·T).
+                let (t0, t1) = ((p.imu.t - d.since).max(0.0), s.t - d.since);
+                let (g0, a0) = d.applied;
+                d.applied = (d.sigma_gyro, d.sigma_accel);
                 Some(ImuDoubt {
-                    gyro_var: d.sigma_gyro.powi(2) * grown,
-                    accel_var: d.sigma_accel.powi(2) * grown,
+                    gyro_var: (d.sigma_gyro * t1).powi(2) - (g0 * t0).powi(2),
+                    accel_var: (d.sigma_accel * t1).powi(2) - (a0 * t0).powi(2),
                 })
             }
             _ => None,

@@ -787,7 +787,11 @@ impl Guidance {
         if self.phase != to {
             let detail = match reason {
                 Reason::ContactCheck => self.last_contact.map(Decision::Contact),
-                Reason::Committed | Reason::WaveOff => self.last_window.map(Decision::Window),
+                // Only a test of this tick: a wave-off while nothing could be tested (no trusted
+                // estimate) has none, not the last wait's.
+                Reason::Committed | Reason::WaveOff => {
+                    self.last_window.filter(|w| w.t == t).map(Decision::Window)
+                }
                 _ => None,
             };
             if !events.is_full() {

@@ -12,7 +12,8 @@
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+#[path = "../../tests/support/fuzz_runner.rs"]
+mod fuzz_runner;
 
 use deckland::links::autopilot::{AutopilotLink, AutopilotLinkConfig};
 use deckland::links::codec::{Decoder, Encoder, Signing, StreamDecoder, sha256};
@@ -87,20 +88,7 @@ fn fuzz(target: &str, seeds: impl FnOnce() -> Vec<(String, Vec<u8>)>, check: imp
     for input in &corpus {
         check(input);
     }
-    let seed: u64 = std::env::var("DECKLAND_FUZZ_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
-    let mut key = [0u8; 32];
-    key[..8].copy_from_slice(&seed.to_le_bytes());
-    let mut runner = TestRunner::new_with_rng(
-        Config {
-            cases: CASES,
-            failure_persistence: None,
-            ..Config::default()
-        },
-        TestRng::from_seed(RngAlgorithm::ChaCha, &key),
-    );
+    let mut runner = fuzz_runner::seeded_runner(CASES);
     runner
         .run(&mutated(corpus), |input| {
             check(&input);

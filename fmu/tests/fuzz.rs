@@ -9,7 +9,8 @@ mod common;
 use std::ffi::{CString, c_void};
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+#[path = "../../tests/support/fuzz_runner.rs"]
+mod fuzz_runner;
 
 use common::{dir_with, scenario};
 use deckland_fmu::fmi2::*;
@@ -75,20 +76,7 @@ fn random_call_sequences_return_statuses_and_never_crash() {
     let dir = dir_with(&scenario());
     let loc = CString::new(format!("file://{}", dir.display())).unwrap();
     let guid = CString::new(FmuKind::Flight.guid()).unwrap();
-    let seed: u64 = std::env::var("DECKLAND_FUZZ_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
-    let mut key = [0u8; 32];
-    key[..8].copy_from_slice(&seed.to_le_bytes());
-    let mut runner = TestRunner::new_with_rng(
-        Config {
-            cases: CASES,
-            failure_persistence: None,
-            ..Config::default()
-        },
-        TestRng::from_seed(RngAlgorithm::ChaCha, &key),
-    );
+    let mut runner = fuzz_runner::seeded_runner(CASES);
     let status = |s: i32| assert!((0..=4).contains(&s), "status {s}");
     runner
         .run(&prop::collection::vec(op(), 0..48), |ops| {

@@ -401,15 +401,16 @@ impl Decoder {
                     None => continue,
                 },
             };
+            let header = MavHeader {
+                system_id: raw.system_id(),
+                component_id: raw.component_id(),
+                sequence: raw.sequence(),
+            };
             match MavMessage::parse(MavlinkVersion::V2, raw.message_id(), raw.payload()) {
                 Ok(message) => {
                     self.stats.frames += 1;
                     out.push(Received {
-                        header: MavHeader {
-                            system_id: raw.system_id(),
-                            component_id: raw.component_id(),
-                            sequence: raw.sequence(),
-                        },
+                        header,
                         message,
                         signed,
                     });
@@ -422,11 +423,7 @@ impl Decoder {
                     p[..n].copy_from_slice(&raw.payload()[..n]);
                     let (c, ts, tc) = COMMAND_LONG_FIELDS;
                     let cmd = UnknownCommand {
-                        header: MavHeader {
-                            system_id: raw.system_id(),
-                            component_id: raw.component_id(),
-                            sequence: raw.sequence(),
-                        },
+                        header,
                         command: u16::from_le_bytes([p[c], p[c + 1]]),
                         target_system: p[ts],
                         target_component: p[tc],

@@ -36,6 +36,7 @@ fn allocations_in_flight_core_steps(
 ) -> u64 {
     use deckland_models::flight::camera::BearingTracker;
     use deckland_models::flight::deck_prediction::HEAVE;
+    use deckland_models::flight::types::{AutopilotStatus, BaroSample};
     use deckland_models::world::runner::{Lockstep, RunOptions};
     let mut ls = Lockstep::new(
         sc,
@@ -50,6 +51,7 @@ fn allocations_in_flight_core_steps(
     // Gather one second of the world's sensor data first (the world may allocate), then feed it
     // to the flight core alone.
     let mut imu = Vec::new();
+    let mut heights = Vec::new();
     let mut frames = Vec::new();
     let intr = sc.intrinsics();
     let mut tracker = BearingTracker::new(sc.sim.tracker_gate, 0.1);
@@ -58,6 +60,7 @@ fn allocations_in_flight_core_steps(
     for k in 0..200 {
         let t = t0 + 0.005 * (k + 1) as f64;
         let vs = *ls.sim.world.vehicle.state();
+        heights.push(-vs.position.z);
         imu.push(
             ls.sim
                 .world
@@ -77,8 +80,17 @@ fn allocations_in_flight_core_steps(
     let before = ALLOCS.load(Ordering::Relaxed);
     let mut fi = 0;
     let mut commands = 0u32;
-    for s in &imu {
+    for (k, s) in imu.iter().enumerate() {
         core.on_imu(s).unwrap();
+        // The autopilot's status each sample, a barometer sample every eighth (25 Hz).
+        core.on_autopilot(&AutopilotStatus {
+            t: s.t,
+            landed: false,
+            baro: (k % 8 == 0).then_some(BaroSample {
+                t: s.t,
+                altitude: heights[k],
+            }),
+        });
         while fi < frames.len() && frames[fi].t_capture + 0.03 <= s.t {
             core.on_frame(&frames[fi]);
             fi += 1;
@@ -97,6 +109,7 @@ fn allocations_in_flight_core_steps(
     assert!(core.estimator.stats().frames_fused > 20);
     if let Some(p) = core.guidance.predictor.as_ref() {
         assert!(p.ready() && p.stats.fits > 20, "{:?}", p.stats);
+        assert!(p.stats.altitudes >= 20, "{:?}", p.stats);
     }
     after - before
 }
@@ -113,7 +126,8 @@ fn flight_core_steps_do_not_allocate() {
 }
 
 /// With the commit decision configured, guidance also samples, refits and tabulates the
-/// deck-motion forecast every 0.1 s: still no allocation.
+/// deck-motion forecast every 0.1 s, and its height filter takes the barometer: still no
+/// allocation.
 #[test]
 fn flight_core_steps_with_the_deck_forecast_do_not_allocate() {
     use deckland_models::flight::deck_prediction::PredictionConfig;
@@ -135,6 +149,8 @@ fn flight_core_steps_with_the_deck_forecast_do_not_allocate() {
             min_history_s: 4.0,
             order: 8,
             observation_noise: [0.01, 0.002, 0.002],
+            integrated: [true, false, false],
+            baro_time_constant_s: Some(3.0),
         },
     });
     assert_eq!(

@@ -808,6 +808,7 @@ fn validate(scenario: &Scenario, chain: &[Layer]) -> Result<(), ConfigError> {
         ("vehicle", scenario.vehicle.validate()),
         ("wind", scenario.wind.validate()),
         ("imu", scenario.imu.validate()),
+        ("baro", scenario.baro.validate()),
         ("camera", scenario.camera.validate()),
         ("render", scenario.render.validate()),
         ("clutter", scenario.clutter.validate()),

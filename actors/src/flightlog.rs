@@ -20,7 +20,8 @@ use deckland_models::flight::FlightConfig;
 use deckland_models::flight::phases::{Decision, Phase, PhaseEvent};
 use deckland_models::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use deckland_models::flight::types::{
-    AutopilotStatus, Command, Detection, Frame, ImuSample, NX, OperatorCommand, StateVector,
+    AutopilotStatus, BaroSample, Command, Detection, Frame, ImuSample, NX, OperatorCommand,
+    StateVector,
 };
 use deckland_models::world::faults::FaultPlan;
 use deckland_models::world::runner::Record;
@@ -165,17 +166,22 @@ fn schema(name: &str) -> Value {
             ("rate_interval", nullable(number())),
         ]),
         "deckland.EstimatorReset" => object(&[t, n]),
-        "deckland.GuidanceInput" => object(&[
-            t,
-            n,
-            (
-                "kind",
-                json!({"enum": ["estimate", "autopilot", "operator", "escalation"]}),
-            ),
-            ("imu", nullable(integer())),
-            ("landed", nullable(json!({"type": "boolean"}))),
-            ("command", nullable(string())),
-        ]),
+        "deckland.GuidanceInput" => {
+            let mut s = object(&[
+                t,
+                n,
+                (
+                    "kind",
+                    json!({"enum": ["estimate", "autopilot", "operator", "escalation"]}),
+                ),
+                ("imu", nullable(integer())),
+                ("landed", nullable(json!({"type": "boolean"}))),
+                ("command", nullable(string())),
+            ]);
+            // Optional: only on an autopilot status that carried a barometer sample.
+            s["properties"]["baro"] = object(&[("t", number()), ("altitude", number())]);
+            s
+        }
         "deckland.RelativeState" => object(&[t, ("state", state())]),
         "deckland.Estimate" => object(&[t, ("state", state()), ("sigma", state())]),
         "deckland.Setpoint" => object(&[
@@ -309,7 +315,11 @@ fn guidance_json(n: usize, g: &GuidanceEvent) -> Value {
         }
         GuidanceEvent::Escalate { t } => (t, "escalation", None, None, None),
     };
-    json!({"t": num(t), "n": n, "kind": kind, "imu": imu, "landed": landed, "command": command})
+    let mut v = json!({"t": num(t), "n": n, "kind": kind, "imu": imu, "landed": landed, "command": command});
+    if let GuidanceEvent::Autopilot(AutopilotStatus { baro: Some(b), .. }) = g {
+        v["baro"] = json!({"t": num(b.t), "altitude": num(b.altitude)});
+    }
+    v
 }
 
 /// A command at tick number `tick`, time `t` (its own stamp is `command_t`).
@@ -881,6 +891,13 @@ fn parse_guidance(v: &Value) -> anyhow::Result<GuidanceEvent> {
             landed: v["landed"]
                 .as_bool()
                 .ok_or_else(|| anyhow!("`landed` is not a boolean"))?,
+            baro: match &v["baro"] {
+                Value::Null => None,
+                b => Some(BaroSample {
+                    t: f(b, "t")?,
+                    altitude: f(b, "altitude")?,
+                }),
+            },
         }),
         "operator" => GuidanceEvent::Operator {
             t,
@@ -1298,6 +1315,34 @@ mod tests {
         let mut old = v.clone();
         old["detections"][0].as_object_mut().unwrap().remove("size");
         assert_eq!(parse_frame(&old).unwrap().detections[0].size_rad, None);
+    }
+
+    /// Why: replay feeds the logged barometer samples to the deck-motion forecast again, so a
+    /// sample lost in the log would replay a different forecast. What: an autopilot status with
+    /// a sample comes back exactly, one without has no `baro` key (a log written before the
+    /// barometer reads back the same), and the schema lists `baro` without requiring it.
+    #[test]
+    fn an_autopilot_status_round_trips_with_its_barometer_sample() {
+        for baro in [
+            None,
+            Some(BaroSample {
+                t: 12.5,
+                altitude: 17.25,
+            }),
+        ] {
+            let g = GuidanceEvent::Autopilot(AutopilotStatus {
+                t: 12.5,
+                landed: false,
+                baro,
+            });
+            let v = guidance_json(4, &g);
+            assert_eq!(v.get("baro").is_some(), baro.is_some(), "{v}");
+            assert_eq!(parse_guidance(&v).unwrap(), g);
+        }
+        let schema = schema("deckland.GuidanceInput");
+        assert!(schema["properties"]["baro"].is_object(), "{schema}");
+        let required = schema["required"].as_array().unwrap();
+        assert!(!required.iter().any(|k| k == "baro"), "{schema}");
     }
 
     /// Why (issue 14): every decision goes to `/phase` with its reason, and a wave-off on a

@@ -1244,10 +1244,22 @@ fn report_forecast(dir: &Path, out: &Path) -> anyhow::Result<Written> {
     let fig = out.join("forecast_error.png");
     forecast_figure(&fig, &r)?;
     let p = &r.prediction;
+    let integrated: Vec<&str> = deckland_models::world::forecast_check::CHANNEL_NAMES
+        .iter()
+        .zip(p.integrated)
+        .filter_map(|(n, i)| i.then_some(*n))
+        .collect();
+    let mut model = String::new();
+    if !integrated.is_empty() {
+        model += &format!(", integrated: {}", integrated.join(", "));
+    }
+    if let Some(tau) = p.baro_time_constant_s {
+        model += &format!(", the heave on a baro-inertial height ({tau} s poles)");
+    }
     let md = format!(
         "# deckland report: the deck-motion forecast of `{}`\n\nFrom `{}` (`deckland forecast`): \
          the vehicle hovers, autonomy off, while the commit decision's predictor runs (AR({}) \
-         at {} Hz on {} s); every {} s from {} s to {} s, each channel's forecast is set beside \
+         at {} Hz on {} s{}); every {} s from {} s to {} s, each channel's forecast is set beside \
          the truth, as the motion from the newest sample on; {} flights a sea (seeds {:?}).\n\n\
          ## RMS error as a share of the channel's RMS (of assuming no motion)\n\n{}\n\
          ## Figure\n\n![forecast error](forecast_error.png)\n\n*RMS forecast error against \
@@ -1258,6 +1270,7 @@ fn report_forecast(dir: &Path, out: &Path) -> anyhow::Result<Written> {
         p.order,
         p.sample_hz,
         p.window_s,
+        model,
         r.every_s,
         r.start_s,
         r.duration_s,

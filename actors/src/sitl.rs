@@ -3,7 +3,8 @@
 //! The world ([`WorldSim`]) steps at its physics rate, paced by the wall clock. The autopilot:
 //! - streams HIGHRES_IMU at the scenario's IMU rate (`time_usec` on its boot clock),
 //!   ATTITUDE_QUATERNION at half that, HEARTBEAT (armed, OFFBOARD or AUTO.LOITER) and
-//!   EXTENDED_SYS_STATE at 1 Hz, to the last peer heard from (`udpin`);
+//!   EXTENDED_SYS_STATE at 1 Hz, SCALED_PRESSURE at the scenario's barometer rate (`[baro]`,
+//!   none by default), to the last peer heard from (`udpin`);
 //! - follows SET_ATTITUDE_TARGET through the vehicle model (thrust through the hover-thrust
 //!   mapping; zero thrust idles the motors); `MAV_CMD_DO_SET_MODE` to AUTO.LOITER holds;
 //! - falls back to hold when setpoints stop for 0.5 s, as PX4's offboard-loss failsafe does;
@@ -21,7 +22,7 @@ use anyhow::Context as _;
 use mavlink::dialects::common::{
     EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, HIGHRES_IMU_DATA, HighresImuUpdatedFlags,
     MavAutopilot, MavCmd, MavLandedState, MavMessage, MavModeFlag, MavResult, MavState, MavType,
-    MavVtolState, TIMESYNC_DATA,
+    MavVtolState, SCALED_PRESSURE_DATA, TIMESYNC_DATA,
 };
 use nalgebra::{Quaternion, UnitQuaternion};
 
@@ -35,7 +36,7 @@ use deckland_models::world::runner::{
 };
 use deckland_models::world::scenario::{CameraModel, Scenario};
 
-use crate::links::autopilot::{AutopilotLink, PX4_AUTO_LOITER, PX4_OFFBOARD};
+use crate::links::autopilot::{AutopilotLink, PX4_AUTO_LOITER, PX4_OFFBOARD, isa_pressure};
 use crate::links::codec::{Decoder, Encoder};
 use crate::links::frames::{StreamFrame, write_frame};
 use crate::links::udp::{UdpAddress, UdpLink};
@@ -203,6 +204,14 @@ pub fn run_sitl(scenario: &Scenario, o: &SitlOptions) -> anyhow::Result<(RunResu
                 send(&mut link, &att, &mut enc, &mut buf);
             }
             send(&mut link, &imu, &mut enc, &mut buf);
+            if let Some(b) = &start.baro {
+                let p = MavMessage::SCALED_PRESSURE(SCALED_PRESSURE_DATA {
+                    time_boot_ms: (ap_us(b.t) / 1000) as u32,
+                    press_abs: isa_pressure(b.altitude) as f32,
+                    ..Default::default()
+                });
+                send(&mut link, &p, &mut enc, &mut buf);
+            }
             if t >= next_slow {
                 next_slow = t + 1.0;
                 let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {

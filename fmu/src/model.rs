@@ -3,7 +3,8 @@
 //!
 //! A step at communication point `t`, in the order the lockstep runner uses: a new frame (when
 //! `frame.counter` changed) is fused; then the operator inputs (an `autonomy.enable` change, a
-//! rising `estimator.reset`); then the IMU sample stamped `t` and the autopilot's `landed`; then
+//! rising `estimator.reset`); then the IMU sample stamped `t` and the autopilot's `landed` (with
+//! `baro.altitude` as a barometer sample at `t` when `baro.counter` changed); then
 //! guidance and control at `t`, whose command and estimate are the outputs.
 
 use arrayvec::ArrayVec;
@@ -11,8 +12,8 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 use deckland_models::flight::phases::{Phase, PhaseEvent};
 use deckland_models::flight::types::{
-    AutopilotStatus, CommandMode, Detection, Frame, ImuSample, MAX_DETECTIONS as FRAME_MAX,
-    OperatorCommand,
+    AutopilotStatus, BaroSample, CommandMode, Detection, Frame, ImuSample,
+    MAX_DETECTIONS as FRAME_MAX, OperatorCommand,
 };
 use deckland_models::flight::{FlightConfig, FlightCore};
 
@@ -32,6 +33,8 @@ struct Refs {
     autonomy: usize,
     reset: usize,
     landed: usize,
+    baro_altitude: usize,
+    baro_counter: usize,
     estimate: usize,
     sigma: usize,
     command: usize,
@@ -49,6 +52,7 @@ pub struct Model {
     pub values: Values,
     core: Option<FlightCore>,
     last_counter: i32,
+    last_baro_counter: i32,
     last_autonomy: bool,
     last_reset: bool,
     refs: Refs,
@@ -88,6 +92,8 @@ impl Model {
             autonomy: r("autonomy.enable"),
             reset: r("estimator.reset"),
             landed: r("autopilot.landed"),
+            baro_altitude: r("baro.altitude"),
+            baro_counter: r("baro.counter"),
             estimate: r("estimate.x"),
             sigma: r("sigma.x"),
             command: r("command.thrust"),
@@ -102,6 +108,7 @@ impl Model {
             values: t.values(),
             core: None,
             last_counter: 0,
+            last_baro_counter: 0,
             last_autonomy: false,
             last_reset: false,
             refs,
@@ -150,6 +157,7 @@ impl Model {
         let c = self.config()?;
         self.core = Some(FlightCore::new(&c).map_err(|e| e.to_string())?);
         self.last_counter = self.values.ints[self.refs.counter];
+        self.last_baro_counter = self.values.ints[self.refs.baro_counter];
         self.last_autonomy = false;
         self.last_reset = self.values.bools[self.refs.reset];
         Ok(())
@@ -224,9 +232,12 @@ impl Model {
         if core.on_imu(&sample).is_err() {
             self.imu_rejected += 1;
         }
+        let baro = self.baro_sample(t);
+        let core = self.core.as_mut().ok_or("the flight core is not built")?;
         core.on_autopilot(&AutopilotStatus {
             t,
             landed: self.values.bools[rf.landed],
+            baro,
         });
         let tick = core.tick(t);
         if let Some(e) = tick.events.last() {
@@ -270,8 +281,66 @@ impl Model {
         Ok(())
     }
 
+    /// The barometer sample of the step at `t`: `baro.altitude` when `baro.counter` changed.
+    fn baro_sample(&mut self, t: f64) -> Option<BaroSample> {
+        let counter = self.values.ints[self.refs.baro_counter];
+        let changed = counter != self.last_baro_counter;
+        self.last_baro_counter = counter;
+        changed.then(|| BaroSample {
+            t,
+            altitude: self.values.reals[self.refs.baro_altitude],
+        })
+    }
+
     /// The flight phase output (see the `phase` variable).
     pub fn phase(&self) -> i32 {
         self.values.ints[self.refs.phase]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vars::Table;
+
+    /// Why: a co-simulation that gives the FMU its vehicle's barometer must pass each sample
+    /// to the flight core once, stamped with the step that brought it, as the lockstep runner
+    /// does. What: 100 steps with `baro.counter` changed on every fourth give 25 samples, each
+    /// with the altitude of its step; the steps between give none, and a counter that stands
+    /// still after build gives none.
+    #[test]
+    fn a_barometer_sample_is_taken_once_per_counter_change() {
+        let cfg = deckland::config::load("full-scale-commit")
+            .expect("full-scale-commit")
+            .scenario
+            .flight_config();
+        let t = Table::new(&cfg);
+        let mut m = Model::new(cfg);
+        let (alt, counter) = (
+            t.vr("baro.altitude") as usize,
+            t.vr("baro.counter") as usize,
+        );
+        m.values.ints[counter] = 7;
+        m.build().unwrap();
+        assert_eq!(m.baro_sample(0.0), None);
+        let mut taken = Vec::new();
+        for k in 0..100 {
+            if k % 4 == 0 {
+                m.values.ints[counter] += 1;
+                m.values.reals[alt] = 20.0 + 0.01 * k as f64;
+            }
+            let t = k as f64 * 0.005;
+            if let Some(b) = m.baro_sample(t) {
+                assert_eq!(
+                    b,
+                    BaroSample {
+                        t,
+                        altitude: 20.0 + 0.01 * k as f64
+                    }
+                );
+                taken.push(k);
+            }
+        }
+        assert_eq!(taken, (0..100).step_by(4).collect::<Vec<_>>());
     }
 }

@@ -236,6 +236,20 @@ impl Table {
             Some(0.0),
             "the autopilot reports the vehicle landed (ends the touchdown)",
         );
+        t.add(
+            "baro.altitude",
+            Real,
+            Input,
+            Some(0.0),
+            "the barometer's pressure altitude, m up (any reference), for the deck-motion forecast",
+        );
+        t.add(
+            "baro.counter",
+            Integer,
+            Input,
+            Some(0.0),
+            "changes with each new barometer sample (taken at the step's time)",
+        );
         // Outputs.
         for n in STATE_NAMES {
             t.add(

@@ -15,6 +15,7 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use deckland_models::flight::camera::BearingTracker;
 use deckland_models::flight::frames::{G0, euler_to_r, quat_to_r, r_to_euler};
 use deckland_models::flight::types::PixelFrame;
+use deckland_models::world::baro::Baro;
 use deckland_models::world::camera::GeometricCamera;
 use deckland_models::world::deck::{DeckMotion, DeckState};
 use deckland_models::world::imu::Imu;
@@ -233,6 +234,8 @@ struct VehicleRefs {
     touchdown: usize,
     rejected: usize,
     landed: usize,
+    baro_altitude: usize,
+    baro_counter: usize,
 }
 
 /// The vehicle FMU's table; start values of the initial state from the scenario's nominal start
@@ -318,6 +321,20 @@ pub fn vehicle_table(sc: &Scenario) -> Result<Table, String> {
         }
     }
     t.add("frame.counter", Integer, Output, None, "frames delivered");
+    t.add(
+        "baro.altitude",
+        Real,
+        Output,
+        None,
+        "the barometer's newest pressure altitude, m up (the scenario's [baro])",
+    );
+    t.add(
+        "baro.counter",
+        Integer,
+        Output,
+        None,
+        "barometer samples delivered (none without a [baro] rate)",
+    );
     for i in 0..MAX_DETECTIONS {
         t.add(
             &format!("det{i}.valid"),
@@ -567,6 +584,7 @@ struct VehicleWorld {
     vehicle: Vehicle,
     wind: Wind,
     imu: Imu,
+    baro: Baro,
     camera: GeometricCamera,
     tracker: BearingTracker,
     markers: Vec<Vector3<f64>>,
@@ -626,6 +644,8 @@ impl VehicleModel {
             touchdown: r("touchdown.t"),
             rejected: r("command.rejected"),
             landed: r("autopilot.landed"),
+            baro_altitude: r("baro.altitude"),
+            baro_counter: r("baro.counter"),
         };
         let mut values = t.values();
         for x in &mut values.reals[refs.force..refs.force + 10] {
@@ -677,6 +697,7 @@ impl VehicleModel {
             (0..n as usize).map(|m| v3(&format!("marker{m}"))).collect();
         sc.vehicle.validate().map_err(|e| format!("vehicle: {e}"))?;
         sc.wind.validate().map_err(|e| format!("wind: {e}"))?;
+        sc.baro.validate().map_err(|e| format!("baro: {e}"))?;
         sc.camera.validate().map_err(|e| format!("camera: {e}"))?;
         let position = v3("start.position");
         let velocity = v3("start.velocity");
@@ -704,6 +725,7 @@ impl VehicleModel {
             wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
             imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4))
                 .with_gyro_vibration(sc.vehicle.gyro_vibration),
+            baro: Baro::new(sc.baro.clone(), stream_seed(seed, 10)),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
             tracker: BearingTracker::new(sc.sim.tracker_gate, 2.5 / sc.camera.rate_hz),
             markers,
@@ -850,6 +872,10 @@ impl VehicleModel {
             q.j,
             q.k,
         ]);
+        if let Some(b) = w.baro.sample(t, vs.position.z) {
+            r[rf.baro_altitude] = b.altitude;
+            self.values.ints[rf.baro_counter] += 1;
+        }
         if t + 1e-12 >= w.next_cam {
             w.next_cam += w.cam_period;
             let px = w.camera.capture(t, w.seq, &vs, deck, &w.markers);

@@ -220,8 +220,8 @@ fn all_fmu_chain_in_fmucontainer_lands() {
     );
     println!("{v}");
     // 18 deck + 10 IMU/attitude + 2 (capture time, rate interval) + 32 + 1 + 16 detection
-    // ports + autonomy + landed + 5 command ports.
-    assert_eq!(v["links"], 86, "ports the container linked by name");
+    // ports + autonomy + landed + 2 barometer (altitude, counter) + 5 command ports.
+    assert_eq!(v["links"], 88, "ports the container linked by name");
     for r in v["runs"].as_array().unwrap() {
         assert_eq!(r["outcome"], "landed", "{r}");
         assert_eq!(r["safe"], true, "{r}");

@@ -5,7 +5,9 @@
 
 use actix::prelude::*;
 use deckland_models::flight::control::Controller;
-use deckland_models::flight::core::{EstimatorOutput, control_step, guidance_step, operator_step};
+use deckland_models::flight::core::{
+    EstimatorOutput, autopilot_step, control_step, guidance_step, operator_step,
+};
 use deckland_models::flight::estimator::DeckEstimator;
 use deckland_models::flight::phases::Guidance;
 use deckland_models::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
@@ -468,9 +470,7 @@ impl Handler<EstimateMsg> for GuidanceActor {
 impl Handler<AutopilotStatusMsg> for GuidanceActor {
     type Result = ();
     fn handle(&mut self, m: AutopilotStatusMsg, _: &mut Context<Self>) {
-        if m.0.t.is_finite() {
-            self.landed = m.0.landed;
-        }
+        autopilot_step(&mut self.g, &mut self.landed, &m.0);
         if let Some(tr) = &self.trace {
             tr.do_send(TraceMsg::Guidance(GuidanceEvent::Autopilot(m.0)));
         }

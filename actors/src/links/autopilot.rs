@@ -8,7 +8,9 @@
 //!   thrust normalised through the hover-thrust mapping and `type_mask` set explicitly (body
 //!   rates ignored); `MAV_CMD_DO_SET_MODE` to PX4's Hold for a hold command.
 //! - In: HIGHRES_IMU (an [`ImuSample`] with the latest attitude), ATTITUDE_QUATERNION,
-//!   HEARTBEAT (armed, mode), EXTENDED_SYS_STATE (landed state), TIMESYNC answers, COMMAND_ACK.
+//!   HEARTBEAT (armed, mode), EXTENDED_SYS_STATE (landed state), SCALED_PRESSURE (a status
+//!   carrying the barometer's pressure altitude, for the deck-motion forecast's height filter;
+//!   taken when the autopilot streams it, its rate not requested), TIMESYNC answers, COMMAND_ACK.
 //! - Time: the autopilot's boot-time clock is mapped to local time by TIMESYNC (the offset of
 //!   the round trip with the shortest delay in a window); before the first answer, by the first
 //!   IMU sample's arrival. The offset applied to samples slews towards the measured one by at
@@ -29,7 +31,9 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use deckland_models::flight::frames::G0;
-use deckland_models::flight::types::{AutopilotStatus, Command, CommandMode, ImuSample};
+use deckland_models::flight::types::{
+    AutopilotStatus, BaroSample, Command, CommandMode, ImuSample,
+};
 
 use super::codec::Received;
 
@@ -111,6 +115,10 @@ pub struct AutopilotLinkStats {
     /// and the resynchronisations to a clock that moved.
     pub time_jump_rejected: u64,
     pub resyncs: u64,
+    /// Barometer samples (SCALED_PRESSURE) passed on, and ones dropped: before the clock was
+    /// mapped by an IMU sample, or off it by more than [`TIME_JUMP_S`].
+    pub pressures: u64,
+    pub pressures_dropped: u64,
 }
 
 /// The autopilot as last heard.
@@ -122,6 +130,23 @@ pub struct AutopilotState {
     pub last_heard: Option<f64>,
     pub link_lost: bool,
     pub intervals_acked: [bool; 2],
+}
+
+/// The pressure altitude (m) of a static pressure `hpa` in the International Standard
+/// Atmosphere's troposphere (ICAO Doc 7488): 44 330.77 · (1 − (p / 1013.25)^0.190263). Only its
+/// changes are used (the deck-motion forecast's height filter), so the day's sea-level pressure
+/// does not matter. NaN for a pressure that is not positive and finite.
+pub fn pressure_altitude(hpa: f64) -> f64 {
+    if !(hpa.is_finite() && hpa > 0.0) {
+        return f64::NAN;
+    }
+    44_330.77 * (1.0 - (hpa / 1013.25).powf(0.190_263))
+}
+
+/// The static pressure (hPa) at pressure altitude `altitude` (m): the inverse of
+/// [`pressure_altitude`], for the simulated autopilot.
+pub fn isa_pressure(altitude: f64) -> f64 {
+    1013.25 * (1.0 - altitude / 44_330.77).powf(1.0 / 0.190_263)
 }
 
 /// The protocol component.
@@ -237,7 +262,31 @@ impl AutopilotLink {
             MavMessage::EXTENDED_SYS_STATE(m) => {
                 let landed = m.landed_state == MavLandedState::MAV_LANDED_STATE_ON_GROUND;
                 self.state.landed = Some(landed);
-                Some(AutopilotEvent::Status(AutopilotStatus { t: now, landed }))
+                Some(AutopilotEvent::Status(AutopilotStatus {
+                    t: now,
+                    landed,
+                    baro: None,
+                }))
+            }
+            MavMessage::SCALED_PRESSURE(m) => {
+                let t_ap = m.time_boot_ms as f64 * 1e-3;
+                let altitude = pressure_altitude(m.press_abs as f64);
+                let t = self.applied.map(|a| t_ap + a);
+                match t {
+                    Some(t) if altitude.is_finite() && (t - now).abs() <= TIME_JUMP_S => {
+                        self.stats.pressures += 1;
+                        // The status repeats the landed state last heard, with the sample.
+                        Some(AutopilotEvent::Status(AutopilotStatus {
+                            t,
+                            landed: self.state.landed.unwrap_or(false),
+                            baro: Some(BaroSample { t, altitude }),
+                        }))
+                    }
+                    _ => {
+                        self.stats.pressures_dropped += 1;
+                        None
+                    }
+                }
             }
             MavMessage::TIMESYNC(m) => {
                 // An answer to our request carries our ts1 and the autopilot's tc1 (ns).
@@ -529,9 +578,56 @@ mod tests {
             l.on_message(0.8, &landed),
             Some(AutopilotEvent::Status(AutopilotStatus {
                 t: 0.8,
-                landed: true
+                landed: true,
+                baro: None,
             }))
         );
+    }
+
+    /// Why: the forecast's height filter trusts the barometer's altitude and its time, so a
+    /// pressure must become the right altitude on the local clock, and one before the clock is
+    /// mapped must not pass with a wrong time. What: 1013.25 hPa is 0 m and 1001.29 hPa about
+    /// 100 m (ISA); a sample before any IMU sample is dropped and counted; after one, it comes
+    /// stamped on the mapped clock with the landed state last heard.
+    #[test]
+    fn a_pressure_becomes_an_altitude_on_the_local_clock() {
+        assert!(pressure_altitude(1013.25).abs() < 1e-9);
+        assert!((pressure_altitude(1001.29) - 100.0).abs() < 0.5);
+        assert!(pressure_altitude(-1.0).is_nan());
+        assert!((pressure_altitude(isa_pressure(37.5)) - 37.5).abs() < 1e-9);
+        let mut l = AutopilotLink::new(AutopilotLinkConfig::default(), 10.0);
+        let pressure = |ms: u32| {
+            rx(MavMessage::SCALED_PRESSURE(
+                mavlink::dialects::common::SCALED_PRESSURE_DATA {
+                    time_boot_ms: ms,
+                    press_abs: 1001.29,
+                    ..Default::default()
+                },
+            ))
+        };
+        assert!(l.on_message(100.0, &pressure(5_000)).is_none());
+        assert_eq!(l.stats.pressures_dropped, 1);
+        let q = UnitQuaternion::identity();
+        l.on_message(100.0, &rx(AutopilotLink::attitude_message(0, &q)));
+        let imu = rx(MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+            time_usec: 5_000_000,
+            zacc: -9.81,
+            ..Default::default()
+        }));
+        assert!(matches!(
+            l.on_message(100.0, &imu),
+            Some(AutopilotEvent::Imu(_))
+        ));
+        let Some(AutopilotEvent::Status(s)) = l.on_message(100.02, &pressure(5_020)) else {
+            panic!("no status from a pressure: {:?}", l.stats);
+        };
+        let b = s.baro.expect("a barometer sample");
+        assert!(
+            (b.t - 100.02).abs() < 1e-6 && (s.t - b.t).abs() < 1e-12,
+            "{s:?}"
+        );
+        assert!((b.altitude - 100.0).abs() < 0.5 && !s.landed, "{s:?}");
+        assert_eq!(l.stats.pressures, 1);
     }
 
     #[test]

@@ -194,6 +194,19 @@ pub fn guidance_step(
     (g, rel, events)
 }
 
+/// The autopilot's status: its landed state, and its barometer sample to the deck-motion
+/// predictor. Returns false (nothing taken) for a status that is not stamped.
+pub fn autopilot_step(guidance: &mut Guidance, landed: &mut bool, s: &AutopilotStatus) -> bool {
+    if !s.t.is_finite() {
+        return false;
+    }
+    *landed = s.landed;
+    if let (Some(b), Some(p)) = (&s.baro, guidance.predictor.as_mut()) {
+        p.on_altitude(b.t, b.altitude);
+    }
+    true
+}
+
 /// Guidance's part of an operator command (the estimator's part of a reset is its own input).
 pub fn operator_step(
     guidance: &mut Guidance,
@@ -290,9 +303,7 @@ impl FlightCore {
     }
 
     pub fn on_autopilot(&mut self, s: &AutopilotStatus) {
-        if s.t.is_finite() {
-            self.landed = s.landed;
-        } else {
+        if !autopilot_step(&mut self.guidance, &mut self.landed, s) {
             self.stats.autopilot_status_rejected += 1;
         }
     }

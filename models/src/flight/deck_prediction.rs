@@ -57,6 +57,20 @@ pub struct PredictionConfig {
     /// there is not white.
     #[serde(default)]
     pub observation_noise: [f64; CHANNELS],
+    /// Channels modelled as integrated, ARIMA(p, 1, 0) (Box & Jenkins, ch. 4): the AR model is
+    /// fitted to the detrended channel's first differences and forecast as their running sum.
+    /// Differencing weights the spectrum by frequency, so a slow residual (the heave's IMU
+    /// double-integration drift left after the detrend) stops dominating the fit. Needs
+    /// `order < MAX_ORDER`. Default none.
+    #[serde(default)]
+    pub integrated: [bool; CHANNELS],
+    /// With a barometer: the time constant of each of the three poles of the baro-inertial
+    /// height filter, s (a third-order complementary filter on height, vertical speed and the
+    /// accelerometer's vertical bias, as autopilots' altitude filters are: the accelerometer
+    /// above `1/τ`, the barometer below it). It bounds the double-integration drift that
+    /// otherwise dominates the heave's error. Absent: the IMU's height alone.
+    #[serde(default)]
+    pub baro_time_constant_s: Option<f64>,
 }
 
 impl PredictionConfig {
@@ -80,6 +94,18 @@ impl PredictionConfig {
         }
         if self.order < 2 || self.order > MAX_ORDER {
             return Err(format!("order must be 2..={MAX_ORDER}, got {}", self.order));
+        }
+        if let Some(tau) = self.baro_time_constant_s
+            && !(tau.is_finite() && tau >= 0.5)
+        {
+            return Err(format!("baro_time_constant_s must be ≥ 0.5 s, got {tau}"));
+        }
+        if self.integrated.iter().any(|&i| i) && self.order >= MAX_ORDER {
+            return Err(format!(
+                "order must be below {MAX_ORDER} with an integrated channel (its model on the \
+                 level is of order + 1), got {}",
+                self.order
+            ));
         }
         if !self
             .observation_noise
@@ -141,10 +167,17 @@ pub struct DeckPredictor {
     acc: [f64; CHANNELS],
     acc_n: u32,
     period_start: Option<f64>,
-    /// The vehicle's inertial vertical velocity and height (down), integrated from the IMU.
+    /// The vehicle's inertial vertical velocity and height (down), integrated from the IMU,
+    /// and (with a barometer) the estimated vertical accelerometer bias (down, m/s²).
     w: f64,
     z: f64,
+    bias: f64,
     imu_t: Option<f64>,
+    /// The barometer's reference: `z = offset − altitude` at its first sample (the height's
+    /// level is arbitrary; the filter corrects its drift, not its level), and the last sample's
+    /// time.
+    baro_offset: Option<f64>,
+    baro_t: f64,
     models: Vec<ArModel>,
     /// Scratch for the fit (forward and backward errors, detrended data) and for the Kalman
     /// filter's covariance.
@@ -159,6 +192,9 @@ pub struct PredictionStats {
     pub fits: u64,
     pub fits_failed: u64,
     pub resets: u64,
+    /// Barometer samples taken, and refused (not finite, or not newer than the last).
+    pub altitudes: u64,
+    pub altitudes_rejected: u64,
 }
 
 impl DeckPredictor {
@@ -182,7 +218,10 @@ impl DeckPredictor {
             period_start: None,
             w: 0.0,
             z: 0.0,
+            bias: 0.0,
             imu_t: None,
+            baro_offset: None,
+            baro_t: f64::NEG_INFINITY,
             models: vec![model; CHANNELS],
             scratch: vec![0.0; 3 * MAX_SAMPLES],
             kf: vec![0.0; 2 * MAX_ORDER * MAX_ORDER],
@@ -203,7 +242,10 @@ impl DeckPredictor {
         self.period_start = None;
         self.w = 0.0;
         self.z = 0.0;
+        self.bias = 0.0;
         self.imu_t = None;
+        self.baro_offset = None;
+        self.baro_t = f64::NEG_INFINITY;
         for m in &mut self.models {
             m.fitted = false;
         }
@@ -222,7 +264,7 @@ impl DeckPredictor {
             Some(t0) if t <= t0 => {}
             Some(t0) if t - t0 < 0.1 => {
                 let dt = t - t0;
-                let a_down = (r_ih * f).z + G0;
+                let a_down = (r_ih * f).z + G0 - self.bias;
                 self.z += self.w * dt + 0.5 * a_down * dt * dt;
                 self.w += a_down * dt;
                 self.imu_t = Some(t);
@@ -233,6 +275,39 @@ impl DeckPredictor {
             }
             None => self.imu_t = Some(t),
         }
+    }
+
+    /// One barometric altitude (m, up, any reference) at time `t`: with `baro_time_constant_s`
+    /// set, corrects the IMU's height, vertical speed and vertical bias towards it over the
+    /// interval since the previous one (a gap over 1 s corrects nothing: the filter carries on
+    /// on the IMU). Returns whether it was taken.
+    pub fn on_altitude(&mut self, t: f64, altitude: f64) -> bool {
+        let Some(tau) = self.cfg.baro_time_constant_s else {
+            return false;
+        };
+        if !(t.is_finite() && altitude.is_finite()) || t <= self.baro_t {
+            self.stats.altitudes_rejected += 1;
+            return false;
+        }
+        let Some(imu_t) = self.imu_t else {
+            return false;
+        };
+        let dt = t - self.baro_t;
+        self.baro_t = t;
+        self.stats.altitudes += 1;
+        // The height at the sample's time (it is at most an IMU interval off the newest).
+        let z = self.z + self.w * (t - imu_t);
+        let offset = *self.baro_offset.get_or_insert(z + altitude);
+        if dt > 1.0 {
+            return true;
+        }
+        // Poles at −1/τ: s³ + L1·s² + L2·s + L3 = (s + 1/τ)³.
+        let e = (offset - altitude) - z;
+        let k = 1.0 / tau;
+        self.z += 3.0 * k * e * dt;
+        self.w += 3.0 * k * k * e * dt;
+        self.bias -= k * k * k * e * dt;
+        true
     }
 
     /// One estimate at time `t`: `spot_below_vehicle` the touchdown spot's NED down-offset from
@@ -369,8 +444,18 @@ impl DeckPredictor {
         }
         let m = &mut self.models[c];
         m.trend = [coef[0], coef[1], coef[2]];
+        let integrated = self.cfg.integrated[c];
+        // The series Burg fits: the detrended level, or its first differences (`nf` of them).
+        let nf = if integrated { n - 1 } else { n };
+        if integrated {
+            for i in 0..nf {
+                fwd[i] = x[i + 1] - x[i];
+            }
+        } else {
+            fwd[..n].copy_from_slice(&x[..n]);
+        }
         // Burg: forward and backward prediction errors, reflection coefficients.
-        let mut var = x[..n].iter().map(|v| v * v).sum::<f64>() / n as f64;
+        let mut var = fwd[..nf].iter().map(|v| v * v).sum::<f64>() / nf as f64;
         if !var.is_finite() {
             m.fitted = false;
             return false;
@@ -385,8 +470,8 @@ impl DeckPredictor {
             m.fitted = true;
             return true;
         }
-        fwd[..n].copy_from_slice(&x[..n]);
-        bwd[..n].copy_from_slice(&x[..n]);
+        bwd[..nf].copy_from_slice(&fwd[..nf]);
+        let n = nf;
         let mut a = [0.0; MAX_ORDER];
         let mut prev = [0.0; MAX_ORDER];
         for k in 0..p {
@@ -421,8 +506,20 @@ impl DeckPredictor {
             m.fitted = false;
             return false;
         }
-        m.a[..p].copy_from_slice(&a[..p]);
+        // On the level: (1 − φ(B))(1 − B)·x = e is an AR(p + 1) with a unit root.
+        let p = if integrated {
+            m.a[0] = 1.0 + a[0];
+            for i in 1..p {
+                m.a[i] = a[i] - a[i - 1];
+            }
+            m.a[p] = -a[p - 1];
+            p + 1
+        } else {
+            m.a[..p].copy_from_slice(&a[..p]);
+            p
+        };
         m.var = var;
+        let n = self.len;
         let r = self.cfg.observation_noise[c].powi(2);
         let var0 = x[..n].iter().map(|v| v * v).sum::<f64>() / n as f64;
         tabulate(m, p, r, var0, &x[..n], &mut self.kf);
@@ -520,19 +617,18 @@ mod tests {
             min_history_s: 20.0,
             order: 16,
             observation_noise: [0.0; 3],
+            integrated: [false; 3],
+            baro_time_constant_s: None,
         }
     }
 
-    /// Why: the forecast is only worth its σ if, on a sea-like signal (three incommensurate
-    /// swells plus noise), it beats "no change" by far at 2 s and its σ covers its error. What:
-    /// heave forecasts 2 s ahead over 400 s: RMS error under 30 % of the signal's RMS, and
-    /// between 0.5 and 2 σ on average.
-    #[test]
-    fn a_multi_swell_heave_is_forecast_two_seconds_ahead() {
-        let mut p = DeckPredictor::new(&cfg()).unwrap();
-        let heave = |t: f64| {
-            0.8 * (0.71 * t).sin() + 0.4 * (0.55 * t + 1.0).sin() + 0.3 * (0.9 * t + 2.0).sin()
-        };
+    /// Heave forecasts 2 s ahead over 400 s of a hovering vehicle above `heave(t)` (plus a
+    /// little white noise on each estimate): RMS error, the signal's RMS and the mean error in σ.
+    fn heave_forecast_errors(
+        cfg: &PredictionConfig,
+        heave: impl Fn(f64) -> f64,
+    ) -> (f64, f64, f64) {
+        let mut p = DeckPredictor::new(cfg).unwrap();
         let mut rng = 12345u64;
         let mut noise = || {
             rng = rng
@@ -568,13 +664,107 @@ mod tests {
                 pending.remove(0);
             }
         }
-        let rms_e = (se / n as f64).sqrt();
-        let rms = (ss / n as f64).sqrt();
-        let z = (sz / n as f64).sqrt();
-        eprintln!("2 s heave: RMS error {rms_e:.3} m of {rms:.3} m, {z:.2} σ, {n} forecasts");
         assert!(n > 100, "{n} forecasts, {:?}", p.stats);
-        assert!(rms_e < 0.3 * rms, "RMS error {rms_e:.3} against {rms:.3}");
-        assert!((0.5..2.0).contains(&z), "errors {z:.2} σ on average");
+        let n = n as f64;
+        ((se / n).sqrt(), (ss / n).sqrt(), (sz / n).sqrt())
+    }
+
+    fn swells(t: f64) -> f64 {
+        0.8 * (0.71 * t).sin() + 0.4 * (0.55 * t + 1.0).sin() + 0.3 * (0.9 * t + 2.0).sin()
+    }
+
+    /// Why: the forecast is only worth its σ if, on a sea-like signal (three incommensurate
+    /// swells plus noise), it beats "no change" by far at 2 s and its σ covers its error. What:
+    /// heave forecasts 2 s ahead over 400 s: RMS error under 30 % of the signal's RMS, and
+    /// between 0.5 and 2 σ on average, for the plain and the integrated model.
+    #[test]
+    fn a_multi_swell_heave_is_forecast_two_seconds_ahead() {
+        for integrated in [false, true] {
+            let c = PredictionConfig {
+                integrated: [integrated, false, false],
+                ..cfg()
+            };
+            let (rms_e, rms, z) = heave_forecast_errors(&c, swells);
+            eprintln!("integrated {integrated}: RMS error {rms_e:.3} m of {rms:.3} m, {z:.2} σ");
+            assert!(rms_e < 0.3 * rms, "RMS error {rms_e:.3} against {rms:.3}");
+            assert!((0.5..2.0).contains(&z), "errors {z:.2} σ on average");
+        }
+    }
+
+    /// Why: the heave forecast's error is mostly the IMU's double-integration drift, and the
+    /// barometer is there to bound it. What: a vehicle moving vertically (a 1 m, 0.5 rad/s
+    /// sinusoid) under a 0.05 m/s² accelerometer bias, for 300 s: the IMU alone drifts by
+    /// kilometres; with a 25 Hz barometer (0.2 m of noise) and 3 s poles the height stays within
+    /// 0.15 m of the truth (from its first sample on), the bias is learnt within 0.005 m/s², and
+    /// samples out of order or not finite are refused and counted.
+    #[test]
+    fn a_barometer_bounds_the_height_drift() {
+        let run = |tau: Option<f64>| {
+            let c = PredictionConfig {
+                baro_time_constant_s: tau,
+                ..cfg()
+            };
+            let mut p = DeckPredictor::new(&c).unwrap();
+            let level = Matrix3::identity();
+            let mut rng = 99u64;
+            let mut gauss = || {
+                // Sum of 12 uniforms: near-normal, σ 1.
+                (0..12)
+                    .map(|_| {
+                        rng = rng
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        (rng >> 11) as f64 / (1u64 << 53) as f64
+                    })
+                    .sum::<f64>()
+                    - 6.0
+            };
+            let (dt, bias) = (0.005, 0.05);
+            let down = |t: f64| (0.5 * t).sin();
+            let mut worst: f64 = 0.0;
+            for i in 0..(300.0 / dt) as usize {
+                let t = i as f64 * dt;
+                // Specific force down is a_down − g; the accelerometer reads it plus its bias.
+                let a_down = -0.25 * (0.5 * t).sin();
+                p.on_imu(t, &Vector3::new(0.0, 0.0, a_down - G0 + bias), &level);
+                if i % 8 == 0 {
+                    p.on_altitude(t, -down(t) + 0.2 * gauss());
+                }
+                // The height's level is the barometer's reference (the IMU's own start, 0,
+                // without one): z = offset − altitude.
+                if t > 60.0 {
+                    let off = p.baro_offset.unwrap_or(0.0);
+                    worst = worst.max((p.z - off - down(t)).abs());
+                }
+            }
+            (worst, p.bias, p.stats)
+        };
+        let (drift, _, _) = run(None);
+        assert!(drift > 1000.0, "the IMU alone drifts {drift:.1} m");
+        let (err, b, stats) = run(Some(3.0));
+        assert!(err < 0.15, "baro-inertial height off by {err:.3} m");
+        assert!((b - 0.05).abs() < 0.005, "bias {b}");
+        assert_eq!(stats.altitudes, 7500);
+        let mut p = DeckPredictor::new(&PredictionConfig {
+            baro_time_constant_s: Some(3.0),
+            ..cfg()
+        })
+        .unwrap();
+        p.on_imu(0.0, &Vector3::new(0.0, 0.0, -G0), &Matrix3::identity());
+        assert!(p.on_altitude(1.0, 5.0));
+        assert!(!p.on_altitude(1.0, 5.0) && !p.on_altitude(2.0, f64::NAN));
+        assert_eq!(p.stats.altitudes_rejected, 2);
+    }
+
+    #[test]
+    fn an_integrated_model_needs_room_for_its_order() {
+        let c = PredictionConfig {
+            order: MAX_ORDER,
+            min_history_s: 40.0,
+            integrated: [true, false, false],
+            ..cfg()
+        };
+        assert!(DeckPredictor::new(&c).unwrap_err().contains("integrated"));
     }
 
     #[test]

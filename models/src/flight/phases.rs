@@ -1613,6 +1613,8 @@ mod tests {
                 min_history_s: 2.0,
                 order: 4,
                 observation_noise: [0.0; 3],
+                integrated: [false; 3],
+                baro_time_constant_s: None,
             },
         });
         let g = GuidanceConfig {

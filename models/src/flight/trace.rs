@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use super::control::Controller;
 use super::core::{
-    EstimatorOutput, FlightConfig, FlightConfigError, FlightCore, control_step, guidance_step,
-    operator_step,
+    EstimatorOutput, FlightConfig, FlightConfigError, FlightCore, autopilot_step, control_step,
+    guidance_step, operator_step,
 };
 use super::estimator::DeckEstimator;
 use super::phases::{Guidance, Phase};
@@ -232,9 +232,7 @@ impl Replay {
                     ));
                 }
                 GuidanceEvent::Autopilot(s) => {
-                    if s.t.is_finite() {
-                        landed = s.landed;
-                    }
+                    autopilot_step(&mut self.guidance, &mut landed, &s);
                 }
                 GuidanceEvent::Operator { command, .. } => {
                     operator_step(&mut self.guidance, &mut last_fusion_seen, command)

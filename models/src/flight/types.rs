@@ -108,6 +108,17 @@ pub struct AutopilotStatus {
     pub t: f64,
     /// Landed state as the autopilot detects it (ground contact).
     pub landed: bool,
+    /// Its newest barometer sample, when this status carries one (each sample once).
+    #[serde(default)]
+    pub baro: Option<BaroSample>,
+}
+
+/// One barometer sample: the vehicle's pressure altitude (m, up, from any reference; MAVLink
+/// `SCALED_PRESSURE` converted by the standard atmosphere) at `t`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BaroSample {
+    pub t: f64,
+    pub altitude: f64,
 }
 
 /// How the autopilot is to be driven.

@@ -1,6 +1,7 @@
 //! What is simulated: ship deck motion, vehicle with autopilot inner loop, IMU, camera, contact,
 //! scenarios and the lockstep runner.
 
+pub mod baro;
 pub mod camera;
 pub mod clutter;
 pub mod deck;

@@ -16,13 +16,14 @@ use crate::flight::frames::{quat_to_r, r_to_euler, rz, wrap_pi};
 use crate::flight::phases::{Phase, PhaseEvent};
 use crate::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use crate::flight::types::{
-    ATT, AutopilotStatus, Command, CommandMode, DeckEstimate, Frame, ImuSample, NX,
+    ATT, AutopilotStatus, BaroSample, Command, CommandMode, DeckEstimate, Frame, ImuSample, NX,
     OperatorCommand, Setpoint, StateVector,
 };
 use crate::flight::ukf::UkfStats;
 use crate::flight::vision::{CameraFrame, ImageFrame, LightDetector, Vision, VisionStats};
 use crate::flight::{FlightConfig, FlightCore};
 
+use super::baro::Baro;
 use super::camera::GeometricCamera;
 use super::clutter;
 use super::deck::{DeckMotion, DeckState};
@@ -76,6 +77,7 @@ pub struct World {
     pub vehicle: Vehicle,
     pub wind: Wind,
     pub imu: Imu,
+    pub baro: Baro,
     pub camera: GeometricCamera,
     /// The rendered camera, when the scenario's camera model is `rendered`.
     pub rendered: Option<RenderedCamera>,
@@ -126,6 +128,7 @@ impl World {
             wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
             imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4))
                 .with_gyro_vibration(sc.vehicle.gyro_vibration),
+            baro: Baro::new(sc.baro.clone(), stream_seed(seed, 10)),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
             rendered: (sc.sim.camera == CameraModel::Rendered).then(|| {
                 RenderedCamera::new(sc.render, sc.camera.intrinsics, stream_seed(seed, 7))
@@ -339,6 +342,8 @@ pub struct StepStart {
     pub t: f64,
     /// The IMU sample, on IMU ticks.
     pub imu: Option<ImuSample>,
+    /// The barometer's sample, on its ticks (at IMU ticks only).
+    pub baro: Option<BaroSample>,
     pub vehicle: VehicleState,
     pub deck: DeckState,
 }
@@ -472,9 +477,15 @@ impl WorldSim {
         if let (Some(s), Some(f)) = (imu.as_mut(), self.faults.as_mut()) {
             f.apply_imu(s);
         }
+        let baro = if imu.is_some() {
+            self.world.baro.sample(t, vs.position.z)
+        } else {
+            None
+        };
         Some(StepStart {
             t,
             imu,
+            baro,
             vehicle: vs,
             deck,
         })
@@ -912,10 +923,16 @@ impl Lockstep {
             if self.core.on_imu(imu).is_err() {
                 self.imu_rejected += 1;
             }
-            self.core.on_autopilot(&AutopilotStatus {
+            let status = AutopilotStatus {
                 t: start.t,
                 landed: false,
-            });
+                baro: start.baro,
+            };
+            if status.baro.is_some() {
+                self.recorder
+                    .trace_guidance(GuidanceEvent::Autopilot(status));
+            }
+            self.core.on_autopilot(&status);
             let tick = self.core.tick(start.t);
             // One tick per IMU sample here: the tick's number is the sample's.
             self.recorder

@@ -11,6 +11,7 @@ use crate::flight::guidance::GuidanceConfig;
 use crate::flight::phases::PhaseConfig;
 use crate::flight::vision::DetectorConfig;
 
+use super::baro::BaroConfig;
 use super::camera::CameraSimConfig;
 use super::deck::{
     ConfigError, DeckMotionConfig, check, check_finite, check_non_negative, check_positive,
@@ -37,6 +38,9 @@ pub struct Scenario {
     #[serde(default)]
     pub wind: WindConfig,
     pub imu: ImuConfig,
+    /// The autopilot's barometer (none by default).
+    #[serde(default)]
+    pub baro: BaroConfig,
     pub camera: CameraSimConfig,
     /// Photometry and clutter of rendered frames (`sim.camera = "rendered"`).
     #[serde(default)]

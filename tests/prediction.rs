@@ -49,7 +49,7 @@ fn two_seconds_ahead(c: usize) -> Summary {
 }
 
 #[test]
-#[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: 58 % of the heave's RMS, \
+#[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: 37 % of the heave's RMS, \
             target 30 %); run with --ignored"]
 fn the_heave_two_seconds_ahead_in_sea_state_4() {
     let Summary {
@@ -76,7 +76,7 @@ fn the_heave_two_seconds_ahead_in_sea_state_4() {
 /// Why and what as above, for the deck's roll and pitch (absolute: through the autopilot's
 /// attitude, no integration), 2 s ahead. Claim: RMS error ≤ 30 % of each one's own RMS.
 #[test]
-#[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: roll 51 % of its RMS, \
+#[ignore = "issue 14: the forecast misses its target (2 s ahead in SS4: roll 50 % of its RMS, \
             target 30 %); run with --ignored"]
 fn the_deck_tilt_two_seconds_ahead_in_sea_state_4() {
     for (name, c) in [("roll", ROLL), ("pitch", PITCH)] {

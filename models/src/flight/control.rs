@@ -232,6 +232,13 @@ pub struct ControlConfig {
     /// Time constant of the low-pass on the measured drag, s; 0 (default) leaves drag out.
     #[serde(default)]
     pub drag_tau: f64,
+    /// With it, the deck's own acceleration is fed forward: a third-order observer of the
+    /// vehicle's NED position from the target (from the estimate) driven by the vehicle's
+    /// inertial acceleration (the IMU) estimates the target's acceleration, each of its three
+    /// poles at `−1/τ` (s, > 0), and the follower asks for it on top of the relative acceleration
+    /// of (30)–(32), which the paper takes as inertial. None (the paper's follower) by default.
+    #[serde(default)]
+    pub deck_accel_tau_s: Option<f64>,
 }
 
 impl ControlConfig {
@@ -302,6 +309,11 @@ impl ControlConfig {
         }
         if !(self.drag_tau.is_finite() && self.drag_tau >= 0.0) {
             return bad("drag_tau", self.drag_tau, "must be finite and ≥ 0");
+        }
+        if let Some(v) = self.deck_accel_tau_s
+            && !(v.is_finite() && v > 0.0)
+        {
+            return bad("deck_accel_tau_s", v, "must be finite and > 0");
         }
         if !(self.thrust_lag_s.is_finite() && self.thrust_lag_s >= 0.0) {
             return bad("thrust_lag_s", self.thrust_lag_s, "must be finite and ≥ 0");
@@ -402,6 +414,13 @@ pub struct ControlState {
     /// Time of the last step that flew an attitude command, with that command's thrust and
     /// whether a limit was active; `None` while deckland is not flying.
     last: Option<(f64, f64, bool)>,
+    /// The deck-acceleration observer (`deck_accel_tau_s`): the vehicle's NED position from the
+    /// target, its rate, the target's NED acceleration (m/s²), the time of its last step and of
+    /// its start.
+    deck_q: Vector3<f64>,
+    deck_q_dot: Vector3<f64>,
+    pub deck_accel_ned: Vector3<f64>,
+    deck_t: Option<(f64, f64)>,
 }
 
 impl Default for ControlState {
@@ -414,6 +433,10 @@ impl Default for ControlState {
             scale_t: None,
             thrust_lagged: 0.0,
             last: None,
+            deck_q: Vector3::zeros(),
+            deck_q_dot: Vector3::zeros(),
+            deck_accel_ned: Vector3::zeros(),
+            deck_t: None,
         }
     }
 }
@@ -520,6 +543,55 @@ impl Controller {
             _ => st.drag_ned = d,
         }
         st.drag_t = Some(imu.t);
+    }
+
+    /// One step of the deck-acceleration observer (with `deck_accel_tau_s`), on every tick with
+    /// an estimate, flying or not, so that it has settled when deckland takes over. The vehicle's
+    /// NED position from the target, `q = r_id · position`, obeys `q̈ = a_vehicle − a_target`
+    /// exactly; the observer (poles at `−1/τ`) runs it on the IMU's inertial acceleration and
+    /// corrects it towards the estimate's `q`, the correction's integral being `a_target`. A gap
+    /// over [`CONTINUOUS_GAP_S`] starts it again.
+    pub fn observe_deck(&mut self, t: f64, rel: &RelativeKinematics, reading: ImuReading) {
+        let Some(tau) = self.cfg.deck_accel_tau_s else {
+            return;
+        };
+        if !(t.is_finite() && rel.is_finite() && reading.sample.is_finite()) {
+            return;
+        }
+        let st = &mut self.state;
+        let q = rel.r_id * rel.position;
+        let a_vehicle = reading.sample.attitude * reading.specific_force() + Vector3::z() * G0;
+        match st.deck_t {
+            Some((t0, _)) if t <= t0 => {}
+            Some((t0, start)) if t - t0 < CONTINUOUS_GAP_S => {
+                let dt = t - t0;
+                let k = 1.0 / tau;
+                let e = q - st.deck_q;
+                st.deck_q += (st.deck_q_dot + e * (3.0 * k)) * dt;
+                st.deck_q_dot += (a_vehicle - st.deck_accel_ned + e * (3.0 * k * k)) * dt;
+                st.deck_accel_ned -= e * (k * k * k * dt);
+                st.deck_t = Some((t, start));
+            }
+            _ => {
+                st.deck_q = q;
+                st.deck_q_dot = rel.r_id * rel.velocity;
+                st.deck_accel_ned = Vector3::zeros();
+                st.deck_t = Some((t, t));
+            }
+        }
+    }
+
+    /// The deck acceleration fed forward at `t` (NED): the observer's, once it has run for ten
+    /// time constants without a gap; zero before, and without `deck_accel_tau_s`.
+    fn deck_feed_forward(&self, t: f64) -> Vector3<f64> {
+        match (self.cfg.deck_accel_tau_s, self.state.deck_t) {
+            (Some(tau), Some((t0, start)))
+                if t - t0 < CONTINUOUS_GAP_S && t0 - start >= 10.0 * tau =>
+            {
+                self.state.deck_accel_ned
+            }
+            _ => Vector3::zeros(),
+        }
     }
 
     /// Deckland is not flying: the integral is dropped (control starts again from zero), the
@@ -690,7 +762,8 @@ impl Controller {
         } else {
             Vector3::zeros()
         };
-        let accel_wanted = rz(rel.vehicle_yaw).transpose() * (rel.r_id * accel_deck - drag);
+        let deck = self.deck_feed_forward(t);
+        let accel_wanted = rz(rel.vehicle_yaw).transpose() * (rel.r_id * accel_deck + deck - drag);
         let (accel_heading, limits) = apply_limits(&self.cfg, self.mass, &accel_wanted);
         let (thrust, roll, pitch) = thrust_attitude_from_accel(self.mass, &accel_heading);
         ControlOutput {
@@ -737,6 +810,7 @@ mod tests {
             thrust_lag_s: 0.0,
             thrust_scale_range: [0.5, 2.0],
             drag_tau: 0.0,
+            deck_accel_tau_s: None,
         }
     }
 
@@ -961,6 +1035,109 @@ mod tests {
         }
         assert_eq!(c.state().drag_ned, drag, "the same sample again");
         assert_eq!(c.state().thrust_scale, scale);
+    }
+
+    /// Why: the follower can only hold a heaving, surging deck if it asks for the deck's own
+    /// acceleration, which no sensor measures: the observer must find it from the estimate's
+    /// relative position and the IMU, and feed it forward only once settled. What: a vehicle
+    /// accelerating at 0.5 m/s² along x over a target that heaves 1 m at 0.7 rad/s and surges
+    /// 0.5 m at 0.9 rad/s, the relative position read with 2 mm of noise, τ 0.1 s: after 10 s
+    /// the observed target acceleration is within 10 % of the heave's (0.49 m/s²) RMS of the
+    /// truth 3τ earlier (its group delay), and the command asks for it; before ten time
+    /// constants it asks for nothing, and a 0.5 s gap starts it again.
+    #[test]
+    fn the_deck_acceleration_is_observed_and_fed_forward() {
+        let mut c = Controller::new(
+            ControlConfig {
+                deck_accel_tau_s: Some(0.1),
+                ..cfg()
+            },
+            MASS,
+            &Vector3::new(0.0, 0.0, -0.15),
+        )
+        .unwrap();
+        let target = |t: f64| Vector3::new(0.5 * (0.9 * t).sin(), 0.0, (0.7 * t).sin());
+        let target_accel =
+            |t: f64| Vector3::new(-0.5 * 0.81 * (0.9 * t).sin(), 0.0, -0.49 * (0.7 * t).sin());
+        let vehicle = |t: f64| Vector3::new(0.25 * t * t, 0.0, -5.0);
+        const NOISE: f64 = 0.002;
+        let mut rng = 7u64;
+        let mut noise = || {
+            rng = rng
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * NOISE * 2.0 * 3f64.sqrt()
+        };
+        let mode = ControlMode::Hold {
+            gap: Vector3::zeros(),
+        };
+        let (mut se, mut n) = (0.0, 0);
+        for k in 0..4000 {
+            let t = k as f64 * 0.005;
+            let s = ImuSample {
+                t,
+                // Level: the specific force is the inertial acceleration less gravity.
+                specific_force: Vector3::new(0.5, 0.0, -G0),
+                gyro: Vector3::zeros(),
+                attitude: nalgebra::UnitQuaternion::identity(),
+            };
+            let r = ImuReading {
+                sample: &s,
+                accel_bias: None,
+            };
+            let p = vehicle(t) - target(t) + Vector3::new(noise(), noise(), noise());
+            let rel = level(p, Vector3::zeros());
+            if k == 100 {
+                // 0.5 s in: not yet settled (ten time constants), nothing fed forward.
+                let still = Controller::new(cfg(), MASS, &Vector3::new(0.0, 0.0, -0.15)).unwrap();
+                assert_eq!(
+                    c.solve(t, &mode, None, &rel, 0.0).accel_deck,
+                    still.solve(t, &mode, None, &rel, 0.0).accel_deck
+                );
+            }
+            c.observe_deck(t, &rel, r);
+            if t > 10.0 {
+                // Its low-frequency group delay is 3τ.
+                se += (c.state().deck_accel_ned - target_accel(t - 0.3)).norm_squared();
+                n += 1;
+            }
+        }
+        let rms = (se / n as f64).sqrt();
+        assert!(rms < 0.1 * 0.49, "observer off by {rms:.4} m/s² RMS");
+        // The command asks for it: against the same controller without the observer, the
+        // commanded inertial acceleration differs by the observed deck acceleration.
+        let t = 4000.0 * 0.005;
+        // At the hold point (no limit active), so that the two commands differ by it alone.
+        let rel = level(Vector3::zeros(), Vector3::zeros());
+        let plain = Controller::new(cfg(), MASS, &Vector3::new(0.0, 0.0, -0.15)).unwrap();
+        let (with, without) = (
+            c.solve(t, &mode, None, &rel, 0.0),
+            plain.solve(t, &mode, None, &rel, 0.0),
+        );
+        let d = c.state().deck_accel_ned;
+        assert!(
+            (with.accel_heading - without.accel_heading - d).norm() < 1e-9,
+            "{} vs {}",
+            with.accel_heading - without.accel_heading,
+            d
+        );
+        // A gap starts it again: nothing fed forward until it has settled anew.
+        let s = ImuSample {
+            t: t + 0.5,
+            specific_force: Vector3::new(0.5, 0.0, -G0),
+            gyro: Vector3::zeros(),
+            attitude: nalgebra::UnitQuaternion::identity(),
+        };
+        c.observe_deck(
+            t + 0.5,
+            &rel,
+            ImuReading {
+                sample: &s,
+                accel_bias: None,
+            },
+        );
+        assert_eq!(c.state().deck_accel_ned, Vector3::zeros());
+        assert_eq!(c.deck_feed_forward(t + 0.5), Vector3::zeros());
     }
 
     /// Why: a runner that stalls (or estimates that stop coming) for half a second must not

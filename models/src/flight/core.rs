@@ -87,6 +87,9 @@ pub fn control_step(
         && let Some(r) = imu
     {
         controller.observe(r);
+        if let Some(rel) = rel {
+            controller.observe_deck(t, rel, r);
+        }
     }
     match (g.phase, g.mode, rel) {
         (Phase::Landed, _, _) => {

@@ -20,7 +20,7 @@ use super::control::{ControlMode, RelativeKinematics};
 use super::deck_prediction::{DeckPredictor, HEAVE, PITCH, PredictionConfig, ROLL};
 use super::estimator::FusionReport;
 use super::guidance::{GuidanceConfig, GuidanceConfigError, TauGuidance};
-use super::types::{ATT, DeckEstimate, POS, RATE, Setpoint};
+use super::types::{ATT, DeckEstimate, POS, RATE, Setpoint, StateVector, VEL};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -209,6 +209,12 @@ pub struct ContactCheck {
     pub max_horizontal_speed: f64,
     pub max_miss: f64,
     pub max_tilt_deg: f64,
+    /// With it, each predicted quantity is tested with its one-sided bound at this confidence
+    /// (0.5–1, exclusive) from the estimate's σ ([`ContactCheck::bounded`]): a contact that the
+    /// estimate cannot vouch for (lights out of view near the deck, the estimate coasting on its
+    /// rates) waves off as one outside the limits does. None (the nominal prediction) by default.
+    #[serde(default)]
+    pub confidence: Option<f64>,
 }
 
 impl ContactCheck {
@@ -228,7 +234,50 @@ impl ContactCheck {
                 format!("must be ≥ 0, got {}", self.final_gap),
             ));
         }
+        if let Some(c) = self.confidence
+            && !(c > 0.5 && c < 1.0)
+        {
+            return Err(PhaseConfigError::Invalid(
+                "contact_check.confidence",
+                format!("must be in (0.5, 1), got {c}"),
+            ));
+        }
         Ok(())
+    }
+
+    /// The prediction `p` with each quantity raised by its one-sided bound at `confidence`
+    /// (quantile `z`), from the estimate's σ `sigma` (its axes taken as the deck's, the larger
+    /// of x and y for a horizontal quantity): the miss by `z·(σ_xy + σ_vxy·t_c)`, the horizontal
+    /// speed by `z·σ_vxy`, the vertical by `z·σ_vz`, the tilt by `z·√(σ_att² + (σ_rate·t_c)²)`
+    /// (roll and pitch, the larger); then tested against the limits. Without a confidence, `p` as
+    /// it is.
+    pub fn bounded(&self, p: ContactPrediction, sigma: &StateVector) -> ContactPrediction {
+        let Some(c) = self.confidence else {
+            return p;
+        };
+        let z = normal_quantile(c);
+        let xy = |i: usize| sigma[i].max(sigma[i + 1]);
+        let (s_pos, s_vel, s_vel_z) = (xy(POS), xy(VEL), sigma[VEL + 2]);
+        let (s_att, s_rate) = (xy(ATT), xy(RATE));
+        let t_c = if p.t_c.is_finite() { p.t_c } else { 0.0 };
+        let b = ContactPrediction {
+            vertical_speed: p.vertical_speed + z * s_vel_z,
+            horizontal_speed: p.horizontal_speed + z * s_vel,
+            miss: p.miss + z * (s_pos + s_vel * t_c),
+            tilt_deg: p.tilt_deg + z * s_att.hypot(s_rate * t_c).to_degrees(),
+            ..p
+        };
+        ContactPrediction {
+            pass: self.within(&b),
+            ..b
+        }
+    }
+
+    fn within(&self, p: &ContactPrediction) -> bool {
+        p.vertical_speed <= self.max_vertical_speed
+            && p.horizontal_speed <= self.max_horizontal_speed
+            && p.miss <= self.max_miss
+            && p.tilt_deg <= self.max_tilt_deg
     }
 
     /// The contact predicted from `r` (relative to the touchdown target, deck axes) and the deck's
@@ -259,17 +308,17 @@ impl ContactCheck {
             .clamp(-1.0, 1.0)
             .acos()
             .to_degrees();
-        let pass = vertical_speed <= self.max_vertical_speed
-            && horizontal_speed <= self.max_horizontal_speed
-            && miss <= self.max_miss
-            && tilt_deg <= self.max_tilt_deg;
-        ContactPrediction {
+        let p = ContactPrediction {
             t_c,
             vertical_speed,
             horizontal_speed,
             miss,
             tilt_deg,
-            pass,
+            pass: false,
+        };
+        ContactPrediction {
+            pass: self.within(&p),
+            ..p
         }
     }
 }
@@ -830,6 +879,7 @@ impl Guidance {
             return true;
         }
         let p = c.predict(r, &e.x.fixed_rows::<3>(RATE).into_owned(), &self.touchdown);
+        let p = c.bounded(p, &e.sigma());
         self.last_contact = Some(p);
         p.pass
     }
@@ -1707,6 +1757,58 @@ mod tests {
             max_horizontal_speed: 0.45,
             max_miss: 0.8,
             max_tilt_deg: 8.5,
+            confidence: None,
+        }
+    }
+
+    /// Why: near the deck the lights leave the view and the estimate coasts on its rates; a
+    /// contact the nominal prediction passes may then be one the estimate cannot vouch for (a
+    /// run landed on an 11.6° deck so). What: a contact 1 s away with a 4° tilt passes the
+    /// nominal check; at 99 % it still passes with σ 0.1° and 0.1°/s, fails with σ 1.5° and
+    /// 1.5°/s (its tilt bound 4° + 2.33 · 1.5 · √2°), and the miss and speeds are raised by their
+    /// own σ;
+    /// without a confidence the prediction is unchanged; a confidence outside (0.5, 1) is refused.
+    #[test]
+    fn the_contact_check_bounds_the_contact_by_the_estimates_sigma() {
+        let td = touchdown_at_half_a_metre_a_second();
+        let mut r = rel(-0.5);
+        r.r_id = nalgebra::Rotation3::from_axis_angle(&Vector3::x_axis(), 4f64.to_radians())
+            .into_inner();
+        let nominal = contact_check().predict(&r, &Vector3::zeros(), &td);
+        assert!(nominal.pass, "{nominal:?}");
+        let sure = ContactCheck {
+            confidence: Some(0.99),
+            ..contact_check()
+        };
+        let sigma = |pos: f64, vel: f64, deg: f64| {
+            let mut s = StateVector::zeros();
+            s.fixed_rows_mut::<3>(POS).fill(pos);
+            s.fixed_rows_mut::<3>(VEL).fill(vel);
+            s.fixed_rows_mut::<3>(ATT).fill(deg.to_radians());
+            s.fixed_rows_mut::<3>(RATE).fill(deg.to_radians());
+            s
+        };
+        let z = normal_quantile(0.99);
+        let small = sure.bounded(nominal, &sigma(0.01, 0.01, 0.1));
+        assert!(small.pass, "{small:?}");
+        let large = sure.bounded(nominal, &sigma(0.01, 0.01, 1.5));
+        let want = nominal.tilt_deg + z * 1.5 * 2f64.sqrt();
+        assert!(
+            (large.tilt_deg - want).abs() < 1e-9 && !large.pass,
+            "{large:?}"
+        );
+        assert!((large.miss - (nominal.miss + z * 0.02)).abs() < 1e-12);
+        assert!((large.vertical_speed - (nominal.vertical_speed + z * 0.01)).abs() < 1e-12);
+        assert_eq!(
+            contact_check().bounded(nominal, &sigma(1.0, 1.0, 10.0)),
+            nominal
+        );
+        for bad in [0.5, 1.0, f64::NAN] {
+            let c = ContactCheck {
+                confidence: Some(bad),
+                ..contact_check()
+            };
+            assert!(c.validate().is_err(), "confidence {bad}");
         }
     }
 

@@ -56,6 +56,53 @@ fn actors_and_lockstep_agree_float_for_float() {
     }
 }
 
+/// Why: the deck-motion forecast's heave runs on the autopilot's barometer, which the lockstep
+/// runner hands the flight core before each tick; the actors must hand it to guidance the same
+/// way, or their forecast (and so their commit decisions) differ. What: full scale with the
+/// commit decision on a forecast that is ready within the flight (24 s of history, AR(8) at
+/// 2 Hz on a 25 Hz barometer, windows up to 1 m/s of heave rate): the two command sequences are
+/// equal float for float, and the forecast decided (a window opened and the descent committed).
+#[test]
+fn actors_and_lockstep_agree_with_a_barometer_and_a_forecast() {
+    let mut sc = scenario("full-scale-commit");
+    assert!(sc.baro.rate_hz > 0.0, "the scenario has a barometer");
+    let c = sc.phases.commit.as_mut().expect("a commit decision");
+    c.max_heave_rate = 1.0;
+    c.height = 2.5;
+    c.descent_s = 3.0;
+    c.contact_s = Some(3.0);
+    c.window_s = 1.0;
+    c.prediction.min_history_s = 24.0;
+    c.prediction.window_s = 60.0;
+    c.prediction.order = 8;
+    let seed = 5;
+    let lock = run(
+        &sc,
+        RunOptions {
+            seed,
+            record: false,
+            keep_commands: true,
+        },
+    )
+    .unwrap();
+    let act = run_actors(&sc, &actor_opts(seed, FaultPlan::default())).unwrap();
+    println!("lockstep {}", describe(&lock.summary));
+    println!("actors   {}", describe(&act.result.summary));
+    use deckland_models::flight::phases::Reason;
+    assert!(
+        lock.summary
+            .phase_events
+            .iter()
+            .any(|e| e.reason == Reason::Committed),
+        "the forecast opened a window: {:?}",
+        lock.summary.phase_events
+    );
+    assert_eq!(act.result.commands.len(), lock.commands.len());
+    for (i, (a, b)) in act.result.commands.iter().zip(&lock.commands).enumerate() {
+        assert_eq!(a, b, "command {i} differs");
+    }
+}
+
 /// With rendered frames through the OpenCV pipeline too: the actors and the lockstep loop fly
 /// the same commands, and their vision counters agree.
 #[test]

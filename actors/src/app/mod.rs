@@ -340,6 +340,7 @@ async fn fly(
     let world = {
         let mut w = WorldActor::new(sim);
         w.imu = Some(imu.clone().recipient());
+        w.autopilot_status = Some(guidance.clone().recipient());
         w.camera = Some(camera.clone().recipient());
         w.ground_station = Some(gcs.clone().recipient());
         w.log = Some(log.clone().recipient());

@@ -7,7 +7,7 @@
 //! offboard-loss failsafe).
 
 use actix::prelude::*;
-use deckland_models::flight::types::{Command, CommandMode, OperatorCommand};
+use deckland_models::flight::types::{AutopilotStatus, Command, CommandMode, OperatorCommand};
 use deckland_models::world::runner::WorldSim;
 
 use super::child::{Clock, secs};
@@ -28,6 +28,8 @@ pub struct WorldActor {
     last_setpoint_t: f64,
     offboard_lost: bool,
     pub imu: Option<Recipient<ImuMsg>>,
+    /// The autopilot's status with the barometer's sample, on its ticks (guidance).
+    pub autopilot_status: Option<Recipient<AutopilotStatusMsg>>,
     pub camera: Option<Recipient<CameraFrameMsg>>,
     pub ground_station: Option<Recipient<OperatorMsg>>,
     pub log: Option<Recipient<TruthMsg>>,
@@ -51,6 +53,7 @@ impl WorldActor {
             last_setpoint_t: 0.0,
             offboard_lost: false,
             imu: None,
+            autopilot_status: None,
             camera: None,
             ground_station: None,
             log: None,
@@ -111,6 +114,15 @@ impl WorldActor {
         if let Some(imu) = start.imu {
             if let Some(l) = &self.log {
                 l.do_send(TruthMsg(start));
+            }
+            // As the lockstep runner: the status (with its barometer sample) before the tick
+            // this IMU sample makes.
+            if let (Some(b), Some(a)) = (start.baro, &self.autopilot_status) {
+                a.do_send(AutopilotStatusMsg(AutopilotStatus {
+                    t: start.t,
+                    landed: false,
+                    baro: Some(b),
+                }));
             }
             if let Some(i) = &self.imu {
                 i.do_send(ImuMsg(imu));

@@ -2,9 +2,10 @@
 //! controller (Trajectory Following Controller and Touchdown Controller sections).
 //!
 //! The follower works on the vehicle CG relative to the touchdown target in deck axes, the same
-//! coordinates as [`Setpoint`] from [`super::guidance::TauGuidance`]. The commanded relative
-//! acceleration is taken as the inertial one (the deck's own acceleration is not known: the
-//! estimator's deck moves at constant velocity), rotated into NED with `r_id` and then into the
+//! coordinates as [`Setpoint`] from [`super::guidance::TauGuidance`]. The paper takes the
+//! commanded relative acceleration as the inertial one (the estimator's deck moves at constant
+//! velocity); with `deck_accel_tau_s` the deck's own acceleration, from an observer
+//! ([`Controller::observe_deck`]), is added. It is rotated into NED with `r_id` and then into the
 //! vehicle's heading frame with `Rz(ψ)ᵀ` before roll and pitch are solved (erratum 7).
 //!
 //! The heading frame is NED yawed by the vehicle heading `ψ`: `x` forward, `y` right, `z` down.
@@ -12,7 +13,8 @@
 //! (34) in that frame exactly, with no small-angle assumption.
 //!
 //! Beyond the paper, the follower rejects disturbances (drag in wind and gusts, a wrong mass or
-//! hover thrust, an accelerometer bias) with three states ([`ControlState`]):
+//! hover thrust, an accelerometer bias) with three states ([`ControlState`]), besides the deck
+//! observer's:
 //!
 //! * the drag measured: thrust acts along body `−z` only, so the accelerometer's body-`x`/`y`
 //!   specific force (less the estimated bias) is the other forces per mass; rotated to NED and
@@ -311,9 +313,15 @@ impl ControlConfig {
             return bad("drag_tau", self.drag_tau, "must be finite and ≥ 0");
         }
         if let Some(v) = self.deck_accel_tau_s
-            && !(v.is_finite() && v > 0.0)
+            && !(v.is_finite() && v >= 0.5 * CONTINUOUS_GAP_S)
         {
-            return bad("deck_accel_tau_s", v, "must be finite and > 0");
+            // The observer steps once a tick (an Euler step, stable for dt < 2τ) over intervals
+            // up to CONTINUOUS_GAP_S.
+            return bad(
+                "deck_accel_tau_s",
+                v,
+                "must be finite and ≥ 0.05 s (half the longest step integrated)",
+            );
         }
         if !(self.thrust_lag_s.is_finite() && self.thrust_lag_s >= 0.0) {
             return bad("thrust_lag_s", self.thrust_lag_s, "must be finite and ≥ 0");
@@ -421,6 +429,8 @@ pub struct ControlState {
     deck_q_dot: Vector3<f64>,
     pub deck_accel_ned: Vector3<f64>,
     deck_t: Option<(f64, f64)>,
+    /// The estimator's initialisation count the observer follows (a new estimate restarts it).
+    deck_lineage: u64,
 }
 
 impl Default for ControlState {
@@ -437,6 +447,7 @@ impl Default for ControlState {
             deck_q_dot: Vector3::zeros(),
             deck_accel_ned: Vector3::zeros(),
             deck_t: None,
+            deck_lineage: 0,
         }
     }
 }
@@ -550,20 +561,33 @@ impl Controller {
     /// NED position from the target, `q = r_id · position`, obeys `q̈ = a_vehicle − a_target`
     /// exactly; the observer (poles at `−1/τ`) runs it on the IMU's inertial acceleration and
     /// corrects it towards the estimate's `q`, the correction's integral being `a_target`. A gap
-    /// over [`CONTINUOUS_GAP_S`] starts it again.
-    pub fn observe_deck(&mut self, t: f64, rel: &RelativeKinematics, reading: ImuReading) {
+    /// over [`CONTINUOUS_GAP_S`], or a new estimate (`initialisations`, the estimator's count:
+    /// a replaced estimate's `q` jumps by the old one's error), starts it again. Non-finite input
+    /// is not taken.
+    pub fn observe_deck(
+        &mut self,
+        t: f64,
+        rel: &RelativeKinematics,
+        reading: ImuReading,
+        initialisations: u64,
+    ) {
         let Some(tau) = self.cfg.deck_accel_tau_s else {
             return;
         };
-        if !(t.is_finite() && rel.is_finite() && reading.sample.is_finite()) {
+        let q = rel.r_id * rel.position;
+        let a_vehicle = reading.sample.attitude * reading.specific_force() + Vector3::z() * G0;
+        if !(t.is_finite()
+            && rel.is_finite()
+            && q.iter().chain(a_vehicle.iter()).all(|v| v.is_finite()))
+        {
             return;
         }
         let st = &mut self.state;
-        let q = rel.r_id * rel.position;
-        let a_vehicle = reading.sample.attitude * reading.specific_force() + Vector3::z() * G0;
+        let same_estimate = st.deck_lineage == initialisations;
+        st.deck_lineage = initialisations;
         match st.deck_t {
-            Some((t0, _)) if t <= t0 => {}
-            Some((t0, start)) if t - t0 < CONTINUOUS_GAP_S => {
+            Some((t0, _)) if t <= t0 && same_estimate => {}
+            Some((t0, start)) if t - t0 < CONTINUOUS_GAP_S && same_estimate => {
                 let dt = t - t0;
                 let k = 1.0 / tau;
                 let e = q - st.deck_q;
@@ -762,7 +786,9 @@ impl Controller {
         } else {
             Vector3::zeros()
         };
-        let deck = self.deck_feed_forward(t);
+        let deck = Some(self.deck_feed_forward(t))
+            .filter(|d| d.iter().all(|v| v.is_finite()))
+            .unwrap_or_default();
         let accel_wanted = rz(rel.vehicle_yaw).transpose() * (rel.r_id * accel_deck + deck - drag);
         let (accel_heading, limits) = apply_limits(&self.cfg, self.mass, &accel_wanted);
         let (thrust, roll, pitch) = thrust_attitude_from_accel(self.mass, &accel_heading);
@@ -1044,7 +1070,8 @@ mod tests {
     /// 0.5 m at 0.9 rad/s, the relative position read with 2 mm of noise, τ 0.1 s: after 10 s
     /// the observed target acceleration is within 10 % of the heave's (0.49 m/s²) RMS of the
     /// truth 3τ earlier (its group delay), and the command asks for it; before ten time
-    /// constants it asks for nothing, and a 0.5 s gap starts it again.
+    /// constants it asks for nothing; a 0.5 s gap or a new estimate starts it again, and a
+    /// non-finite sample is not taken.
     #[test]
     fn the_deck_acceleration_is_observed_and_fed_forward() {
         let mut c = Controller::new(
@@ -1095,7 +1122,7 @@ mod tests {
                     still.solve(t, &mode, None, &rel, 0.0).accel_deck
                 );
             }
-            c.observe_deck(t, &rel, r);
+            c.observe_deck(t, &rel, r, 1);
             if t > 10.0 {
                 // Its low-frequency group delay is 3τ.
                 se += (c.state().deck_accel_ned - target_accel(t - 0.3)).norm_squared();
@@ -1135,9 +1162,47 @@ mod tests {
                 sample: &s,
                 accel_bias: None,
             },
+            1,
         );
         assert_eq!(c.state().deck_accel_ned, Vector3::zeros());
         assert_eq!(c.deck_feed_forward(t + 0.5), Vector3::zeros());
+        // So does a new estimate with no gap (a relock: its position jumps by the old error),
+        // and a non-finite sample is not taken.
+        for k in 1..=400 {
+            let tk = t + 0.5 + k as f64 * 0.005;
+            let s = ImuSample { t: tk, ..s };
+            let r = ImuReading {
+                sample: &s,
+                accel_bias: None,
+            };
+            c.observe_deck(tk, &rel, r, 1);
+        }
+        let tk = t + 2.505;
+        let s = ImuSample { t: tk, ..s };
+        let bad_bias = Vector3::new(f64::NAN, 0.0, 0.0);
+        let before = *c.state();
+        c.observe_deck(
+            tk,
+            &rel,
+            ImuReading {
+                sample: &s,
+                accel_bias: Some(&bad_bias),
+            },
+            1,
+        );
+        assert_eq!(*c.state(), before, "a non-finite sample is not taken");
+        let jumped = level(Vector3::new(1.0, 0.0, 0.0), Vector3::zeros());
+        c.observe_deck(
+            tk,
+            &jumped,
+            ImuReading {
+                sample: &s,
+                accel_bias: None,
+            },
+            2,
+        );
+        assert_eq!(c.state().deck_accel_ned, Vector3::zeros());
+        assert_eq!(c.deck_feed_forward(tk), Vector3::zeros());
     }
 
     /// Why: a runner that stalls (or estimates that stop coming) for half a second must not

@@ -88,7 +88,7 @@ pub fn control_step(
     {
         controller.observe(r);
         if let Some(rel) = rel {
-            controller.observe_deck(t, rel, r);
+            controller.observe_deck(t, rel, r, est.initialisations);
         }
     }
     match (g.phase, g.mode, rel) {
@@ -123,6 +123,8 @@ pub struct EstimatorOutput {
     pub accel_bias: Option<Vector3<f64>>,
     pub last_fused_capture: Option<f64>,
     pub fusion: Option<FusionReport>,
+    /// The estimator's initialisations so far: a change is a new estimate.
+    pub initialisations: u64,
 }
 
 impl EstimatorOutput {
@@ -134,6 +136,7 @@ impl EstimatorOutput {
             accel_bias: estimator.accel_bias().map(|b| b.0),
             last_fused_capture: estimator.last_fused_capture(),
             fusion: estimator.last_fusion(),
+            initialisations: estimator.stats().initialisations,
         }
     }
 }
@@ -172,7 +175,7 @@ pub fn guidance_step(
             (Some(s), Some(r)) if r.is_finite() => {
                 // The raw specific force: a constant bias integrates to a quadratic, which the
                 // predictor's detrending removes exactly; the filter's converging estimate of it
-                // would not.
+                // would not (with a barometer the predictor learns its own, see `on_altitude`).
                 p.on_imu(s.t, &s.specific_force, &quat_to_r(&s.attitude));
                 // The spot's NED down-offset from the vehicle: the vehicle is at `position` from
                 // the spot, deck axes.

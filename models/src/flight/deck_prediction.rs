@@ -295,13 +295,17 @@ impl DeckPredictor {
         let dt = t - self.baro_t;
         self.baro_t = t;
         self.stats.altitudes += 1;
-        // The height at the sample's time (it is at most an IMU interval off the newest).
+        // The height at the sample's time, extrapolated from the newest IMU sample.
         let z = self.z + self.w * (t - imu_t);
         let offset = *self.baro_offset.get_or_insert(z + altitude);
         if dt > 1.0 {
             return true;
         }
-        // Poles at −1/τ: s³ + L1·s² + L2·s + L3 = (s + 1/τ)³.
+        // Poles at −1/τ: s³ + L1·s² + L2·s + L3 = (s + 1/τ)³, one Euler step per sample; that
+        // step is stable only for intervals well inside τ (it diverges past about τ/2), so a
+        // slower barometer corrects over at most τ/5 per sample (a lower bandwidth, not a
+        // divergence).
+        let dt = dt.min(0.2 * tau);
         let e = (offset - altitude) - z;
         let k = 1.0 / tau;
         self.z += 3.0 * k * e * dt;
@@ -696,10 +700,11 @@ mod tests {
     /// sinusoid) under a 0.05 m/s² accelerometer bias, for 300 s: the IMU alone drifts by
     /// kilometres; with a 25 Hz barometer (0.2 m of noise) and 3 s poles the height stays within
     /// 0.15 m of the truth (from its first sample on), the bias is learnt within 0.005 m/s², and
-    /// samples out of order or not finite are refused and counted.
+    /// samples out of order or not finite are refused and counted; a 1 Hz barometer on 0.5 s
+    /// poles stays bounded.
     #[test]
     fn a_barometer_bounds_the_height_drift() {
-        let run = |tau: Option<f64>| {
+        let run = |tau: Option<f64>, every: usize| {
             let c = PredictionConfig {
                 baro_time_constant_s: tau,
                 ..cfg()
@@ -727,7 +732,7 @@ mod tests {
                 // Specific force down is a_down − g; the accelerometer reads it plus its bias.
                 let a_down = -0.25 * (0.5 * t).sin();
                 p.on_imu(t, &Vector3::new(0.0, 0.0, a_down - G0 + bias), &level);
-                if i % 8 == 0 {
+                if i % every == 0 {
                     p.on_altitude(t, -down(t) + 0.2 * gauss());
                 }
                 // The height's level is the barometer's reference (the IMU's own start, 0,
@@ -739,12 +744,16 @@ mod tests {
             }
             (worst, p.bias, p.stats)
         };
-        let (drift, _, _) = run(None);
+        let (drift, _, _) = run(None, 8);
         assert!(drift > 1000.0, "the IMU alone drifts {drift:.1} m");
-        let (err, b, stats) = run(Some(3.0));
+        let (err, b, stats) = run(Some(3.0), 8);
         assert!(err < 0.15, "baro-inertial height off by {err:.3} m");
         assert!((b - 0.05).abs() < 0.005, "bias {b}");
         assert_eq!(stats.altitudes, 7500);
+        // A barometer slow for its poles (1 Hz against τ 0.5 s, where one Euler step per sample
+        // would diverge) corrects less per sample but stays bounded.
+        let (slow, _, _) = run(Some(0.5), 200);
+        assert!(slow < 5.0, "1 Hz barometer, τ 0.5 s: off by {slow:.2} m");
         let mut p = DeckPredictor::new(&PredictionConfig {
             baro_time_constant_s: Some(3.0),
             ..cfg()

@@ -1497,6 +1497,7 @@ mod tests {
                 rows: 16,
                 nis: 16.0,
             }),
+            initialisations: initialisation,
         };
         let mut t = 0.0;
         let mut fuse = |g: &mut Guidance, seen: &mut Option<f64>, init: u64, with: bool| {
@@ -1569,6 +1570,7 @@ mod tests {
             }),
             accel_bias: None,
             last_fused_capture: Some(last_fused_capture),
+            initialisations: fusion.map_or(0, |f| f.initialisation),
             fusion,
         }
     }

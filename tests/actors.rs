@@ -21,38 +21,49 @@ fn actor_opts(seed: u64, faults: FaultPlan) -> ActorRunOptions {
     }
 }
 
+/// Flies `sc` with `seed` through the lockstep loop and through the actors and asserts the two
+/// command sequences equal float for float, with the same touchdown and nothing lost or
+/// restarted; returns the lockstep run's summary.
+fn assert_actors_equal_lockstep(
+    name: &str,
+    sc: &deckland_models::world::scenario::Scenario,
+    seed: u64,
+) -> deckland_models::world::runner::Summary {
+    let lock = run(
+        sc,
+        RunOptions {
+            seed,
+            record: false,
+            keep_commands: true,
+        },
+    )
+    .unwrap();
+    let act = run_actors(sc, &actor_opts(seed, FaultPlan::default())).unwrap();
+    println!("{name}: lockstep {}", describe(&lock.summary));
+    println!("{name}: actors   {}", describe(&act.result.summary));
+    assert_eq!(
+        act.result.commands.len(),
+        lock.commands.len(),
+        "{name}: number of commands"
+    );
+    for (i, (a, b)) in act.result.commands.iter().zip(&lock.commands).enumerate() {
+        assert_eq!(a, b, "{name}: command {i} differs");
+    }
+    assert_eq!(
+        act.result.summary.touchdown.map(|t| t.rel_velocity),
+        lock.summary.touchdown.map(|t| t.rel_velocity)
+    );
+    assert_eq!(act.lost_messages, 0);
+    assert_eq!(act.restarts, 0);
+    lock.summary
+}
+
 /// Three runners, one core: the same scenario and seed through the actors and through the
 /// lockstep loop give the same command sequence, float for float.
 #[test]
 fn actors_and_lockstep_agree_float_for_float() {
     for (name, seed) in [("paper-moving", 3), ("paper-stationary", 4)] {
-        let sc = scenario(name);
-        let lock = run(
-            &sc,
-            RunOptions {
-                seed,
-                record: false,
-                keep_commands: true,
-            },
-        )
-        .unwrap();
-        let act = run_actors(&sc, &actor_opts(seed, FaultPlan::default())).unwrap();
-        println!("{name}: lockstep {}", describe(&lock.summary));
-        println!("{name}: actors   {}", describe(&act.result.summary));
-        assert_eq!(
-            act.result.commands.len(),
-            lock.commands.len(),
-            "{name}: number of commands"
-        );
-        for (i, (a, b)) in act.result.commands.iter().zip(&lock.commands).enumerate() {
-            assert_eq!(a, b, "{name}: command {i} differs");
-        }
-        assert_eq!(
-            act.result.summary.touchdown.map(|t| t.rel_velocity),
-            lock.summary.touchdown.map(|t| t.rel_velocity)
-        );
-        assert_eq!(act.lost_messages, 0);
-        assert_eq!(act.restarts, 0);
+        assert_actors_equal_lockstep(name, &scenario(name), seed);
     }
 }
 
@@ -64,6 +75,7 @@ fn actors_and_lockstep_agree_float_for_float() {
 /// equal float for float, and the forecast decided (a window opened and the descent committed).
 #[test]
 fn actors_and_lockstep_agree_with_a_barometer_and_a_forecast() {
+    use deckland_models::flight::phases::Reason;
     let mut sc = scenario("full-scale-commit");
     assert!(sc.baro.rate_hz > 0.0, "the scenario has a barometer");
     let c = sc.phases.commit.as_mut().expect("a commit decision");
@@ -75,32 +87,14 @@ fn actors_and_lockstep_agree_with_a_barometer_and_a_forecast() {
     c.prediction.min_history_s = 24.0;
     c.prediction.window_s = 60.0;
     c.prediction.order = 8;
-    let seed = 5;
-    let lock = run(
-        &sc,
-        RunOptions {
-            seed,
-            record: false,
-            keep_commands: true,
-        },
-    )
-    .unwrap();
-    let act = run_actors(&sc, &actor_opts(seed, FaultPlan::default())).unwrap();
-    println!("lockstep {}", describe(&lock.summary));
-    println!("actors   {}", describe(&act.result.summary));
-    use deckland_models::flight::phases::Reason;
+    let lock = assert_actors_equal_lockstep("full-scale-commit", &sc, 5);
     assert!(
-        lock.summary
-            .phase_events
+        lock.phase_events
             .iter()
             .any(|e| e.reason == Reason::Committed),
         "the forecast opened a window: {:?}",
-        lock.summary.phase_events
+        lock.phase_events
     );
-    assert_eq!(act.result.commands.len(), lock.commands.len());
-    for (i, (a, b)) in act.result.commands.iter().zip(&lock.commands).enumerate() {
-        assert_eq!(a, b, "command {i} differs");
-    }
 }
 
 /// With rendered frames through the OpenCV pipeline too: the actors and the lockstep loop fly

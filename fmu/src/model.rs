@@ -169,6 +169,7 @@ impl Model {
         if self.values.bools[rf.panic] {
             panic!("test.panic_in_do_step is set");
         }
+        let baro = self.baro_sample(t);
         let core = self.core.as_mut().ok_or("the flight core is not built")?;
         let counter = self.values.ints[rf.counter];
         if counter != self.last_counter {
@@ -232,8 +233,6 @@ impl Model {
         if core.on_imu(&sample).is_err() {
             self.imu_rejected += 1;
         }
-        let baro = self.baro_sample(t);
-        let core = self.core.as_mut().ok_or("the flight core is not built")?;
         core.on_autopilot(&AutopilotStatus {
             t,
             landed: self.values.bools[rf.landed],

@@ -7,7 +7,7 @@
 //! offboard-loss failsafe).
 
 use actix::prelude::*;
-use deckland_models::flight::types::{AutopilotStatus, Command, CommandMode, OperatorCommand};
+use deckland_models::flight::types::{Command, CommandMode, OperatorCommand};
 use deckland_models::world::runner::WorldSim;
 
 use super::child::{Clock, secs};
@@ -117,12 +117,8 @@ impl WorldActor {
             }
             // As the lockstep runner: the status (with its barometer sample) before the tick
             // this IMU sample makes.
-            if let (Some(b), Some(a)) = (start.baro, &self.autopilot_status) {
-                a.do_send(AutopilotStatusMsg(AutopilotStatus {
-                    t: start.t,
-                    landed: false,
-                    baro: Some(b),
-                }));
+            if let (Some(_), Some(a)) = (start.baro, &self.autopilot_status) {
+                a.do_send(AutopilotStatusMsg(start.autopilot_status()));
             }
             if let Some(i) = &self.imu {
                 i.do_send(ImuMsg(imu));

@@ -475,13 +475,12 @@ impl DeckPredictor {
             return true;
         }
         bwd[..nf].copy_from_slice(&fwd[..nf]);
-        let n = nf;
         let mut a = [0.0; MAX_ORDER];
         let mut prev = [0.0; MAX_ORDER];
         for k in 0..p {
             let mut num = 0.0;
             let mut den = 0.0;
-            for i in k + 1..n {
+            for i in k + 1..nf {
                 num += fwd[i] * bwd[i - 1];
                 den += fwd[i] * fwd[i] + bwd[i - 1] * bwd[i - 1];
             }
@@ -498,7 +497,7 @@ impl DeckPredictor {
             for i in 0..k {
                 a[i] = prev[i] - refl * prev[k - 1 - i];
             }
-            for i in (k + 1..n).rev() {
+            for i in (k + 1..nf).rev() {
                 let f = fwd[i];
                 let b = bwd[i - 1];
                 fwd[i] = f - refl * b;
@@ -523,7 +522,6 @@ impl DeckPredictor {
             p
         };
         m.var = var;
-        let n = self.len;
         let r = self.cfg.observation_noise[c].powi(2);
         let var0 = x[..n].iter().map(|v| v * v).sum::<f64>() / n as f64;
         tabulate(m, p, r, var0, &x[..n], &mut self.kf);

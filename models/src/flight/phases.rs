@@ -260,17 +260,15 @@ impl ContactCheck {
         let (s_pos, s_vel, s_vel_z) = (xy(POS), xy(VEL), sigma[VEL + 2]);
         let (s_att, s_rate) = (xy(ATT), xy(RATE));
         let t_c = if p.t_c.is_finite() { p.t_c } else { 0.0 };
-        let b = ContactPrediction {
+        let mut b = ContactPrediction {
             vertical_speed: p.vertical_speed + z * s_vel_z,
             horizontal_speed: p.horizontal_speed + z * s_vel,
             miss: p.miss + z * (s_pos + s_vel * t_c),
             tilt_deg: p.tilt_deg + z * s_att.hypot(s_rate * t_c).to_degrees(),
             ..p
         };
-        ContactPrediction {
-            pass: self.within(&b),
-            ..b
-        }
+        b.pass = self.within(&b);
+        b
     }
 
     fn within(&self, p: &ContactPrediction) -> bool {
@@ -308,7 +306,7 @@ impl ContactCheck {
             .clamp(-1.0, 1.0)
             .acos()
             .to_degrees();
-        let p = ContactPrediction {
+        let mut p = ContactPrediction {
             t_c,
             vertical_speed,
             horizontal_speed,
@@ -316,10 +314,8 @@ impl ContactCheck {
             tilt_deg,
             pass: false,
         };
-        ContactPrediction {
-            pass: self.within(&p),
-            ..p
-        }
+        p.pass = self.within(&p);
+        p
     }
 }
 

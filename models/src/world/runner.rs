@@ -348,6 +348,18 @@ pub struct StepStart {
     pub deck: DeckState,
 }
 
+impl StepStart {
+    /// The simulated autopilot's status at this step: in the air (contact ends the run), with
+    /// the barometer's sample when it has one.
+    pub fn autopilot_status(&self) -> AutopilotStatus {
+        AutopilotStatus {
+            t: self.t,
+            landed: false,
+            baro: self.baro,
+        }
+    }
+}
+
 /// What the world delivers at the end of a step, before the next IMU tick: camera frames whose
 /// latency has run out by then, and the scripted operator command.
 #[derive(Clone, Debug, Default)]
@@ -923,11 +935,7 @@ impl Lockstep {
             if self.core.on_imu(imu).is_err() {
                 self.imu_rejected += 1;
             }
-            let status = AutopilotStatus {
-                t: start.t,
-                landed: false,
-                baro: start.baro,
-            };
+            let status = start.autopilot_status();
             if status.baro.is_some() {
                 self.recorder
                     .trace_guidance(GuidanceEvent::Autopilot(status));

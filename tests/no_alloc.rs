@@ -151,6 +151,7 @@ fn flight_core_steps_with_the_deck_forecast_do_not_allocate() {
             observation_noise: [0.01, 0.002, 0.002],
             integrated: [true, false, false],
             baro_time_constant_s: Some(3.0),
+            trend_degree: [2; 3],
         },
     });
     assert_eq!(

@@ -4,8 +4,9 @@
 //! The method is the autoregressive one of the ship-motion prediction literature (Triantafyllou,
 //! Bodson & Athans 1983 used a Kalman filter on a fitted ARMA model; Yumori 1981 and the
 //! quiescent-period predictors since fit AR models to the recent motion): each channel is sampled
-//! at `sample_hz`, the last `window_s` of it detrended (a quadratic: the vehicle's inertial height,
-//! integrated from the accelerometer, drifts with its bias), an AR(`order`) model
+//! at `sample_hz`, the last `window_s` of it detrended (a polynomial of `trend_degree`, by default
+//! a quadratic: the vehicle's inertial height, integrated from the accelerometer, drifts with its
+//! bias), an AR(`order`) model
 //! fitted by Burg's method (Burg 1975; the lattice recursion of Kay & Marple 1981, §III-B), and
 //! the model run forward from the newest samples (or, with `observation_noise`, from the state a
 //! Kalman filter of the fitted model in companion form gives at the newest sample, as Triantafyllou
@@ -71,6 +72,20 @@ pub struct PredictionConfig {
     /// otherwise dominates the heave's error. Absent: the IMU's height alone.
     #[serde(default)]
     pub baro_time_constant_s: Option<f64>,
+    /// Degree of the polynomial trend taken out of each channel's window before the fit (0 its
+    /// mean, 1 a line, 2 a quadratic) and held at its newest value in the forecast. The heave
+    /// needs 2 (the IMU's height drifts by a quadratic). Roll and pitch are absolute, but what
+    /// suits them depends on their errors: on a few periods of a clean swell a quadratic misses
+    /// the mean at the window's end (a 10° roll at 8 s over 40 s: by 1.4° RMS) and that miss is
+    /// forecast as motion (the lively paper deck, 1.5 s ahead: roll 43 % of its RMS with 2, 19 %
+    /// with 0); at full scale the estimate's slow attitude error at range is what a quadratic
+    /// takes out (SS4, 2 s ahead: roll 70 % with 2, 76 % with 0). Default `[2, 2, 2]`.
+    #[serde(default = "default_trend_degree")]
+    pub trend_degree: [usize; CHANNELS],
+}
+
+fn default_trend_degree() -> [usize; CHANNELS] {
+    [2; CHANNELS]
 }
 
 impl PredictionConfig {
@@ -99,6 +114,12 @@ impl PredictionConfig {
             && !(tau.is_finite() && tau >= 0.5)
         {
             return Err(format!("baro_time_constant_s must be ≥ 0.5 s, got {tau}"));
+        }
+        if self.trend_degree.iter().any(|&d| d > 2) {
+            return Err(format!(
+                "trend_degree must be 0, 1 or 2 per channel, got {:?}",
+                self.trend_degree
+            ));
         }
         if self.integrated.iter().any(|&i| i) && self.order >= MAX_ORDER {
             return Err(format!(
@@ -424,14 +445,22 @@ impl DeckPredictor {
     fn fit(&mut self, c: usize) -> bool {
         let n = self.len;
         let p = self.cfg.order;
-        // Quadratic trend by least squares on τ = −back (normal equations, 3 × 3).
+        // The trend `c0 + c1·τ + c2·τ²` by least squares on τ = −back (normal equations, 3 × 3),
+        // the terms above the channel's degree held at 0 (a unit row and column of their own).
+        let degree = self.cfg.trend_degree[c];
         let mut ata = Matrix3::zeros();
         let mut atb = Vector3::zeros();
         for back in 0..n {
             let tau = -(back as f64);
-            let phi = Vector3::new(1.0, tau, tau * tau);
+            let mut phi = Vector3::new(1.0, tau, tau * tau);
+            for j in degree + 1..3 {
+                phi[j] = 0.0;
+            }
             ata += phi * phi.transpose();
             atb += phi * self.sample(c, back);
+        }
+        for j in degree + 1..3 {
+            ata[(j, j)] = 1.0;
         }
         let Some(coef) = ata.try_inverse().map(|inv| inv * atb) else {
             return false;
@@ -621,6 +650,7 @@ mod tests {
             observation_noise: [0.0; 3],
             integrated: [false; 3],
             baro_time_constant_s: None,
+            trend_degree: [2; 3],
         }
     }
 
@@ -754,6 +784,7 @@ mod tests {
         assert!(slow < 5.0, "1 Hz barometer, τ 0.5 s: off by {slow:.2} m");
         let mut p = DeckPredictor::new(&PredictionConfig {
             baro_time_constant_s: Some(3.0),
+            trend_degree: [2; 3],
             ..cfg()
         })
         .unwrap();
@@ -761,6 +792,39 @@ mod tests {
         assert!(p.on_altitude(1.0, 5.0));
         assert!(!p.on_altitude(1.0, 5.0) && !p.on_altitude(2.0, f64::NAN));
         assert_eq!(p.stats.altitudes_rejected, 2);
+    }
+
+    /// Why: a quadratic detrend on a channel that does not drift misses the channel's mean at the
+    /// window's end when the window holds only a few periods, and the forecast carries that miss
+    /// as motion. What: a single clean swell (0.1 m at 6 s) over a 40 s window, 2 s ahead: the
+    /// mean taken out (`trend_degree` 0) forecasts it at least twice as well as the quadratic, and
+    /// a degree above 2 is refused by name.
+    #[test]
+    fn a_channel_without_drift_is_detrended_by_its_mean() {
+        let swell = |t: f64| 0.1 * (std::f64::consts::TAU * t / 6.0).sin();
+        let errors = |degree: usize| {
+            let c = PredictionConfig {
+                window_s: 40.0,
+                min_history_s: 16.0,
+                trend_degree: [degree, 2, 2],
+                ..cfg()
+            };
+            heave_forecast_errors(&c, swell)
+        };
+        let (quadratic, rms, _) = errors(2);
+        let (mean, _, z) = errors(0);
+        eprintln!(
+            "RMS error of {rms:.3} m: quadratic {quadratic:.4} m, mean {mean:.4} m ({z:.2} σ)"
+        );
+        assert!(
+            mean < 0.5 * quadratic,
+            "mean {mean:.4} m, quadratic {quadratic:.4} m"
+        );
+        let c = PredictionConfig {
+            trend_degree: [3, 2, 2],
+            ..cfg()
+        };
+        assert!(DeckPredictor::new(&c).unwrap_err().contains("trend_degree"));
     }
 
     #[test]

@@ -12,6 +12,8 @@
 //! `abort_height` above the deck and may a retry follow. An estimate that failed its check is
 //! never flown toward the deck.
 
+use std::f64::consts::FRAC_PI_2;
+
 use arrayvec::ArrayVec;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -375,7 +377,8 @@ pub struct CommitConfig {
     /// Largest heave rate of the touchdown spot at contact, m/s (the touchdown criteria's vertical
     /// speed less the touchdown controller's own descent rate and a margin).
     pub max_heave_rate: f64,
-    /// Largest deck roll or pitch at contact, deg.
+    /// Largest deck tilt at contact, deg: the normal's angle from the vertical, as the contact
+    /// check and the touchdown criteria count it (roll and pitch together, not each alone).
     pub max_tilt_deg: f64,
     /// One-sided confidence of each test, in (0.5, 1).
     pub confidence: f64,
@@ -452,6 +455,17 @@ fn all_positive(values: &[(&'static str, f64)]) -> Result<(), PhaseConfigError> 
 fn default_min_fused_markers() -> usize {
     1
 }
+
+/// The deck's tilt (its normal's angle from the vertical, rad) with roll and pitch each at their
+/// bound: `cos tilt = cos φ · cos θ`, the normal's vertical component under any yaw. Each bound is
+/// one-sided at the test's confidence, so both at once is conservative.
+fn tilt_bound(roll: f64, pitch: f64) -> f64 {
+    let c = roll.min(FRAC_PI_2).cos() * pitch.min(FRAC_PI_2).cos();
+    c.clamp(-1.0, 1.0).acos()
+}
+
+/// After a go-around, the share of the commit height the gap must regain before a window is tested.
+const REGAINED: f64 = 0.9;
 
 fn default_max_deck_tilt_deg() -> f64 {
     30.0
@@ -642,6 +656,10 @@ pub struct Guidance {
     waiting_since: f64,
     #[serde(default)]
     committed: bool,
+    /// Back in the wait after a go-around, not yet at the commit height again: no window is
+    /// tested until it is (the contact is timed from there).
+    #[serde(default)]
+    regaining: bool,
     /// The contact's time after a commit, s.
     contact_time: f64,
     /// The newest capture fused with at least `min_fused_markers` lights.
@@ -759,6 +777,7 @@ impl Guidance {
             predictor,
             waiting_since: 0.0,
             committed: false,
+            regaining: false,
             contact_time,
             well_fused: None,
             confirmed: false,
@@ -860,9 +879,30 @@ impl Guidance {
         reason: Reason,
     ) {
         self.tau.stop();
+        self.regaining = false;
         self.hold_gap = trusted.map(|r| self.hold_point(r));
         self.abort_since = t;
         self.go(events, t, Phase::Abort, reason);
+    }
+
+    /// A contact the check refused: after a commit, a go-around to the commit height to wait for
+    /// the next window (issue 14: "otherwise hold at the commit height relative to the deck and
+    /// wait"), the wait's clock running on from its first arrival, so `max_wait_s` still bounds
+    /// it; without one (or not committed), the wave-off: abort, climb, hold, retry.
+    fn refuse_contact(
+        &mut self,
+        events: &mut ArrayVec<PhaseEvent, 4>,
+        t: f64,
+        r: &RelativeKinematics,
+    ) {
+        if self.cfg.commit.is_some() && self.committed {
+            self.tau.stop();
+            self.committed = false;
+            self.regaining = true;
+            self.go(events, t, Phase::Waiting, Reason::ContactCheck);
+        } else {
+            self.enter_abort(events, t, Some(r), Reason::ContactCheck);
+        }
     }
 
     /// The contact check on `r` (from the switch down to its final gap), recorded in
@@ -906,9 +946,10 @@ impl Guidance {
             ) {
                 (Some(w), Some(r), Some(q)) => {
                     rate = rate.max(w.rate.abs() + z * w.sigma_rate);
-                    tilt = tilt
-                        .max(r.value.abs() + z * r.sigma)
-                        .max(q.value.abs() + z * q.sigma);
+                    tilt = tilt.max(tilt_bound(
+                        r.value.abs() + z * r.sigma,
+                        q.value.abs() + z * q.sigma,
+                    ));
                 }
                 _ => complete = false,
             }
@@ -1088,13 +1129,14 @@ impl Guidance {
                     {
                         self.tau.stop();
                         self.waiting_since = t;
+                        self.regaining = false;
                         self.go(events, t, Phase::Waiting, Reason::CommitHeight);
                     } else if gap_z <= self.touchdown.switch_gap {
                         if self.contact_ok(r, est) {
                             self.tau.stop();
                             self.go(events, t, Phase::Touchdown, Reason::TouchdownGap);
                         } else {
-                            self.enter_abort(events, t, Some(r), Reason::ContactCheck);
+                            self.refuse_contact(events, t, r);
                         }
                     }
                 } else if self.phase == Phase::Touchdown
@@ -1102,14 +1144,18 @@ impl Guidance {
                     && !self.contact_ok(r, est)
                 {
                     // The estimate is consistent here (the checks above): its hold is flown.
-                    self.enter_abort(events, t, Some(r), Reason::ContactCheck);
+                    self.refuse_contact(events, t, r);
                 } else if self.phase == Phase::Waiting
                     && let Some(c) = self.cfg.commit.as_ref()
                 {
-                    let (max_wait, descent) = (c.max_wait_s, c.descent_s);
+                    let (max_wait, descent, height) = (c.max_wait_s, c.descent_s, c.height);
+                    if self.regaining && rel.is_some_and(|r| -r.position.z >= REGAINED * height) {
+                        self.regaining = false;
+                    }
                     if t - self.waiting_since > max_wait {
                         self.enter_abort(events, t, trusted, Reason::WaveOff);
                     } else if let Some(r) = trusted
+                        && !self.regaining
                         && self.window_open(t)
                     {
                         self.committed = true;
@@ -1645,7 +1691,12 @@ mod tests {
     }
 
     fn committing_guidance() -> Guidance {
+        committing_guidance_with(None, TouchdownModel::at(0.1))
+    }
+
+    fn committing_guidance_with(check: Option<ContactCheck>, td: TouchdownModel) -> Guidance {
         let mut c = cfg();
+        c.contact_check = check;
         c.commit = Some(CommitConfig {
             height: 0.5,
             descent_s: 2.0,
@@ -1663,6 +1714,7 @@ mod tests {
                 observation_noise: [0.0; 3],
                 integrated: [false; 3],
                 baro_time_constant_s: None,
+                trend_degree: [2; 3],
             },
         });
         let g = GuidanceConfig {
@@ -1671,7 +1723,80 @@ mod tests {
             touchdown_point: [0.0; 3],
             cg_height: 0.1,
         };
-        Guidance::new(&c, &g, TouchdownModel::at(0.1)).unwrap()
+        Guidance::new(&c, &g, td).unwrap()
+    }
+
+    /// A predictor that has seen 3 s of a still, level deck 0.45 m below a hovering vehicle.
+    fn seen_still(g: &mut Guidance) {
+        let p = g.predictor.as_mut().unwrap();
+        let level = nalgebra::Matrix3::identity();
+        for k in 0..=600 {
+            let t = k as f64 * 0.005;
+            p.on_imu(
+                t,
+                &Vector3::new(0.0, 0.0, -crate::flight::frames::G0),
+                &level,
+            );
+            p.on_estimate(t, 0.45, &level);
+        }
+        assert!(p.ready());
+    }
+
+    /// Why: after a commit, a contact the last look refuses is one window missed, not a failed
+    /// approach: the issue's design holds at the commit height and waits for the next window, and
+    /// a full wave-off (climb, settle, approach again) costs a lively deck several windows. What:
+    /// committed, the contact check at the switch refuses a rolling deck: back to waiting
+    /// (`contact-check`, its numbers in the event), held at the commit height; no window is
+    /// tested until the gap is back at the commit height, then the next commits; and the wait's
+    /// clock runs on from its first arrival, so `max_wait_s` still waves off.
+    #[test]
+    fn a_refused_contact_after_a_commit_goes_around_to_the_commit_height() {
+        let still = estimate(0.0, 0.01);
+        let mut rolling = estimate(0.0, 0.01);
+        rolling.x[RATE] = 1.0;
+        let committed = || {
+            let mut g = committing_guidance_with(
+                Some(contact_check()),
+                touchdown_at_half_a_metre_a_second(),
+            );
+            seen_still(&mut g);
+            g.set_autonomy(true);
+            prove(&mut g);
+            step(&mut g, 2.9, Some(&still), Some(&rel(-0.8)), 2.9);
+            step(&mut g, 2.95, Some(&still), Some(&rel(-0.8)), 2.95);
+            step(&mut g, 3.0, Some(&still), Some(&rel(-0.45)), 3.0);
+            let (o, _) = step(&mut g, 3.0, Some(&still), Some(&rel(-0.45)), 3.0);
+            assert_eq!(o.phase, Phase::Approach);
+            let (o, ev) = step(&mut g, 3.1, Some(&rolling), Some(&rel(-0.09)), 3.1);
+            assert_eq!(
+                (o.phase, ev[0].reason),
+                (Phase::Waiting, Reason::ContactCheck)
+            );
+            assert_eq!(ev[0].detail, g.last_contact.map(Decision::Contact));
+            assert_eq!(
+                o.mode,
+                Some(ControlMode::Hold {
+                    gap: Vector3::new(0.0, 0.0, -0.5)
+                })
+            );
+            g
+        };
+        let mut g = committed();
+        let tested = g.last_window.map(|w| w.t);
+        let (o, ev) = step(&mut g, 3.2, Some(&still), Some(&rel(-0.2)), 3.2);
+        assert!(o.phase == Phase::Waiting && ev.is_empty());
+        assert_eq!(g.last_window.map(|w| w.t), tested, "no window tested below");
+        let (o, ev) = step(&mut g, 3.4, Some(&still), Some(&rel(-0.46)), 3.4);
+        assert_eq!(
+            (o.phase, ev[0].reason),
+            (Phase::Approach, Reason::Committed)
+        );
+        // Never back at the commit height: waved off 3 s after the first arrival.
+        let mut g = committed();
+        let (o, _) = step(&mut g, 5.9, Some(&still), Some(&rel(-0.2)), 5.9);
+        assert_eq!(o.phase, Phase::Waiting);
+        let (o, ev) = step(&mut g, 6.1, Some(&still), Some(&rel(-0.2)), 6.1);
+        assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::WaveOff));
     }
 
     /// Why: a touchdown is only committed into a window the deck-motion forecast says is safe;
@@ -1738,6 +1863,51 @@ mod tests {
         // Committed: the approach does not stop at the commit height again.
         let (o, _) = step(&mut g, 3.1, Some(&e), Some(&rel(-0.4)), 3.1);
         assert_eq!(o.phase, Phase::Approach);
+    }
+
+    /// Why: the touchdown criteria count the deck's tilt as its normal's angle from the vertical,
+    /// roll and pitch together; a commit test of each alone opens windows on a deck rolled and
+    /// pitched at once beyond the limit (the lively paper deck: committed at 8.5° each, met by
+    /// the contact check at 9.5–12.3° of tilt, waved off four times a run). What: over a deck held
+    /// still at roll 4° and pitch 4° (each below the 5° limit, tilted 5.66°) the window stays
+    /// shut; at roll 4° and pitch 0 it opens.
+    #[test]
+    fn the_commit_test_counts_roll_and_pitch_together_as_tilt() {
+        let e = estimate(0.0, 0.01);
+        let window_after_still_deck = |roll_deg: f64, pitch_deg: f64| {
+            let mut g = committing_guidance();
+            let p = g.predictor.as_mut().unwrap();
+            let level = nalgebra::Matrix3::identity();
+            let r_id = crate::flight::frames::euler_to_r(
+                roll_deg.to_radians(),
+                pitch_deg.to_radians(),
+                0.3,
+            );
+            for k in 0..=600 {
+                let t = k as f64 * 0.005;
+                p.on_imu(
+                    t,
+                    &Vector3::new(0.0, 0.0, -crate::flight::frames::G0),
+                    &level,
+                );
+                p.on_estimate(t, 0.45, &r_id);
+            }
+            assert!(p.ready());
+            g.set_autonomy(true);
+            prove(&mut g);
+            step(&mut g, 2.9, Some(&e), Some(&rel(-0.8)), 2.9);
+            step(&mut g, 2.95, Some(&e), Some(&rel(-0.8)), 2.95);
+            step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
+            step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
+            (g.phase(), g.last_window.unwrap())
+        };
+        let (phase, w) = window_after_still_deck(4.0, 4.0);
+        let tilt = (4f64.to_radians().cos().powi(2)).acos().to_degrees();
+        assert_eq!(phase, Phase::Waiting, "{w:?}");
+        assert!(!w.pass && (w.tilt_bound_deg - tilt).abs() < 0.01, "{w:?}");
+        let (phase, w) = window_after_still_deck(4.0, 0.0);
+        assert_eq!(phase, Phase::Approach, "{w:?}");
+        assert!(w.pass && (w.tilt_bound_deg - 4.0).abs() < 0.01, "{w:?}");
     }
 
     fn touchdown_at_half_a_metre_a_second() -> TouchdownModel {

@@ -1,4 +1,6 @@
-//! The command line: `deckland sim`, `deckland scenarios`, `deckland check-config`.
+//! The command line: `deckland sim`, `campaign`, `report`, `forecast`, `replay`, `fly`, `sitl`,
+//! `detect`, `margins`, the configuration dumps and checks, and `scenarios`
+//! (`deckland --help` lists each with its options).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;

@@ -1,5 +1,13 @@
-//! deckland: the application crate. For now the simulator front end: scenario loading
-//! ([`config`]), one simulated landing with its outputs ([`sim`]) and the command line ([`cli`]).
+//! deckland: the onboard application and the command line around it.
+//!
+//! - [`app`]: the actix actors (sensing, estimation, guidance, control, the flight log, the
+//!   simulated world's actor) and their supervision; [`links`] and [`sensing`]: the MAVLink
+//!   autopilot and ground-station links and the OpenCV camera; [`flightlog`]: the MCAP log.
+//! - The simulator front end: scenario loading ([`config`]), one landing with its outputs
+//!   ([`sim`]), Monte Carlo campaigns and sweeps ([`campaign`], [`stats`]), the forecast check
+//!   ([`forecast`]), figures and tables ([`report`]), log replay ([`replay`]) and the autopilot
+//!   emulator ([`sitl`]).
+//! - [`cli`]: the `deckland` command line over all of it.
 
 pub mod app;
 pub mod campaign;

@@ -1,5 +1,6 @@
-//! `deckland sim`: one simulated landing through the lockstep runner, its human summary,
-//! `summary.json` and `timeseries.csv`.
+//! `deckland sim`: one simulated landing through the runner asked for (the lockstep loop, the
+//! actors, or the actors in real time), its human summary, `summary.json`, `timeseries.csv` and
+//! the flight log `flight.mcap`.
 
 use std::fmt::Write as _;
 use std::fs::{self, File};

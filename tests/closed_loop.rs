@@ -301,8 +301,10 @@ fn a_high_sea_is_landed_or_waved_off_never_unsafe() {
 /// Why: a deck livelier than the paper's (periods × 0.4, amplitudes × 2: tilted 7–12° at every
 /// moment) is only landed by timing the contact into a tilt window. What: the campaign file
 /// `docs/campaigns/paper-lively.toml` (the commit decision, the contact check, gains and process
-/// noise sized to the deck, vision trusted from fusions of two lights), 16 seeded runs: none
-/// unsafe, at least 12 landed safely (80.5 % of 200 in docs/results.md).
+/// noise sized to the deck, vision trusted from fusions of two lights, the tilt tested as roll
+/// and pitch together, a go-around after a refused contact), 48 seeded runs: none unsafe, at least
+/// 45 landed safely (97.8 % of 1000 in docs/results.md; 92 % before the go-around and the tilt
+/// tested together, 71 % with the tilt together at the old 8.5° limit).
 #[test]
 fn a_lively_paper_deck_is_landed_in_its_windows() {
     let sc = deckland::config::load_scenario(concat!(
@@ -310,7 +312,7 @@ fn a_lively_paper_deck_is_landed_in_its_windows() {
         "/../docs/campaigns/paper-lively.toml"
     ))
     .expect("docs/campaigns/paper-lively.toml");
-    let runs = fly_seeds(&sc, 14_101..14_117);
+    let runs = fly_seeds(&sc, 14_101..14_149);
     for s in &runs {
         println!("{}", describe(s));
         assert!(
@@ -320,7 +322,7 @@ fn a_lively_paper_deck_is_landed_in_its_windows() {
         );
     }
     let landed = runs.iter().filter(|s| s.safe).count();
-    assert!(landed >= 12, "{landed} of {} landed safely", runs.len());
+    assert!(landed >= 45, "{landed} of {} landed safely", runs.len());
 }
 
 /// Why: a deck at sea shows lights that are not the landing lights, and the landing lights drop

@@ -78,8 +78,8 @@ pub struct PredictionConfig {
     /// suits them depends on their errors: on a few periods of a clean swell a quadratic misses
     /// the mean at the window's end (a 10° roll at 8 s over 40 s: by 1.4° RMS) and that miss is
     /// forecast as motion (the lively paper deck, 1.5 s ahead: roll 43 % of its RMS with 2, 19 %
-    /// with 0); at full scale the estimate's slow attitude error at range is what a quadratic
-    /// takes out (SS4, 2 s ahead: roll 70 % with 2, 76 % with 0). Default `[2, 2, 2]`.
+    /// with 0); over the 20 periods of full scale's 180 s window it makes no measurable
+    /// difference (SS4, 2 s ahead: roll 76 % either way). Default `[2, 2, 2]`.
     #[serde(default = "default_trend_degree")]
     pub trend_degree: [usize; CHANNELS],
 }

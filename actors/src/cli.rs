@@ -591,14 +591,14 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
     tracing::info!(
         wall_s = started.elapsed().as_secs_f64(),
         sim_s = result.summary.sim_time,
-        outcome = %sim::tag(&result.summary.outcome),
+        outcome = %crate::flightlog::tag(&result.summary.outcome),
         "run finished"
     );
     let header = crate::flightlog::LogHeader {
         program: "sim",
         scenario: sc.name.clone(),
         seed: Some(args.seed),
-        runner: sim::tag(&args.runner),
+        runner: crate::flightlog::tag(&args.runner),
         flight: Some(sc.flight_config()),
     };
     let written = sim::write_outputs(&args.out, result, header, &faults, &flown.supervision)

@@ -29,7 +29,7 @@ use mcap::records::MessageHeader;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
 
-use crate::sim::{STATE_NAMES, tag};
+use deckland_models::flight::types::STATE_NAMES;
 
 /// The channels of a flight log: topic and schema name.
 pub const CHANNELS: [(&str, &str); 16] = [
@@ -58,17 +58,6 @@ pub struct SupervisionEvent {
     pub child: String,
     pub reason: String,
     pub escalate: bool,
-}
-
-impl From<&crate::app::messages::ChildFailed> for SupervisionEvent {
-    fn from(f: &crate::app::messages::ChildFailed) -> Self {
-        SupervisionEvent {
-            t: f.t,
-            child: f.child.to_string(),
-            reason: f.reason.clone(),
-            escalate: f.escalate,
-        }
-    }
 }
 
 /// Who wrote the log and what it flew.
@@ -1280,6 +1269,15 @@ pub fn read(path: &Path) -> anyhow::Result<ReadLog> {
         counts,
         truncated,
     })
+}
+
+/// Kebab-case name of a serde unit enum value (outcome, reason).
+pub fn tag(v: &impl serde::Serialize) -> String {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => s,
+        Ok(other) => other.to_string(),
+        Err(_) => "?".to_string(),
+    }
 }
 
 #[cfg(test)]

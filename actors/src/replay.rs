@@ -96,7 +96,7 @@ pub fn run(log: &Path, config: Option<&str>, out: Option<&Path>) -> anyhow::Resu
 
 fn write_ticks(path: &Path, ticks: &[TickOutput]) -> anyhow::Result<()> {
     let mut s = String::from("t,phase,cmd_mode,cmd_thrust,cmd_roll,cmd_pitch,cmd_yaw");
-    for n in crate::sim::STATE_NAMES {
+    for n in deckland_models::flight::types::STATE_NAMES {
         let _ = write!(s, ",est_{n}");
     }
     s.push('\n');
@@ -107,7 +107,7 @@ fn write_ticks(path: &Path, ticks: &[TickOutput]) -> anyhow::Result<()> {
             "{},{},{},{},{},{},{}",
             k.t,
             k.phase.name(),
-            crate::sim::tag(&c.mode),
+            crate::flightlog::tag(&c.mode),
             c.thrust,
             c.roll,
             c.pitch,

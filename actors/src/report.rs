@@ -31,8 +31,8 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::campaign::{Campaign, RunLine};
-use crate::sim::STATE_NAMES;
 use crate::stats::percentile;
+use deckland_models::flight::types::STATE_NAMES;
 
 /// What `report` wrote.
 #[derive(Clone, Debug)]

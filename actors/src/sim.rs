@@ -8,19 +8,14 @@ use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use deckland_models::flight::types::{CommandMode, NX, StateVector};
+use deckland_models::flight::types::{CommandMode, NX, STATE_NAMES, StateVector};
 use deckland_models::world::faults::FaultPlan;
 use deckland_models::world::runner::{Record, RunOptions, RunResult, Summary};
 use deckland_models::world::scenario::Scenario;
 
 use crate::app::supervision::SupervisionConfig;
 use crate::app::{ActorRunOptions, run_actors};
-use crate::flightlog::{FlightLog, LogHeader, SupervisionEvent};
-
-/// Names of the 12 relative states (1), in order.
-pub const STATE_NAMES: [&str; NX] = [
-    "x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r",
-];
+use crate::flightlog::{FlightLog, LogHeader, SupervisionEvent, tag};
 
 /// Where a run's files went.
 #[derive(Clone, Debug)]
@@ -267,15 +262,6 @@ pub fn write_csv(w: &mut impl Write, series: &[Record]) -> io::Result<()> {
         writeln!(w, "{}", csv_row(r))?;
     }
     Ok(())
-}
-
-/// Kebab-case name of a serde unit enum value (outcome, reason).
-pub fn tag(v: &impl serde::Serialize) -> String {
-    match serde_json::to_value(v) {
-        Ok(serde_json::Value::String(s)) => s,
-        Ok(other) => other.to_string(),
-        Err(_) => "?".to_string(),
-    }
 }
 
 /// The short human summary `deckland sim` prints.

@@ -54,7 +54,7 @@ fn main() {
     std::fs::write(dir.join("flight.toml"), toml::to_string(&cfg).unwrap()).unwrap();
     let t = Table::new(&cfg);
     let loc = CString::new(format!("file://{}", dir.display())).unwrap();
-    let guid = CString::new(deckland_fmu::xml::GUID).unwrap();
+    let guid = CString::new(deckland_fmu::kind::FLIGHT_GUID).unwrap();
     // SAFETY: the standard's arguments.
     let c = unsafe {
         fmi2Instantiate(

@@ -7,8 +7,6 @@ use std::ffi::{CStr, CString, c_char, c_int, c_void};
 use std::panic::catch_unwind;
 use std::path::PathBuf;
 
-use deckland_models::flight::FlightConfig;
-
 use crate::kind::{AnyModel, FmuKind};
 use crate::session::{Session, host_slice, host_slice_mut};
 use crate::vars::Kind;
@@ -131,13 +129,6 @@ fn resource_dir(location: *const c_char) -> Option<PathBuf> {
     // Percent-decoding of the few characters paths here may carry.
     let path = path.replace("%20", " ");
     Some(PathBuf::from(path))
-}
-
-/// The flight configuration in `resources/flight.toml` (the flight FMU's).
-pub fn load_config(dir: &std::path::Path) -> Result<FlightConfig, String> {
-    let p = dir.join("flight.toml");
-    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-    toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
 }
 
 /// # Safety

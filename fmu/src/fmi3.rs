@@ -5,7 +5,7 @@
 //! `catch_unwind`. `fmi3Boolean` is taken as a byte and enums as integers (C ABI).
 //!
 //! Value references are unique across types, as FMI 3.0 requires: `time` is 0, the table's
-//! Float64 variables `1 + vr`, Int32 `1000 + vr`, Boolean `2000 + vr` ([`vr3`]).
+//! Float64 variables `1 + vr`, Int32 `1000 + vr`, Boolean `2000 + vr` ([`crate::vars::vr3`]).
 
 use std::ffi::{CStr, CString, c_char, c_int, c_void};
 use std::panic::catch_unwind;
@@ -22,15 +22,6 @@ const WARNING: Status = 1;
 const ERROR: Status = 3;
 type Bool3 = u8;
 type LogMessage = unsafe extern "C" fn(*mut c_void, Status, *const c_char, *const c_char);
-
-/// The FMI 3.0 value reference of a table variable.
-pub fn vr3(kind: Kind, vr: u32) -> u32 {
-    match kind {
-        Kind::Real => 1 + vr,
-        Kind::Integer => 1000 + vr,
-        Kind::Boolean => 2000 + vr,
-    }
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum State {

@@ -9,6 +9,9 @@ use crate::model::Model;
 use crate::vars::{Table, Values};
 use crate::world::{ShipModel, VehicleModel, load_scenario, ship_table, vehicle_table};
 
+/// The flight FMU's GUID; changes whenever its variable table changes.
+pub const FLIGHT_GUID: &str = "{6d656b6c-6431-4b7f-9a55-deck1and0003}";
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FmuKind {
     /// The flight core: estimator, phases, guidance, control (`deckland.fmu`).
@@ -47,7 +50,7 @@ impl FmuKind {
     /// Changes whenever the kind's variable table changes.
     pub fn guid(self) -> &'static str {
         match self {
-            FmuKind::Flight => crate::xml::GUID,
+            FmuKind::Flight => FLIGHT_GUID,
             FmuKind::Ship => "{6d656b6c-6431-4b7f-9a55-0000000005e1}",
             FmuKind::Vehicle => "{6d656b6c-6431-4b7f-9a55-0000000000ee}",
         }
@@ -80,7 +83,7 @@ impl FmuKind {
     /// The variable table of the kind built from the resources in `dir`.
     pub fn table(self, dir: &Path) -> Result<Table, String> {
         match self {
-            FmuKind::Flight => Ok(Table::new(&crate::fmi2::load_config(dir)?)),
+            FmuKind::Flight => Ok(Table::new(&crate::model::load_config(dir)?)),
             FmuKind::Ship => Ok(ship_table()),
             FmuKind::Vehicle => vehicle_table(&load_scenario(dir)?),
         }
@@ -100,7 +103,7 @@ impl AnyModel {
     pub fn load(kind: FmuKind, dir: &Path) -> Result<Self, String> {
         Ok(match kind {
             FmuKind::Flight => {
-                AnyModel::Flight(Box::new(Model::new(crate::fmi2::load_config(dir)?)))
+                AnyModel::Flight(Box::new(Model::new(crate::model::load_config(dir)?)))
             }
             FmuKind::Ship => AnyModel::Ship(Box::new(ShipModel::new(load_scenario(dir)?))),
             FmuKind::Vehicle => {

@@ -19,6 +19,13 @@ use deckland_models::flight::{FlightConfig, FlightCore};
 
 use crate::vars::{MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table, Values};
 
+/// The flight configuration in `resources/flight.toml` (the flight FMU's).
+pub fn load_config(dir: &std::path::Path) -> Result<FlightConfig, String> {
+    let p = dir.join("flight.toml");
+    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+    toml::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+}
+
 /// Value references the step uses, looked up once.
 #[derive(Clone, Copy, Debug)]
 struct Refs {

@@ -43,9 +43,7 @@ pub struct Values {
 pub const MAX_DETECTIONS: usize = 8;
 /// Most markers in the layout.
 pub const MAX_MARKERS: usize = deckland_models::flight::types::MAX_MARKERS;
-pub const STATE_NAMES: [&str; 12] = [
-    "x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r",
-];
+pub use deckland_models::flight::types::STATE_NAMES;
 
 /// Builds the table in a fixed order, from the default configuration's values.
 pub struct Table {
@@ -416,5 +414,15 @@ impl Table {
             "test only: panic inside fmi2DoStep (the guard must return fmi2Error)",
         );
         t
+    }
+}
+
+/// The FMI 3.0 value reference of a table variable: Float64 `1 + vr`, Int32 `1000 + vr`,
+/// Boolean `2000 + vr` (FMI 3.0 has one value-reference space; FMI 2.0 one per type).
+pub fn vr3(kind: Kind, vr: u32) -> u32 {
+    match kind {
+        Kind::Real => 1 + vr,
+        Kind::Integer => 1000 + vr,
+        Kind::Boolean => 2000 + vr,
     }
 }

@@ -6,9 +6,6 @@ use std::fmt::Write;
 use crate::kind::FmuKind;
 use crate::vars::{Causality, Kind, Table};
 
-/// The flight FMU's GUID; changes whenever its variable table changes.
-pub const GUID: &str = "{6d656b6c-6431-4b7f-9a55-deck1and0003}";
-
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
@@ -105,9 +102,9 @@ pub fn model_description(kind: FmuKind, t: &Table) -> String {
 }
 
 /// `modelDescription.xml` of the FMI 3.0 co-simulation artifact (value references as
-/// [`crate::fmi3::vr3`] maps them; `time` is the independent variable, 0).
+/// [`crate::vars::vr3`] maps them; `time` is the independent variable, 0).
 pub fn model_description_fmi3(kind: FmuKind, t: &Table) -> String {
-    use crate::fmi3::vr3;
+    use crate::vars::vr3;
     let (guid, id, what) = (kind.guid(), kind.identifier(), esc(kind.description()));
     let mut x = String::new();
     let _ = writeln!(x, r#"<?xml version="1.0" encoding="UTF-8"?>"#);

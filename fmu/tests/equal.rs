@@ -86,7 +86,7 @@ fn fmu_commands_equal_the_lockstep_runner() {
     let vr = |n: &str| t.vr(n);
 
     let loc = CString::new(format!("file://{}", dir.display())).unwrap();
-    let guid = CString::new(deckland_fmu::xml::GUID).unwrap();
+    let guid = CString::new(deckland_fmu::kind::FLIGHT_GUID).unwrap();
     let name = CString::new("eq").unwrap();
     // SAFETY: the standard's arguments; no callbacks.
     let c = unsafe {

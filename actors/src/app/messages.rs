@@ -216,3 +216,15 @@ pub struct TakeTrace;
 #[derive(Message, Clone, Copy, Debug)]
 #[rtype(result = "Option<crate::flightlog::LogStream>")]
 pub struct TakeLogStream;
+
+/// A supervision event as the flight log records it.
+impl From<&ChildFailed> for crate::flightlog::SupervisionEvent {
+    fn from(f: &ChildFailed) -> Self {
+        crate::flightlog::SupervisionEvent {
+            t: f.t,
+            child: f.child.to_string(),
+            reason: f.reason.clone(),
+            escalate: f.escalate,
+        }
+    }
+}

@@ -11,6 +11,10 @@ pub const MAX_DETECTIONS: usize = 32;
 
 /// Relative deck state dimension, (1).
 pub const NX: usize = 12;
+/// The relative states' names, in order (the columns of `timeseries.csv`, the FMU's variables).
+pub const STATE_NAMES: [&str; NX] = [
+    "x", "y", "z", "phi", "theta", "psi", "xdot", "ydot", "zdot", "p", "q", "r",
+];
 pub type StateVector = SVector<f64, NX>;
 pub type StateMatrix = SMatrix<f64, NX, NX>;
 /// Index of the relative position `r = [x y z]` (deck origin from the vehicle, helicopter axes).

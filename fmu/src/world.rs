@@ -727,7 +727,7 @@ impl VehicleModel {
                 .with_gyro_vibration(sc.vehicle.gyro_vibration),
             baro: Baro::new(sc.baro.clone(), stream_seed(seed, 10)),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
-            tracker: BearingTracker::new(sc.sim.tracker_gate, 2.5 / sc.camera.rate_hz),
+            tracker: sc.bearing_tracker(),
             markers,
             hold_position: position,
             hold_velocity: velocity,

@@ -16,7 +16,7 @@ use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 use serde::Serialize;
 
-use deckland_models::flight::camera::{BearingTracker, Intrinsics, bearings_of_normalized};
+use deckland_models::flight::camera::{Intrinsics, bearings_of_normalized};
 use deckland_models::flight::types::MAX_DETECTIONS;
 use deckland_models::flight::vision::{
     Blob, BlobCounts, DetectorConfig, Image, LightDetector, Vision,
@@ -31,7 +31,7 @@ pub use video::{VideoSource, image_from_mat};
 /// The vision step a scenario flies with: with the rendered camera, images through the OpenCV
 /// detector; with the geometric camera, pixel centroids only.
 pub fn vision_for(sc: &Scenario) -> anyhow::Result<Vision> {
-    let tracker = BearingTracker::new(sc.sim.tracker_gate, 2.5 / sc.camera.rate_hz);
+    let tracker = sc.bearing_tracker();
     let detector: Option<Box<dyn LightDetector>> = match sc.sim.camera {
         CameraModel::Geometric => None,
         CameraModel::Rendered => Some(Box::new(

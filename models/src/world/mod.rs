@@ -4,13 +4,18 @@
 pub mod baro;
 pub mod camera;
 pub mod clutter;
+pub mod contact;
 pub mod deck;
 pub mod forecast_check;
 pub mod imu;
 pub mod margins;
+pub mod recorder;
+pub mod results;
 pub mod runner;
 pub mod scenario;
+pub mod truth;
 pub mod vehicle;
+pub mod world_sim;
 
 pub use camera::{CameraSimConfig, GeometricCamera};
 pub use deck::{

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::flight::FlightConfig;
-use crate::flight::camera::Intrinsics;
+use crate::flight::camera::{BearingTracker, Intrinsics};
 use crate::flight::control::ControlConfig;
 use crate::flight::estimator::EstimatorConfig;
 use crate::flight::guidance::GuidanceConfig;
@@ -143,17 +143,6 @@ pub struct Criteria {
     pub crash_tilt_deg: f64,
 }
 
-impl Criteria {
-    /// A touchdown within the safe limits (the outcome must also be a landing).
-    pub fn is_safe(&self, td: &super::runner::Touchdown) -> bool {
-        let v = td.rel_velocity;
-        v[2].abs() <= self.max_vertical_speed
-            && (v[0] * v[0] + v[1] * v[1]).sqrt() <= self.max_horizontal_speed
-            && td.miss <= self.max_miss
-            && td.tilt <= self.max_tilt_deg.to_radians()
-    }
-}
-
 /// Physics steps no shorter than this, s: a 40 s flight is then at most 400 000 steps (a step of
 /// 10⁻⁹ s was accepted and never finished).
 pub const MIN_PHYSICS_DT: f64 = 1e-4;
@@ -165,7 +154,17 @@ pub const MAX_WIND_MPS: f64 = 100.0;
 /// Two markers closer than this are one light, m.
 pub const MIN_MARKER_SPACING_M: f64 = 1e-3;
 
+/// Frame intervals over which a light's bearing rate is still formed: a frame lost, and the
+/// next one late, before the tracker starts the rate over.
+const TRACK_FRAMES: f64 = 2.5;
+
 impl Scenario {
+    /// The bearing tracker of this scenario's camera: its gate, and rates formed over at most
+    /// [`TRACK_FRAMES`] frame intervals. The one every runner (lockstep, actors, FMU) builds.
+    pub fn bearing_tracker(&self) -> BearingTracker {
+        BearingTracker::new(self.sim.tracker_gate, TRACK_FRAMES / self.camera.rate_hz)
+    }
+
     /// The checks of the simulation's own settings that the models' sections do not make
     /// (check-config and sim refuse the same things): time steps and rates that the physics step
     /// can carry, a start above the deck, safe-touchdown criteria, the wind's size, distinct

@@ -130,3 +130,25 @@ fn an_estimate_the_estimator_never_made_stops_the_replay() {
         })
     );
 }
+
+/// Why: a flight log is evidence kept after the code moves on; a refactor that changes what the
+/// flight stack computes, or how a log is read, must show up as a log that no longer replays.
+/// What: `tests/corpus/mcap/short-flight.mcap`, written by an earlier build (paper-stationary,
+/// seed 1, 120 ticks), replays on its logged configuration with every tick equal bit for bit,
+/// and a comparison against the same ticks with one thrust changed by 1e-9 N fails.
+#[test]
+fn a_log_written_by_an_earlier_build_still_replays_bit_for_bit() {
+    let log = std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../tests/corpus/mcap/short-flight.mcap"
+    ));
+    deckland::replay::run(log, None, None).expect("the earlier log replays bit for bit");
+    let read = deckland::flightlog::read(log).unwrap();
+    assert_eq!(read.trace.ticks.len(), 120);
+    let mut ticks = read.trace.ticks.clone();
+    ticks[60].command.thrust += 1e-9;
+    assert!(
+        compare(&ticks, &read.trace.ticks).is_err(),
+        "a changed tick is caught"
+    );
+}

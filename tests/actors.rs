@@ -5,7 +5,7 @@ mod common;
 use common::*;
 use deckland::app::supervision::SupervisionConfig;
 use deckland::app::{ActorRunOptions, run_actors};
-use deckland_models::world::faults::FaultPlan;
+use deckland_models::world::faults::{FaultPlan, Target};
 use deckland_models::world::runner::{RunOptions, run};
 
 fn actor_opts(seed: u64, faults: FaultPlan) -> ActorRunOptions {
@@ -349,7 +349,7 @@ fn the_estimator_restart_log_is_bounded_without_fusions() {
     let est = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
     let sup = SupervisionConfig::default();
     actix::System::new().block_on(async move {
-        let child = Child::new("estimator", &sup, None, Clock::start(0.0));
+        let child = Child::new(Target::Estimator, &sup, None, Clock::start(0.0));
         let addr = EstimatorActor::new(child, est).start();
         let mut longest = 0;
         for k in 0..5000u32 {

@@ -22,7 +22,7 @@ use deckland_models::flight::vision::{
 };
 use deckland_models::world::camera::GeometricCamera;
 use deckland_models::world::deck::{DeckMotion, DeckMotionConfig};
-use deckland_models::world::faults::FaultPlan;
+use deckland_models::world::faults::{FaultPlan, Target};
 use deckland_models::world::render::{LightView, RenderConfig, Renderer, light_views};
 use deckland_models::world::runner::{RunOptions, Summary};
 use deckland_models::world::scenario::{CameraModel, Scenario};
@@ -701,10 +701,10 @@ fn video_capture_feeds_the_camera_source_and_vision_actors() {
     let stats = sys.block_on(async move {
         let sup = SupervisionConfig::default();
         let clock = Clock::start(0.0);
-        let child = |n: &'static str| Child::new(n, &sup, None, clock);
+        let child = |t: Target| Child::new(t, &sup, None, clock);
         let sink = Sink(got2).start();
         let mut vision = VisionActor::new(
-            child("vision"),
+            child(Target::Vision),
             deckland::sensing::vision_for(&{
                 let mut s = sc.clone();
                 s.sim.camera = CameraModel::Rendered;
@@ -714,7 +714,7 @@ fn video_capture_feeds_the_camera_source_and_vision_actors() {
         );
         vision.estimator = Some(sink.recipient());
         let vision = vision.start();
-        let mut cam = CameraSourceActor::new(child("camera-source"));
+        let mut cam = CameraSourceActor::new(child(Target::CameraSource));
         cam.out = Some(vision.recipient());
         let cam = cam.start();
         let src = VideoSource::open(&path.to_string_lossy(), 0.0, std::time::Instant::now(), 0.0)

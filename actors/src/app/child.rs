@@ -66,13 +66,14 @@ pub struct Child {
 }
 
 impl Child {
+    /// The child that is actor `target` (its name, restart policy and faults are the target's).
     pub fn new(
-        name: &'static str,
+        target: Target,
         sup: &SupervisionConfig,
         faults: Option<SharedFaults>,
         clock: Clock,
     ) -> Self {
-        let target: Target = name.parse().unwrap_or(Target::World);
+        let name = target.name();
         Child {
             name,
             target,

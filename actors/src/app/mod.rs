@@ -30,7 +30,7 @@ use anyhow::Context as _;
 use deckland_models::flight::FlightCore;
 use deckland_models::flight::types::Command;
 use deckland_models::flight::vision::Vision;
-use deckland_models::world::faults::{FaultPlan, FaultSchedule};
+use deckland_models::world::faults::{FaultPlan, FaultSchedule, Target};
 use deckland_models::world::runner::{RunOptions, RunResult, WorldSim};
 use deckland_models::world::scenario::Scenario;
 
@@ -201,29 +201,29 @@ pub fn start_flight(
     faults: Option<SharedFaults>,
     clock: Clock,
 ) -> FlightActors {
-    let child = |name: &'static str| Child::new(name, sup_cfg, faults.clone(), clock);
+    let child = |target: Target| Child::new(target, sup_cfg, faults.clone(), clock);
     // Start order: consumers before producers, the world last (it starts the flight).
-    let log_actor = FlightLogActor::new(child("flight-log"), sc, run);
+    let log_actor = FlightLogActor::new(child(Target::FlightLog), sc, run);
     let result_cell = log_actor.result.clone();
     let log = Supervisor::start(move |_| log_actor);
     let autopilot = Supervisor::start({
-        let a = AutopilotLinkActor::new(child("autopilot-link"));
+        let a = AutopilotLinkActor::new(child(Target::AutopilotLink));
         move |_| a
     });
     let control = Supervisor::start({
-        let mut a = ControlActor::new(child("control"), core.controller.clone());
+        let mut a = ControlActor::new(child(Target::Control), core.controller.clone());
         a.autopilot = Some(autopilot.clone().recipient());
         a.log = Some(log.clone().recipient());
         move |_| a
     });
     let guidance = Supervisor::start({
-        let mut a = GuidanceActor::new(child("guidance"), core.guidance.clone());
+        let mut a = GuidanceActor::new(child(Target::Guidance), core.guidance.clone());
         a.control = Some(control.clone().recipient());
         a.trace = run.record.then(|| log.clone().recipient());
         move |_| a
     });
     let estimator = Supervisor::start({
-        let mut a = EstimatorActor::new(child("estimator"), core.estimator.clone());
+        let mut a = EstimatorActor::new(child(Target::Estimator), core.estimator.clone());
         a.guidance = Some(guidance.clone().recipient());
         a.trace = run.record.then(|| log.clone().recipient());
         move |_| a
@@ -233,22 +233,22 @@ pub fn start_flight(
         g.estimator = Some(est_reset)
     })));
     let vision = Supervisor::start({
-        let mut a = VisionActor::new(child("vision"), vision);
+        let mut a = VisionActor::new(child(Target::Vision), vision);
         a.estimator = Some(estimator.clone().recipient());
         move |_| a
     });
     let camera = Supervisor::start({
-        let mut a = CameraSourceActor::new(child("camera-source"));
+        let mut a = CameraSourceActor::new(child(Target::CameraSource));
         a.out = Some(vision.clone().recipient());
         move |_| a
     });
     let imu = Supervisor::start({
-        let mut a = ImuSourceActor::new(child("imu-source"));
+        let mut a = ImuSourceActor::new(child(Target::ImuSource));
         a.out = Some(estimator.clone().recipient());
         move |_| a
     });
     let gcs = Supervisor::start({
-        let mut a = GroundStationLinkActor::new(child("ground-station-link"));
+        let mut a = GroundStationLinkActor::new(child(Target::GroundStationLink));
         a.guidance = Some(guidance.clone().recipient());
         a.estimator = Some(estimator.clone().recipient());
         move |_| a

@@ -1728,6 +1728,11 @@ mod tests {
 
     /// A predictor that has seen 3 s of a still, level deck 0.45 m below a hovering vehicle.
     fn seen_still(g: &mut Guidance) {
+        seen_still_at(g, &nalgebra::Matrix3::identity());
+    }
+
+    /// The same with the deck held at attitude `r_id` (deck → NED).
+    fn seen_still_at(g: &mut Guidance, r_id: &nalgebra::Matrix3<f64>) {
         let p = g.predictor.as_mut().unwrap();
         let level = nalgebra::Matrix3::identity();
         for k in 0..=600 {
@@ -1737,7 +1742,7 @@ mod tests {
                 &Vector3::new(0.0, 0.0, -crate::flight::frames::G0),
                 &level,
             );
-            p.on_estimate(t, 0.45, &level);
+            p.on_estimate(t, 0.45, r_id);
         }
         assert!(p.ready());
     }
@@ -1834,18 +1839,7 @@ mod tests {
         assert_eq!((o.phase, ev[0].reason), (Phase::Abort, Reason::WaveOff));
         // A still deck, seen for 3 s: commit.
         let mut g = committing_guidance();
-        let p = g.predictor.as_mut().unwrap();
-        let level = nalgebra::Matrix3::identity();
-        for k in 0..=600 {
-            let t = k as f64 * 0.005;
-            p.on_imu(
-                t,
-                &Vector3::new(0.0, 0.0, -crate::flight::frames::G0),
-                &level,
-            );
-            p.on_estimate(t, 0.45, &level);
-        }
-        assert!(p.ready());
+        seen_still(&mut g);
         g.set_autonomy(true);
         prove(&mut g);
         step(&mut g, 2.9, Some(&e), Some(&rel(-0.8)), 2.9);
@@ -1876,23 +1870,12 @@ mod tests {
         let e = estimate(0.0, 0.01);
         let window_after_still_deck = |roll_deg: f64, pitch_deg: f64| {
             let mut g = committing_guidance();
-            let p = g.predictor.as_mut().unwrap();
-            let level = nalgebra::Matrix3::identity();
             let r_id = crate::flight::frames::euler_to_r(
                 roll_deg.to_radians(),
                 pitch_deg.to_radians(),
                 0.3,
             );
-            for k in 0..=600 {
-                let t = k as f64 * 0.005;
-                p.on_imu(
-                    t,
-                    &Vector3::new(0.0, 0.0, -crate::flight::frames::G0),
-                    &level,
-                );
-                p.on_estimate(t, 0.45, &r_id);
-            }
-            assert!(p.ready());
+            seen_still_at(&mut g, &r_id);
             g.set_autonomy(true);
             prove(&mut g);
             step(&mut g, 2.9, Some(&e), Some(&rel(-0.8)), 2.9);

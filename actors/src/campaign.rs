@@ -152,12 +152,12 @@ fn write_series(
         std::fs::File::create(&path)
             .with_context(|| format!("cannot create {}", path.display()))?,
     );
-    let mut body = crate::sim::csv_header().join(",");
+    let mut body = crate::timeseries::csv_header().join(",");
     body.push('\n');
     w.write_all(body.as_bytes())
         .with_context(|| format!("cannot write {}", path.display()))?;
     for i in thin(series, SERIES_RATE_HZ) {
-        writeln!(w, "{}", crate::sim::csv_row(&series[i]))
+        writeln!(w, "{}", crate::timeseries::csv_row(&series[i]))
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     w.flush()

@@ -22,3 +22,4 @@ pub mod sensing;
 pub mod sim;
 pub mod sitl;
 pub mod stats;
+pub mod timeseries;

@@ -17,21 +17,18 @@
 //! Text is drawn with `ab_glyph` from a TTF file read at run time (DejaVu Sans, Debian's
 //! `fonts-dejavu-core`; `DECKLAND_FONT` names another), so no fontconfig is involved.
 
-use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use anyhow::{Context, bail};
-use deckland_models::flight::types::{NX, StateVector};
-use deckland_models::world::runner::{attitude_error, state_error};
-use nalgebra::Vector3;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::campaign::{Campaign, RunLine};
 use crate::stats::percentile;
+use crate::timeseries::{Row, read_series};
 use deckland_models::flight::types::STATE_NAMES;
 
 /// What `report` wrote.
@@ -39,64 +36,6 @@ use deckland_models::flight::types::STATE_NAMES;
 pub struct Written {
     pub markdown: PathBuf,
     pub figures: Vec<PathBuf>,
-}
-
-/// One row of a time series, as far as the report reads it. Missing values (no estimate yet)
-/// are NaN.
-#[derive(Clone, Debug)]
-pub struct Row {
-    pub t: f64,
-    pub phase: String,
-    pub truth: [f64; NX],
-    pub est: [f64; NX],
-    pub sigma: [f64; NX],
-    pub vehicle: [f64; 3],
-    pub deck: [f64; 3],
-}
-
-impl Row {
-    /// Distance from the vehicle to the deck origin, m.
-    pub fn range(&self) -> f64 {
-        Vector3::new(self.truth[0], self.truth[1], self.truth[2]).norm()
-    }
-
-    fn has_estimate(&self) -> bool {
-        self.est.iter().all(|v| v.is_finite())
-    }
-
-    /// Estimate minus truth (angles wrapped), when there is an estimate.
-    pub fn error(&self) -> Option<StateVector> {
-        self.has_estimate().then(|| {
-            state_error(
-                &StateVector::from_column_slice(&self.est),
-                &StateVector::from_column_slice(&self.truth),
-            )
-        })
-    }
-
-    /// |r̂ − r|, m.
-    pub fn position_error(&self) -> Option<f64> {
-        self.error().map(|e| e.fixed_rows::<3>(0).norm())
-    }
-
-    /// Rotation angle between estimated and true relative attitude, rad.
-    pub fn attitude_error(&self) -> Option<f64> {
-        self.has_estimate().then(|| {
-            attitude_error(
-                &Vector3::new(self.est[3], self.est[4], self.est[5]),
-                &Vector3::new(self.truth[3], self.truth[4], self.truth[5]),
-            )
-        })
-    }
-
-    /// The vehicle relative to the deck origin in NED: north, east, and height above the deck.
-    pub fn vehicle_from_deck(&self) -> [f64; 3] {
-        [
-            self.vehicle[0] - self.deck[0],
-            self.vehicle[1] - self.deck[1],
-            self.deck[2] - self.vehicle[2],
-        ]
-    }
 }
 
 /// One run's series with what names it in the figures.
@@ -119,94 +58,6 @@ impl RunSeries {
     fn autonomy_on(&self) -> Option<f64> {
         self.autonomous().first().map(|r| r.t)
     }
-}
-
-/// Reads a time series written by `sim::write_csv` (`timeseries.csv`, or a campaign's
-/// `series/run-NNNNNN.csv`). Errors name the file, the line and the column.
-pub fn read_series(path: &Path) -> anyhow::Result<Vec<Row>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    parse_series(&text).with_context(|| format!("{}: not a deckland time series", path.display()))
-}
-
-/// Parses the text of a time series; see [`read_series`].
-pub fn parse_series(text: &str) -> anyhow::Result<Vec<Row>> {
-    let mut lines = text.lines().enumerate();
-    let Some((_, header)) = lines.next() else {
-        bail!("empty file (no header line)");
-    };
-    let header: Vec<&str> = header.trim_end_matches('\r').split(',').collect();
-    let index: HashMap<&str, usize> = header.iter().enumerate().map(|(i, h)| (*h, i)).collect();
-    let col = |name: &str| -> anyhow::Result<usize> {
-        index
-            .get(name)
-            .copied()
-            .with_context(|| format!("no column `{name}` in the header"))
-    };
-    let cols = |prefix: &str, names: &[&str]| -> anyhow::Result<Vec<usize>> {
-        names
-            .iter()
-            .map(|n| col(&format!("{prefix}_{n}")))
-            .collect()
-    };
-    let t_col = col("t")?;
-    let phase_col = col("phase")?;
-    let truth_cols = cols("truth", &STATE_NAMES)?;
-    let est_cols = cols("est", &STATE_NAMES)?;
-    let sigma_cols = cols("sigma", &STATE_NAMES)?;
-    let vehicle_cols = cols("vehicle", &["n", "e", "d"])?;
-    let deck_cols = cols("deck", &["n", "e", "d"])?;
-    let mut rows = Vec::new();
-    for (i, line) in lines {
-        let line = line.trim_end_matches('\r');
-        if line.is_empty() {
-            continue;
-        }
-        let lineno = i + 1;
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != header.len() {
-            bail!(
-                "line {lineno}: {} fields, the header has {}",
-                f.len(),
-                header.len()
-            );
-        }
-        let num = |c: usize, optional: bool| -> anyhow::Result<f64> {
-            let s = f[c].trim();
-            if s.is_empty() && optional {
-                return Ok(f64::NAN);
-            }
-            match s.parse::<f64>() {
-                Ok(v) if v.is_finite() || optional => Ok(v),
-                _ => bail!(
-                    "line {lineno}: column `{}`: `{s}` is not a number",
-                    header[c]
-                ),
-            }
-        };
-        let arr = |cs: &[usize], optional: bool| -> anyhow::Result<Vec<f64>> {
-            cs.iter().map(|&c| num(c, optional)).collect()
-        };
-        let to12 = |v: Vec<f64>| -> [f64; NX] {
-            let mut a = [f64::NAN; NX];
-            a.copy_from_slice(&v);
-            a
-        };
-        let to3 = |v: Vec<f64>| -> [f64; 3] { [v[0], v[1], v[2]] };
-        rows.push(Row {
-            t: num(t_col, false)?,
-            phase: f[phase_col].trim().to_string(),
-            truth: to12(arr(&truth_cols, false)?),
-            est: to12(arr(&est_cols, true)?),
-            sigma: to12(arr(&sigma_cols, true)?),
-            vehicle: to3(arr(&vehicle_cols, false)?),
-            deck: to3(arr(&deck_cols, false)?),
-        });
-    }
-    if rows.is_empty() {
-        bail!("no rows after the header");
-    }
-    Ok(rows)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1368,55 +1219,6 @@ pub fn report(dir: &Path, out: &Path) -> anyhow::Result<Written> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn header() -> String {
-        crate::sim::csv_header().join(",")
-    }
-
-    #[test]
-    fn bad_series_give_the_line_and_column() {
-        let h = header();
-        let n = h.split(',').count();
-        let good: Vec<String> = (0..n)
-            .map(|i| {
-                if i == 1 {
-                    "approach".into()
-                } else {
-                    "0.5".into()
-                }
-            })
-            .collect();
-        let ok = format!("{h}\n{}\n", good.join(","));
-        assert_eq!(parse_series(&ok).unwrap().len(), 1);
-        let e = format!("{:#}", parse_series("").unwrap_err());
-        assert!(e.contains("empty"), "{e}");
-        let e = format!(
-            "{:#}",
-            parse_series(&h.replace("truth_z,", "")).unwrap_err()
-        );
-        assert!(e.contains("`truth_z`"), "{e}");
-        let e = format!("{:#}", parse_series(&format!("{h}\n1,2\n")).unwrap_err());
-        assert!(e.contains("line 2") && e.contains("2 fields"), "{e}");
-        let mut bad = good.clone();
-        bad[2] = "abc".into();
-        let e = format!(
-            "{:#}",
-            parse_series(&format!("{h}\n{}\n", bad.join(","))).unwrap_err()
-        );
-        assert!(
-            e.contains("line 2") && e.contains("`truth_x`") && e.contains("abc"),
-            "{e}"
-        );
-        let e = format!("{:#}", parse_series(&format!("{h}\n")).unwrap_err());
-        assert!(e.contains("no rows"), "{e}");
-        // A missing estimate is allowed, a missing truth is not.
-        let mut est = good.clone();
-        est[14] = String::new();
-        assert!(parse_series(&format!("{h}\n{}\n", est.join(","))).is_ok());
-        let mut truth = good;
-        truth[3] = String::new();
-        assert!(parse_series(&format!("{h}\n{}\n", truth.join(","))).is_err());
-    }
 
     #[test]
     fn binned_means_and_segments() {

@@ -4,13 +4,13 @@
 
 use std::fmt::Write as _;
 use std::fs::{self, File};
-use std::io::{self, BufWriter, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use deckland_models::flight::types::{CommandMode, NX, STATE_NAMES, StateVector};
+use deckland_models::flight::types::NX;
 use deckland_models::world::faults::FaultPlan;
-use deckland_models::world::runner::{Record, RunOptions, RunResult, Summary};
+use deckland_models::world::runner::{RunOptions, RunResult, Summary};
 use deckland_models::world::scenario::Scenario;
 
 use crate::app::supervision::SupervisionConfig;
@@ -145,7 +145,7 @@ pub fn write_outputs(
         let file = File::create(&timeseries_tmp)
             .with_context(|| format!("cannot create {}", timeseries_tmp.display()))?;
         let mut w = BufWriter::new(file);
-        write_csv(&mut w, &result.series)
+        crate::timeseries::write_csv(&mut w, &result.series)
             .and_then(|()| w.flush())
             .and_then(|()| w.get_ref().sync_all())
             .with_context(|| format!("cannot write {}", timeseries_tmp.display()))?;
@@ -187,81 +187,6 @@ pub fn write_outputs(
         log,
         log_messages,
     })
-}
-
-/// The CSV header, one name per column.
-pub fn csv_header() -> Vec<String> {
-    let mut h = vec!["t".to_string(), "phase".to_string()];
-    for prefix in ["truth", "est", "sigma"] {
-        h.extend(STATE_NAMES.iter().map(|s| format!("{prefix}_{s}")));
-    }
-    for kind in ["pos", "vel", "acc"] {
-        h.extend(["x", "y", "z"].iter().map(|a| format!("sp_{kind}_{a}")));
-    }
-    h.extend(["cmd_mode", "cmd_thrust", "cmd_roll", "cmd_pitch", "cmd_yaw"].map(String::from));
-    for body in ["vehicle", "deck"] {
-        h.extend(["n", "e", "d"].iter().map(|a| format!("{body}_{a}")));
-    }
-    h
-}
-
-fn mode_name(m: CommandMode) -> &'static str {
-    match m {
-        CommandMode::Hold => "hold",
-        CommandMode::Attitude => "attitude",
-        CommandMode::Idle => "idle",
-    }
-}
-
-/// Appends `,v` for each value, or `,` for each missing one.
-fn cells<'a>(row: &mut String, values: Option<impl IntoIterator<Item = &'a f64>>, n: usize) {
-    match values {
-        Some(vs) => {
-            for v in vs {
-                let _ = write!(row, ",{v}");
-            }
-        }
-        None => row.push_str(&",".repeat(n)),
-    }
-}
-
-/// One CSV row; numbers in Rust's shortest round-trip form, so equal runs give equal bytes.
-pub fn csv_row(r: &Record) -> String {
-    let mut row = String::with_capacity(1024);
-    let _ = write!(row, "{},{}", r.t, r.phase.name());
-    cells(&mut row, Some(r.truth.iter()), NX);
-    cells(&mut row, r.estimate.as_ref().map(StateVector::iter), NX);
-    cells(&mut row, r.sigma.as_ref().map(StateVector::iter), NX);
-    let sp = r.setpoint.as_ref();
-    for v in [
-        sp.map(|s| s.position),
-        sp.map(|s| s.velocity),
-        sp.map(|s| s.acceleration),
-    ] {
-        cells(&mut row, v.as_ref().map(|v| v.iter()), 3);
-    }
-    let c = &r.command;
-    let _ = write!(
-        row,
-        ",{},{},{},{},{}",
-        mode_name(c.mode),
-        c.thrust,
-        c.roll,
-        c.pitch,
-        c.yaw
-    );
-    cells(&mut row, Some(r.vehicle_position.iter()), 3);
-    cells(&mut row, Some(r.deck_position.iter()), 3);
-    row
-}
-
-/// Writes the header and one row per record.
-pub fn write_csv(w: &mut impl Write, series: &[Record]) -> io::Result<()> {
-    writeln!(w, "{}", csv_header().join(","))?;
-    for r in series {
-        writeln!(w, "{}", csv_row(r))?;
-    }
-    Ok(())
 }
 
 /// The short human summary `deckland sim` prints.

@@ -4,7 +4,7 @@
 //!   simulated world's actor) and their supervision; [`links`] and [`sensing`]: the MAVLink
 //!   autopilot and ground-station links and the OpenCV camera; [`flightlog`]: the MCAP log.
 //! - The simulator front end: scenario loading ([`config`]), one landing with its outputs
-//!   ([`sim`]), Monte Carlo campaigns and sweeps ([`campaign`], [`stats`]), the forecast check
+//!   ([`sim`]; the time series' columns, writer and reader in [`timeseries`]), Monte Carlo campaigns and sweeps ([`campaign`], [`stats`]), the forecast check
 //!   ([`forecast`]), figures and tables ([`report`]), log replay ([`replay`]) and the autopilot
 //!   emulator ([`sitl`]).
 //! - [`cli`]: the `deckland` command line over all of it.

@@ -880,10 +880,11 @@ pub enum LogInput {
 const TRUTHS_KEPT: usize = 1000;
 
 /// The flight log writer: the run's records and summary, from which `deckland sim` writes
-/// `flight.mcap` after the run, and with `stream` set each item streamed to a [`crate::flightlog::LogStream`]
-/// (`deckland fly`'s log) as it comes. It keeps no checkpoint: a failed message is handled again, which is exact
-/// when the failure came before the recorder appended (as an injected panic does); a failure in
-/// the middle of an append could record that tick twice.
+/// `flight.mcap` after the run; with `stream` set, each item goes to a
+/// [`crate::flightlog::LogStream`] (`deckland fly`'s log) as it comes. It keeps no checkpoint: a
+/// failed message is handled again, which is exact when the failure came before the recorder
+/// appended (as an injected panic does); a failure in the middle of an append could record that
+/// tick twice.
 pub struct FlightLogActor {
     pub child: Child,
     recorder: Option<FlightRecorder>,

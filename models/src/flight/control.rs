@@ -606,13 +606,16 @@ impl Controller {
     }
 
     /// The deck acceleration fed forward at `t` (NED): the observer's, once it has run for ten
-    /// time constants without a gap; zero before, and without `deck_accel_tau_s`.
+    /// time constants without a gap (and is finite); zero before, and without `deck_accel_tau_s`.
     fn deck_feed_forward(&self, t: f64) -> Vector3<f64> {
+        let a = self.state.deck_accel_ned;
         match (self.cfg.deck_accel_tau_s, self.state.deck_t) {
             (Some(tau), Some((t0, start)))
-                if t - t0 < CONTINUOUS_GAP_S && t0 - start >= 10.0 * tau =>
+                if t - t0 < CONTINUOUS_GAP_S
+                    && t0 - start >= 10.0 * tau
+                    && a.iter().all(|v| v.is_finite()) =>
             {
-                self.state.deck_accel_ned
+                a
             }
             _ => Vector3::zeros(),
         }
@@ -786,9 +789,7 @@ impl Controller {
         } else {
             Vector3::zeros()
         };
-        let deck = Some(self.deck_feed_forward(t))
-            .filter(|d| d.iter().all(|v| v.is_finite()))
-            .unwrap_or_default();
+        let deck = self.deck_feed_forward(t);
         let accel_wanted = rz(rel.vehicle_yaw).transpose() * (rel.r_id * accel_deck + deck - drag);
         let (accel_heading, limits) = apply_limits(&self.cfg, self.mass, &accel_wanted);
         let (thrust, roll, pitch) = thrust_attitude_from_accel(self.mass, &accel_heading);

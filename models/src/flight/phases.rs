@@ -895,7 +895,8 @@ impl Guidance {
         t: f64,
         r: &RelativeKinematics,
     ) {
-        if self.cfg.commit.is_some() && self.committed {
+        // Only a commit decision commits.
+        if self.committed {
             self.tau.stop();
             self.committed = false;
             self.regaining = true;
@@ -1726,6 +1727,13 @@ mod tests {
         Guidance::new(&c, &g, td).unwrap()
     }
 
+    /// Approaches from 0.8 m to the commit height (0.45 m) by 3 s over estimate `e`.
+    fn to_the_commit_height(g: &mut Guidance, e: &DeckEstimate) {
+        step(g, 2.9, Some(e), Some(&rel(-0.8)), 2.9);
+        step(g, 2.95, Some(e), Some(&rel(-0.8)), 2.95);
+        step(g, 3.0, Some(e), Some(&rel(-0.45)), 3.0);
+    }
+
     /// A predictor that has seen 3 s of a still, level deck 0.45 m below a hovering vehicle.
     fn seen_still(g: &mut Guidance) {
         seen_still_at(g, &nalgebra::Matrix3::identity());
@@ -1767,9 +1775,7 @@ mod tests {
             seen_still(&mut g);
             g.set_autonomy(true);
             prove(&mut g);
-            step(&mut g, 2.9, Some(&still), Some(&rel(-0.8)), 2.9);
-            step(&mut g, 2.95, Some(&still), Some(&rel(-0.8)), 2.95);
-            step(&mut g, 3.0, Some(&still), Some(&rel(-0.45)), 3.0);
+            to_the_commit_height(&mut g, &still);
             let (o, _) = step(&mut g, 3.0, Some(&still), Some(&rel(-0.45)), 3.0);
             assert_eq!(o.phase, Phase::Approach);
             let (o, ev) = step(&mut g, 3.1, Some(&rolling), Some(&rel(-0.09)), 3.1);
@@ -1842,9 +1848,7 @@ mod tests {
         seen_still(&mut g);
         g.set_autonomy(true);
         prove(&mut g);
-        step(&mut g, 2.9, Some(&e), Some(&rel(-0.8)), 2.9);
-        step(&mut g, 2.95, Some(&e), Some(&rel(-0.8)), 2.95);
-        step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
+        to_the_commit_height(&mut g, &e);
         assert_eq!(g.phase(), Phase::Waiting);
         let (o, ev) = step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
         assert_eq!(
@@ -1878,9 +1882,7 @@ mod tests {
             seen_still_at(&mut g, &r_id);
             g.set_autonomy(true);
             prove(&mut g);
-            step(&mut g, 2.9, Some(&e), Some(&rel(-0.8)), 2.9);
-            step(&mut g, 2.95, Some(&e), Some(&rel(-0.8)), 2.95);
-            step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
+            to_the_commit_height(&mut g, &e);
             step(&mut g, 3.0, Some(&e), Some(&rel(-0.45)), 3.0);
             (g.phase(), g.last_window.unwrap())
         };

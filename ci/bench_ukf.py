@@ -1,4 +1,4 @@
-"""The deck UKF in Python on filterpy, as the peer of the Rust filter (models/src/flight/ukf.rs).
+"""The deck UKF in Python on filterpy, as the peer of the Rust filter (models/flight/src/ukf.rs).
 
 Usage:
   bench_ukf.py check TRACE.json   runs filterpy on the inputs of a Rust trace (written by
@@ -18,7 +18,7 @@ The model is the Rust one, written again with numpy:
 * the inputs are ProcessInput's f (specific force as measured), ω (gyro) and g_body = r_hi·g;
 * the dynamics are ṙ = v − ω×r, v̇ = −ω×v + r_hi·a_d − (f − b_a) − g_body,
   Θ̇ = E(Θ)·(ω_d − r_hdᵀ·ω), ω̇_d = α_d, ḃ_a = 0;
-* the process model is the structured RK4 step of models/src/flight/deck_model.rs
+* the process model is the structured RK4 step of models/flight/src/deck_model.rs
   (`TranslationStep::rk4` for y = [r, v, b_a], 9-D, affine in y and a_d: ẏ = A(u)·y + b(u) + G·a_d
   with A = [[−[ω]×, I, 0], [0, −[ω]×, I], [0, 0, 0]], b = [0, −f − g_body, 0], G = [0; r_hi; 0];
   `rotation_rk4` for Θ, ω_d), the same arithmetic as `rk4_step`;

@@ -5,8 +5,8 @@ mod common;
 use common::*;
 use deckland::app::supervision::SupervisionConfig;
 use deckland::app::{ActorRunOptions, run_actors};
-use deckland_models::world::faults::{FaultPlan, Target};
-use deckland_models::world::runner::{RunOptions, run};
+use deckland_world::faults::{FaultPlan, Target};
+use deckland_world::runner::{RunOptions, run};
 
 fn actor_opts(seed: u64, faults: FaultPlan) -> ActorRunOptions {
     ActorRunOptions {
@@ -26,9 +26,9 @@ fn actor_opts(seed: u64, faults: FaultPlan) -> ActorRunOptions {
 /// restarted; returns the lockstep run's summary.
 fn assert_actors_equal_lockstep(
     name: &str,
-    sc: &deckland_models::world::scenario::Scenario,
+    sc: &deckland_world::scenario::Scenario,
     seed: u64,
-) -> deckland_models::world::runner::Summary {
+) -> deckland_world::runner::Summary {
     let lock = run(
         sc,
         RunOptions {
@@ -75,7 +75,7 @@ fn actors_and_lockstep_agree_float_for_float() {
 /// equal float for float, and the forecast decided (a window opened and the descent committed).
 #[test]
 fn actors_and_lockstep_agree_with_a_barometer_and_a_forecast() {
-    use deckland_models::flight::phases::Reason;
+    use deckland_flight::phases::Reason;
     let mut sc = scenario("full-scale-commit");
     assert!(sc.baro.rate_hz > 0.0, "the scenario has a barometer");
     let c = sc.phases.commit.as_mut().expect("a commit decision");
@@ -102,7 +102,7 @@ fn actors_and_lockstep_agree_with_a_barometer_and_a_forecast() {
 #[test]
 fn actors_and_lockstep_agree_on_rendered_frames() {
     let mut sc = scenario("paper-moving");
-    sc.sim.camera = deckland_models::world::scenario::CameraModel::Rendered;
+    sc.sim.camera = deckland_world::scenario::CameraModel::Rendered;
     let o = RunOptions {
         seed: 2,
         record: false,
@@ -189,9 +189,9 @@ fn panics_beyond_the_intensity_escalate_to_a_hold() {
     let hold = r.hold_after_escalation.expect("a hold was commanded");
     assert!(hold <= 0.05, "hold {hold} s after the escalation");
     assert!(s.touchdown.is_none(), "no touchdown after the escalation");
-    assert_eq!(s.outcome, deckland_models::world::runner::Outcome::Aborted);
+    assert_eq!(s.outcome, deckland_world::runner::Outcome::Aborted);
     let last = s.phase_events.last().expect("phase events");
-    assert_eq!(last.to, deckland_models::flight::phases::Phase::Abort);
+    assert_eq!(last.to, deckland_flight::phases::Phase::Abort);
 }
 
 /// A hung control actor: the watchdog holds, the approach is aborted and retried, and the
@@ -225,7 +225,7 @@ fn a_hung_control_actor_is_held_by_the_watchdog() {
 #[test]
 fn random_fault_campaign_has_no_unsafe_outcome() {
     use deckland::campaign::{self, FaultChoice};
-    use deckland_models::world::runner::Outcome;
+    use deckland_world::runner::Outcome;
     let sc = scenario("paper-moving");
     let faults = FaultChoice::parse("random").unwrap();
     let c = campaign::run(&campaign::CampaignSpec {
@@ -338,14 +338,14 @@ fn the_estimator_restart_log_is_bounded_without_fusions() {
     use deckland::app::child::{Child, Clock};
     use deckland::app::flight::{CHECKPOINT_MAX_INPUTS, EstimatorActor};
     use deckland::app::messages::{ImuMsg, RestartLogLen};
-    use deckland_models::flight::estimator::DeckEstimator;
-    use deckland_models::flight::types::ImuSample;
+    use deckland_flight::estimator::DeckEstimator;
+    use deckland_flight::types::ImuSample;
     use nalgebra::{UnitQuaternion, Vector3};
 
     let sc = scenario("paper-moving");
     let flight = sc.flight_config();
     let markers: Vec<_> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
-    let mount = deckland_models::flight::camera::Mount::from(&flight.mount);
+    let mount = deckland_flight::camera::Mount::from(&flight.mount);
     let est = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
     let sup = SupervisionConfig::default();
     actix::System::new().block_on(async move {
@@ -371,7 +371,7 @@ fn the_estimator_restart_log_is_bounded_without_fusions() {
 
 /// Collects the operator messages the watchdog sends guidance.
 struct Operators(
-    std::sync::Arc<std::sync::Mutex<Vec<deckland_models::flight::types::OperatorCommand>>>,
+    std::sync::Arc<std::sync::Mutex<Vec<deckland_flight::types::OperatorCommand>>>,
 );
 impl actix::Actor for Operators {
     type Context = actix::Context<Self>;
@@ -394,8 +394,8 @@ fn the_watchdog_waits_for_the_first_command_and_names_its_abort() {
     use deckland::app::child::Clock;
     use deckland::app::messages::HeartbeatMsg;
     use deckland::app::world::Watchdog;
-    use deckland_models::flight::phases::Reason;
-    use deckland_models::flight::types::OperatorCommand;
+    use deckland_flight::phases::Reason;
+    use deckland_flight::types::OperatorCommand;
     use std::time::Duration;
 
     let sent = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));

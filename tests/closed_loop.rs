@@ -3,9 +3,9 @@
 
 mod common;
 use common::*;
-use deckland_models::flight::phases::chi2_quantile;
-use deckland_models::world::runner::{Lockstep, Outcome, RunOptions, Summary};
-use deckland_models::world::scenario::Scenario;
+use deckland_flight::phases::chi2_quantile;
+use deckland_world::runner::{Lockstep, Outcome, RunOptions, Summary};
+use deckland_world::scenario::Scenario;
 
 /// The paper's 64 stationary-deck approaches, from randomised starts: all safe.
 #[test]
@@ -92,7 +92,7 @@ fn consistent_over_fifty_runs(name: &str) {
         chi2_quantile(0.975, dof) / n as f64,
     );
     let samples: u64 = runs.iter().map(|s| s.nees_samples).sum();
-    let share = |f: fn(&deckland_models::world::runner::Inside2Sigma) -> f64| {
+    let share = |f: fn(&deckland_world::runner::Inside2Sigma) -> f64| {
         runs.iter()
             .map(|s| f(&s.inside_2sigma.expect("samples")) * s.nees_samples as f64)
             .sum::<f64>()
@@ -211,8 +211,8 @@ fn a_wrong_thrust_scale_is_learnt_and_the_landing_is_safe() {
 /// ends safe (landed after a retry) or aborted, never crashed.
 #[test]
 fn an_abort_on_a_failed_estimate_never_descends_toward_the_deck() {
-    use deckland_models::flight::phases::Phase;
-    use deckland_models::world::faults::FaultPlan;
+    use deckland_flight::phases::Phase;
+    use deckland_world::faults::FaultPlan;
     let sc = scenario("paper-moving");
     let plan: FaultPlan = toml::from_str(
         "[[faults]]\nat = 6.0\ntarget = \"imu\"\nkind = \"imu-spike\"\nduration = 0.4\n\
@@ -348,7 +348,7 @@ fn spurious_lights_and_dropouts_do_not_take_the_lock() {
 fn one_failed_deck_light_is_landed_on_the_other_three() {
     let sc = scenario("paper-moving");
     for light in 0..4 {
-        let plan: deckland_models::world::faults::FaultPlan = toml::from_str(&format!(
+        let plan: deckland_world::faults::FaultPlan = toml::from_str(&format!(
             "[[faults]]\nat = 0.0\ntarget = \"camera\"\nkind = \"occlusion\"\nduration = 1.0e6\n\
              markers = [{light}]\n"
         ))
@@ -376,7 +376,7 @@ fn reflections_and_ship_lights_do_not_take_the_lock() {
     for s in fly_seeds(&sc, 15_201..15_217) {
         assert!(s.safe, "geometric: {}", describe(&s));
     }
-    sc.sim.camera = deckland_models::world::scenario::CameraModel::Rendered;
+    sc.sim.camera = deckland_world::scenario::CameraModel::Rendered;
     let runs = fly_seeds_with(&sc, 15_301..15_305u64, &Default::default());
     for s in &runs {
         assert!(s.safe, "rendered: {}", describe(s));

@@ -2,15 +2,15 @@
 #![allow(dead_code)]
 
 use deckland::config::load_scenario;
-use deckland_models::world::runner::{Outcome, RunOptions, Summary, run};
-use deckland_models::world::scenario::Scenario;
+use deckland_world::runner::{Outcome, RunOptions, Summary, run};
+use deckland_world::scenario::Scenario;
 use rayon::prelude::*;
 
 /// The vehicle variants the flight core must hold on, each over `base`: its own inner loop, a
 /// first-order attitude lag with no rate loop of 0.04, 0.08 and 0.25 s, a 20 ms command delay on
 /// the rate loop and on the slowest lag, and a vibrating gyro (0.02 rad/s a sample) on the fastest.
 pub fn vehicle_variants(base: &Scenario) -> Vec<(String, Scenario)> {
-    use deckland_models::world::vehicle::InnerLoop;
+    use deckland_world::vehicle::InnerLoop;
     let with = |inner_loop: Option<f64>, delay: f64, vibration: f64| {
         let mut sc = base.clone();
         if let Some(tau) = inner_loop {
@@ -69,7 +69,7 @@ pub fn fly_seeds(sc: &Scenario, seeds: impl IntoParallelIterator<Item = u64>) ->
 pub fn fly_seeds_with(
     sc: &Scenario,
     seeds: impl IntoParallelIterator<Item = u64>,
-    plan: &deckland_models::world::faults::FaultPlan,
+    plan: &deckland_world::faults::FaultPlan,
 ) -> Vec<Summary> {
     let mut out: Vec<Summary> = seeds
         .into_par_iter()

@@ -2,9 +2,9 @@
 
 mod common;
 use common::*;
-use deckland_models::flight::deck_model::filter_state;
-use deckland_models::flight::types::{Detection, Frame, ImuSample};
-use deckland_models::world::runner::{Lockstep, RunOptions, run, true_relative_state};
+use deckland_flight::deck_model::filter_state;
+use deckland_flight::types::{Detection, Frame, ImuSample};
+use deckland_world::runner::{Lockstep, RunOptions, run, true_relative_state};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 
@@ -18,18 +18,18 @@ fn opts(seed: u64) -> RunOptions {
 
 /// The paper's estimator with its lights and camera mount, for the tests that feed it by hand.
 struct Bench {
-    flight: deckland_models::flight::core::FlightConfig,
+    flight: deckland_flight::core::FlightConfig,
     markers: Vec<Vector3<f64>>,
-    mount: deckland_models::flight::camera::Mount,
-    estimator: deckland_models::flight::estimator::DeckEstimator,
+    mount: deckland_flight::camera::Mount,
+    estimator: deckland_flight::estimator::DeckEstimator,
 }
 
 fn bench() -> Bench {
     let flight = scenario("paper-moving").flight_config();
     let markers: Vec<Vector3<f64>> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
-    let mount = deckland_models::flight::camera::Mount::from(&flight.mount);
+    let mount = deckland_flight::camera::Mount::from(&flight.mount);
     let estimator =
-        deckland_models::flight::estimator::DeckEstimator::new(&flight.estimator, &markers, mount)
+        deckland_flight::estimator::DeckEstimator::new(&flight.estimator, &markers, mount)
             .unwrap();
     Bench {
         flight,
@@ -43,14 +43,14 @@ fn bench() -> Bench {
 fn hover_imu(t: f64) -> ImuSample {
     ImuSample {
         t,
-        specific_force: Vector3::new(0.0, 0.0, -deckland_models::flight::frames::G0),
+        specific_force: Vector3::new(0.0, 0.0, -deckland_flight::frames::G0),
         gyro: Vector3::zeros(),
         attitude: nalgebra::UnitQuaternion::identity(),
     }
 }
 
 impl Bench {
-    fn estimator_config(&self) -> &deckland_models::flight::estimator::EstimatorConfig {
+    fn estimator_config(&self) -> &deckland_flight::estimator::EstimatorConfig {
         &self.flight.estimator
     }
 
@@ -58,7 +58,7 @@ impl Bench {
     /// each with ±2 mrad of uniform noise and the given rates.
     fn frame(
         &self,
-        truth: &deckland_models::flight::types::StateVector,
+        truth: &deckland_flight::types::StateVector,
         t_capture: f64,
         seq: u64,
         rate: Option<[f64; 2]>,
@@ -71,7 +71,7 @@ impl Bench {
             rate_interval: rate.map(|_| 0.035),
         };
         for b in &self.markers {
-            let z = deckland_models::flight::deck_model::predict_marker(
+            let z = deckland_flight::deck_model::predict_marker(
                 &filter_state(truth, &Vector3::zeros(), &Vector3::zeros()),
                 &Vector3::zeros(),
                 b,
@@ -151,7 +151,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
     let markers: Vec<Vector3<f64>> = ls.core.estimator.markers().to_vec();
     let mut dets = Vec::new();
     for b in &markers {
-        let z = deckland_models::flight::deck_model::predict_marker(
+        let z = deckland_flight::deck_model::predict_marker(
             &filter_state(&truth, &last.gyro, &Vector3::zeros()),
             &last.gyro,
             b,
@@ -316,7 +316,7 @@ fn late_frames_are_fused_at_their_capture_time() {
     let mut now = b.estimator.clone();
     let mut late = now.clone();
     // A hovering vehicle over a still deck 1.2 m below, slightly yawed.
-    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    let mut truth = deckland_flight::types::StateVector::zeros();
     truth[0] = 0.2;
     truth[1] = -0.1;
     truth[2] = 1.2;
@@ -364,7 +364,7 @@ fn late_frames_are_fused_at_their_capture_time() {
 /// rejected by the gate, an occlusion hides lights; the landing still completes safely.
 #[test]
 fn sensor_faults_reach_the_estimator_and_are_survived() {
-    use deckland_models::world::faults::FaultPlan;
+    use deckland_world::faults::FaultPlan;
     let sc = scenario("paper-moving");
     let plan: FaultPlan = toml::from_str(
         r#"
@@ -421,7 +421,7 @@ fn sensor_faults_reach_the_estimator_and_are_survived() {
 /// allowed), and the doubt was added.
 #[test]
 fn an_imu_spike_late_in_the_approach_is_survived() {
-    use deckland_models::world::faults::FaultPlan;
+    use deckland_world::faults::FaultPlan;
     use rayon::prelude::*;
     let sc = scenario("paper-moving");
     let mut doubted = 0;
@@ -511,7 +511,7 @@ fn a_bearing_rate_from_a_wrong_pairing_is_rejected() {
     let b = bench();
     let mut good = b.estimator.clone();
     let mut bad = good.clone();
-    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    let mut truth = deckland_flight::types::StateVector::zeros();
     truth[0] = 0.1;
     truth[1] = 0.05;
     truth[2] = 1.1;
@@ -565,7 +565,7 @@ fn detections_smaller_than_a_light_at_the_estimated_range_are_rejected() {
         .expect("the built-in gates");
     let mut gated = b.estimator.clone();
     let mut clean = b.estimator.clone();
-    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    let mut truth = deckland_flight::types::StateVector::zeros();
     truth[2] = 1.2;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     let mut small_before_init = 0;
@@ -613,14 +613,14 @@ fn detections_smaller_than_a_light_at_the_estimated_range_are_rejected() {
 /// restarts there, and the lights initialise it again.
 #[test]
 fn an_imu_time_jump_is_rejected_or_restarts_the_estimator_never_latches() {
-    use deckland_models::flight::estimator::{IMU_TIME_JUMP_CONFIRM, ImuRejection};
+    use deckland_flight::estimator::{IMU_TIME_JUMP_CONFIRM, ImuRejection};
     let b = bench();
     let mut est = b.estimator.clone();
-    let mut truth = deckland_models::flight::types::StateVector::zeros();
+    let mut truth = deckland_flight::types::StateVector::zeros();
     truth[2] = 1.2;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let mut feed =
-        |est: &mut deckland_models::flight::estimator::DeckEstimator, t0: f64, n: u64| {
+        |est: &mut deckland_flight::estimator::DeckEstimator, t0: f64, n: u64| {
             for k in 0..n {
                 let t = t0 + k as f64 * 0.005;
                 est.on_imu(&hover_imu(t)).unwrap();

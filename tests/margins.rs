@@ -5,18 +5,18 @@
 //!
 //! What: the closed loop of the actual code (estimator, guidance, control and the simulated
 //! vehicle), linearised by finite differences around a hover and broken at the autopilot's input
-//! one command channel at a time (`models/src/world/margins.rs`), at paper and full scale, on
+//! one command channel at a time (`models/world/src/margins.rs`), at paper and full scale, on
 //! each inner-loop variant: the rate loop, a first-order attitude lag with no rate loop from
 //! τ = 0.04 to 0.25 s, and a 20 ms pure command delay. Claim: gain margin ≥ 6 dB both ways, phase
 //! margin ≥ 45°, delay margin ≥ 20 ms (beyond the delay the variant already has).
 
 mod common;
 use common::*;
-use deckland_models::world::margins::{
+use deckland_world::margins::{
     Channel, LoopMargins, MarginError, default_amplitude, loop_margins,
 };
-use deckland_models::world::scenario::Scenario;
-use deckland_models::world::vehicle::InnerLoop;
+use deckland_world::scenario::Scenario;
+use deckland_world::vehicle::InnerLoop;
 use rayon::prelude::*;
 
 fn check(scale: &str) {

@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use deckland::links::autopilot::{AutopilotEvent, AutopilotLink, AutopilotLinkConfig};
 use deckland::links::codec::{Decoder, Encoder, Received, Signing, sha256};
 use deckland::links::udp::{UdpAddress, UdpLink};
-use deckland_models::flight::types::{Command as FlightCommand, CommandMode};
+use deckland_flight::types::{Command as FlightCommand, CommandMode};
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -370,8 +370,8 @@ fn a_valid_frame_after_a_garbage_burst_is_handled_within_10_ms() {
 #[test]
 fn pymavlink_ground_station_interop() {
     use deckland::links::gcs::GcsLink;
-    use deckland_models::flight::phases::Phase;
-    use deckland_models::flight::types::{DeckEstimate, OperatorCommand};
+    use deckland_flight::phases::Phase;
+    use deckland_flight::types::{DeckEstimate, OperatorCommand};
     use nalgebra::{SMatrix, SVector};
 
     let mut link = listen();
@@ -495,7 +495,7 @@ fn pymavlink_ground_station_interop() {
 #[test]
 fn fuzzed_messages_through_the_protocol_components() {
     use deckland::links::gcs::GcsLink;
-    use deckland_models::flight::phases::Phase;
+    use deckland_flight::phases::Phase;
     use mavlink::dialects::common::{ATTITUDE_QUATERNION_DATA, TIMESYNC_DATA};
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let mut ap = AutopilotLink::new(AutopilotLinkConfig::default(), 0.0);

@@ -31,13 +31,13 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// Flies `sc` to `warm_up` s, then steps a copy of its flight core alone on the next second of
 /// the world's sensor data and returns the heap allocations of those 200 steps.
 fn allocations_in_flight_core_steps(
-    sc: &deckland_models::world::scenario::Scenario,
+    sc: &deckland_world::scenario::Scenario,
     warm_up: f64,
 ) -> u64 {
-    use deckland_models::flight::camera::BearingTracker;
-    use deckland_models::flight::deck_prediction::HEAVE;
-    use deckland_models::flight::types::{AutopilotStatus, BaroSample};
-    use deckland_models::world::runner::{Lockstep, RunOptions};
+    use deckland_flight::camera::BearingTracker;
+    use deckland_flight::deck_prediction::HEAVE;
+    use deckland_flight::types::{AutopilotStatus, BaroSample};
+    use deckland_world::runner::{Lockstep, RunOptions};
     let mut ls = Lockstep::new(
         sc,
         RunOptions {
@@ -130,8 +130,8 @@ fn flight_core_steps_do_not_allocate() {
 /// allocation.
 #[test]
 fn flight_core_steps_with_the_deck_forecast_do_not_allocate() {
-    use deckland_models::flight::deck_prediction::PredictionConfig;
-    use deckland_models::flight::phases::CommitConfig;
+    use deckland_flight::deck_prediction::PredictionConfig;
+    use deckland_flight::phases::CommitConfig;
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut sc = common::scenario("paper-moving");
     sc.phases.commit = Some(CommitConfig {

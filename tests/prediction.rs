@@ -10,8 +10,8 @@
 
 mod common;
 use common::*;
-use deckland_models::flight::deck_prediction::{HEAVE, PITCH, ROLL};
-use deckland_models::world::forecast_check::{self, CheckPlan, Scores};
+use deckland_flight::deck_prediction::{HEAVE, PITCH, ROLL};
+use deckland_world::forecast_check::{self, CheckPlan, Scores};
 use rayon::prelude::*;
 
 /// Over 4 seeds, channel `c` 2 s ahead: forecasts, RMS error, RMS of "no motion", the channel's

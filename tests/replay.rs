@@ -6,10 +6,10 @@ mod common;
 use common::*;
 use deckland::app::supervision::SupervisionConfig;
 use deckland::app::{ActorRunOptions, run_actors};
-use deckland_models::flight::trace::{GuidanceEvent, Replay, ReplayError, compare};
-use deckland_models::world::faults::FaultPlan;
-use deckland_models::world::runner::{RunOptions, RunResult, run};
-use deckland_models::world::scenario::Scenario;
+use deckland_flight::trace::{GuidanceEvent, Replay, ReplayError, compare};
+use deckland_world::faults::FaultPlan;
+use deckland_world::runner::{RunOptions, RunResult, run};
+use deckland_world::scenario::Scenario;
 
 fn record(seed: u64) -> RunOptions {
     RunOptions {

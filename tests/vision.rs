@@ -15,18 +15,18 @@ use rand_chacha::ChaCha8Rng;
 
 use common::*;
 use deckland::sensing::{OpenCvDetector, VideoSource, calibration, image_from_mat, lockstep};
-use deckland_models::flight::camera::{BearingTracker, Intrinsics, bearings_of_normalized};
-use deckland_models::flight::types::MAX_DETECTIONS;
-use deckland_models::flight::vision::{
+use deckland_flight::camera::{BearingTracker, Intrinsics, bearings_of_normalized};
+use deckland_flight::types::MAX_DETECTIONS;
+use deckland_flight::vision::{
     Blob, BlobCounts, CameraFrame, Image, ImageError, ImageFrame, LightDetector, Vision,
 };
-use deckland_models::world::camera::GeometricCamera;
-use deckland_models::world::deck::{DeckMotion, DeckMotionConfig};
-use deckland_models::world::faults::{FaultPlan, Target};
-use deckland_models::world::render::{LightView, RenderConfig, Renderer, light_views};
-use deckland_models::world::runner::{RunOptions, Summary};
-use deckland_models::world::scenario::{CameraModel, Scenario};
-use deckland_models::world::vehicle::VehicleState;
+use deckland_world::camera::GeometricCamera;
+use deckland_world::deck::{DeckMotion, DeckMotionConfig};
+use deckland_world::faults::{FaultPlan, Target};
+use deckland_world::render::{LightView, RenderConfig, Renderer, light_views};
+use deckland_world::runner::{RunOptions, Summary};
+use deckland_world::scenario::{CameraModel, Scenario};
+use deckland_world::vehicle::VehicleState;
 
 fn paper() -> Scenario {
     scenario("paper-stationary")
@@ -746,7 +746,7 @@ fn video_capture_feeds_the_camera_source_and_vision_actors() {
 /// pixel; the band (touching the border, too large) is rejected and the lights below it kept.
 #[test]
 fn motion_blur_and_horizon_band() {
-    use deckland_models::world::render::HorizonBand;
+    use deckland_world::render::HorizonBand;
     let sc = paper();
     let intr = sc.intrinsics();
     let mut det = detector(&sc);

@@ -8,8 +8,8 @@ use std::time::Instant;
 use deckland::app::supervision::SupervisionConfig;
 use deckland::app::{ActorRunOptions, run_actors};
 use deckland::config::load_scenario;
-use deckland_models::world::faults::{Fault, FaultKind, FaultPlan, Target};
-use deckland_models::world::runner::{RunOptions, run};
+use deckland_world::faults::{Fault, FaultKind, FaultPlan, Target};
+use deckland_world::runner::{RunOptions, run};
 
 fn pct(v: &mut [f64], p: f64) -> f64 {
     if v.is_empty() {

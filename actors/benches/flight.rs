@@ -6,14 +6,14 @@
 
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use deckland::config::load_scenario;
-use deckland_models::flight::deck_model::{
+use deckland_flight::deck_model::{
     FilterMatrix, FilterVector, NF, NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep,
     predict_markers,
 };
-use deckland_models::flight::estimator::MZ;
-use deckland_models::flight::frames::G0;
-use deckland_models::flight::ukf::{Innovation, Ukf, UkfParams};
-use deckland_models::world::runner::{Lockstep, RunOptions};
+use deckland_flight::estimator::MZ;
+use deckland_flight::frames::G0;
+use deckland_flight::ukf::{Innovation, Ukf, UkfParams};
+use deckland_world::runner::{Lockstep, RunOptions};
 use nalgebra::{Matrix3, SVector, Vector3};
 
 /// A filter state (the estimator's 15: the paper's 12 with the inertial relative velocity, and
@@ -65,7 +65,7 @@ fn bench_ukf(c: &mut Criterion) {
         Vector3::new(0.0, -0.102, 0.0),
     ];
     let s_c = Vector3::new(0.0, 0.0, 0.05);
-    let r_ch = deckland_models::flight::frames::down_looking_r_ch(&Vector3::zeros());
+    let r_ch = deckland_flight::frames::down_looking_r_ch(&Vector3::zeros());
     let mut z = SVector::<f64, MZ>::zeros();
     predict_markers(&x, &u.omega, &markers, &s_c, &r_ch, z.as_mut_slice());
     z.add_scalar_mut(1e-3);
@@ -126,13 +126,13 @@ fn bench_core(c: &mut Criterion) {
     let mut g = c.benchmark_group("runner");
     g.sample_size(10);
     // One whole flight, seed 1.
-    let fly = |sc: &deckland_models::world::scenario::Scenario| {
+    let fly = |sc: &deckland_world::scenario::Scenario| {
         let opts = RunOptions {
             seed: 1,
             record: false,
             keep_commands: false,
         };
-        let res = deckland_models::world::runner::run(sc, opts).unwrap();
+        let res = deckland_world::runner::run(sc, opts).unwrap();
         black_box(res.summary.sim_time)
     };
     g.bench_function("lockstep_paper_moving_full_run", |b| b.iter(|| fly(&sc)));
@@ -146,10 +146,10 @@ fn bench_core(c: &mut Criterion) {
 }
 
 fn bench_pose(c: &mut Criterion) {
-    use deckland_models::flight::camera::{Mount, MountConfig};
-    use deckland_models::flight::deck_model::predict_marker;
-    use deckland_models::flight::frames::euler_to_r;
-    use deckland_models::flight::pose::{MAX_INIT_DETECTIONS, PoseProblem, solve};
+    use deckland_flight::camera::{Mount, MountConfig};
+    use deckland_flight::deck_model::predict_marker;
+    use deckland_flight::frames::euler_to_r;
+    use deckland_flight::pose::{MAX_INIT_DETECTIONS, PoseProblem, solve};
     let mount = Mount::from(&MountConfig {
         position: [0.0, 0.0, 0.05],
         tilt_deg: [0.0; 3],

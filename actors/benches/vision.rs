@@ -16,11 +16,11 @@ use std::time::Instant;
 use arrayvec::ArrayVec;
 use deckland::config::load_scenario;
 use deckland::sensing::OpenCvDetector;
-use deckland_models::flight::types::MAX_DETECTIONS;
-use deckland_models::flight::vision::{CameraFrame, Image, LightDetector};
-use deckland_models::world::render::{Renderer, light_views};
-use deckland_models::world::runner::WorldSim;
-use deckland_models::world::scenario::CameraModel;
+use deckland_flight::types::MAX_DETECTIONS;
+use deckland_flight::vision::{CameraFrame, Image, LightDetector};
+use deckland_world::render::{Renderer, light_views};
+use deckland_world::runner::WorldSim;
+use deckland_world::scenario::CameraModel;
 
 const FRAMES: usize = 100;
 const REPEATS: usize = 50;

@@ -13,14 +13,14 @@
 //! implementation can run on exactly the same inputs.
 
 use deckland::config::load_scenario;
-use deckland_models::flight::camera::Mount;
-use deckland_models::flight::deck_model::{
+use deckland_flight::camera::Mount;
+use deckland_flight::deck_model::{
     FilterMatrix, FilterVector, NF, NW, NoiseVector, ProcessInput, ROTATION_FIRST, StructuredStep,
     predict_markers, rk4_step,
 };
-use deckland_models::flight::estimator::MZ;
-use deckland_models::flight::frames::{G0, euler_to_r};
-use deckland_models::flight::ukf::Ukf;
+use deckland_flight::estimator::MZ;
+use deckland_flight::frames::{G0, euler_to_r};
+use deckland_flight::ukf::Ukf;
 use nalgebra::{Matrix3, SVector, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -11,11 +11,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use deckland_models::world::deck::DeckMotionConfig;
-use deckland_models::world::faults::{FaultPlan, RandomFaultConfig, random_plan};
-use deckland_models::world::runner::Outcome;
-use deckland_models::world::scenario::Scenario;
-use deckland_models::world::vehicle::{InnerLoop, VehicleConfig};
+use deckland_world::deck::DeckMotionConfig;
+use deckland_world::faults::{FaultPlan, RandomFaultConfig, random_plan};
+use deckland_world::runner::Outcome;
+use deckland_world::scenario::Scenario;
+use deckland_world::vehicle::{InnerLoop, VehicleConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -122,7 +122,7 @@ pub fn series_file(index: u64) -> String {
 
 /// The records kept when thinning to `rate_hz`: the first, every one at least `1/rate_hz`
 /// after the last kept, and the last (the touchdown).
-pub fn thin(series: &[deckland_models::world::runner::Record], rate_hz: f64) -> Vec<usize> {
+pub fn thin(series: &[deckland_world::runner::Record], rate_hz: f64) -> Vec<usize> {
     let dt = 1.0 / rate_hz;
     let mut kept: Vec<usize> = Vec::new();
     let mut last = f64::NEG_INFINITY;
@@ -145,7 +145,7 @@ pub fn thin(series: &[deckland_models::world::runner::Record], rate_hz: f64) -> 
 fn write_series(
     dir: &Path,
     index: u64,
-    series: &[deckland_models::world::runner::Record],
+    series: &[deckland_world::runner::Record],
 ) -> anyhow::Result<()> {
     let path = dir.join(series_file(index));
     let mut w = std::io::BufWriter::new(
@@ -381,7 +381,7 @@ fn summarize(c: &mut Campaign) {
 fn fly_one(spec: &CampaignSpec, index: u64) -> anyhow::Result<RunLine> {
     let seed = spec.seed * 100_000 + index;
     let plan = spec.faults.plan(seed);
-    let opts = deckland_models::world::runner::RunOptions {
+    let opts = deckland_world::runner::RunOptions {
         seed,
         record: spec.series.is_some(),
         keep_commands: false,
@@ -661,7 +661,7 @@ mod tests {
 }
 
 /// The axes of an envelope sweep: each cell scales the deck motion's amplitudes and periods
-/// ([`DeckMotionConfig::scaled`](deckland_models::world::deck::DeckMotionConfig::scaled)), sets
+/// ([`DeckMotionConfig::scaled`](deckland_world::deck::DeckMotionConfig::scaled)), sets
 /// the mean wind (m/s, from the south: the air moves north; the scenario's gusts and per-run
 /// spread stay) and the vehicle's inner loop: its kind, attitude time constant, command delay and
 /// gyro vibration (an empty axis keeps the scenario's value).

@@ -10,9 +10,9 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::config::{self, DEFAULT_SCENARIO};
 use crate::sim;
-use deckland_models::flight::vision::DetectorConfig;
-use deckland_models::world::scenario::CameraModel;
-use deckland_models::world::vehicle::InnerLoop;
+use deckland_flight::vision::DetectorConfig;
+use deckland_world::scenario::CameraModel;
+use deckland_world::vehicle::InnerLoop;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -95,7 +95,7 @@ pub enum Command {
     },
     /// Stability margins of the closed loop on a scenario's vehicle: the flight core and the
     /// simulated vehicle linearised around a hover, the loop broken at each command channel
-    /// (gain, phase and delay margins; see models/src/world/margins.rs).
+    /// (gain, phase and delay margins; see models/world/src/margins.rs).
     Margins {
         /// A TOML scenario file or a built-in scenario name.
         #[arg(default_value = DEFAULT_SCENARIO)]
@@ -467,7 +467,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::FaultPlan { seed } => {
-            let plan = deckland_models::world::faults::random_plan(seed, &Default::default());
+            let plan = deckland_world::faults::random_plan(seed, &Default::default());
             print!("{}", toml::to_string(&plan)?);
             Ok(())
         }
@@ -492,7 +492,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 tp_from_hs: a.tp_from_hs,
                 seeds: a.seeds,
                 seed: a.seed,
-                plan: deckland_models::world::forecast_check::CheckPlan {
+                plan: deckland_world::forecast_check::CheckPlan {
                     horizons: a.horizons.clone(),
                     start: a.start,
                     duration: a.duration,
@@ -506,7 +506,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Margins { scenario, json } => {
-            use deckland_models::world::margins::{Channel, default_amplitude, loop_margins};
+            use deckland_world::margins::{Channel, default_amplitude, loop_margins};
             let sc = config::load_scenario(&scenario)?;
             println!(
                 "loop margins of `{}` ({} inner loop, τ {} s, delay {} ms), broken at the \
@@ -581,7 +581,7 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
         Some(p) => sim::load_faults(p)?,
         None => Default::default(),
     };
-    let opts = deckland_models::world::runner::RunOptions {
+    let opts = deckland_world::runner::RunOptions {
         seed: args.seed,
         record: true,
         keep_commands: false,

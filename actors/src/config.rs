@@ -14,13 +14,13 @@
 use std::fmt;
 use std::path::{Component, Path, PathBuf};
 
-use deckland_models::flight::FlightCore;
-use deckland_models::flight::core::FlightConfigError;
-use deckland_models::flight::estimator::EstimatorConfigError;
-use deckland_models::flight::phases::PhaseConfigError;
-use deckland_models::flight::vision::DetectorConfig;
-use deckland_models::world::runner::{RunError, World};
-use deckland_models::world::scenario::Scenario;
+use deckland_flight::FlightCore;
+use deckland_flight::core::FlightConfigError;
+use deckland_flight::estimator::EstimatorConfigError;
+use deckland_flight::phases::PhaseConfigError;
+use deckland_flight::vision::DetectorConfig;
+use deckland_world::runner::{RunError, World};
+use deckland_world::scenario::Scenario;
 use toml::{Table, Value};
 
 /// Built-in configuration files, embedded in the binary: `(name, path in the repository,
@@ -62,7 +62,7 @@ pub const BUILTIN: &[(&str, &str, &str)] = &[
 /// What a scenario's light layout cannot tell apart: a (near-)symmetry of the whole layout, or
 /// of the pattern the estimator initialises from (`estimator.init_markers`), under a rotation.
 pub fn layout_warnings(sc: &Scenario) -> Vec<String> {
-    use deckland_models::flight::pose::{AMBIGUITY_SHARE, layout_ambiguity};
+    use deckland_flight::pose::{AMBIGUITY_SHARE, layout_ambiguity};
     let markers: Vec<nalgebra::Vector3<f64>> = sc
         .markers
         .iter()
@@ -620,7 +620,7 @@ fn message(e: &toml::de::Error) -> String {
 /// serde reports an error inside the internally tagged `deck` at `deck`; deserializing the
 /// variant's own struct finds the key inside it.
 fn refine_deck(deck: Option<&Value>) -> Option<(Vec<Seg>, String)> {
-    use deckland_models::world::deck::{IrregularSeaConfig, StationaryDeckConfig, StewartConfig};
+    use deckland_world::deck::{IrregularSeaConfig, StationaryDeckConfig, StewartConfig};
     let mut t = deck?.as_table()?.clone();
     let kind = t.remove("kind")?;
     let v = Value::Table(t);

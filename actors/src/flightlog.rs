@@ -16,20 +16,20 @@ use std::path::Path;
 
 use anyhow::{Context, anyhow, bail};
 use arrayvec::ArrayVec;
-use deckland_models::flight::FlightConfig;
-use deckland_models::flight::phases::{Decision, Phase, PhaseEvent};
-use deckland_models::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
-use deckland_models::flight::types::{
+use deckland_flight::FlightConfig;
+use deckland_flight::phases::{Decision, Phase, PhaseEvent};
+use deckland_flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
+use deckland_flight::types::{
     AutopilotStatus, BaroSample, Command, Detection, Frame, ImuSample, NX, OperatorCommand,
     StateVector,
 };
-use deckland_models::world::faults::FaultPlan;
-use deckland_models::world::runner::Record;
+use deckland_world::faults::FaultPlan;
+use deckland_world::runner::Record;
 use mcap::records::MessageHeader;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
 
-use deckland_models::flight::types::STATE_NAMES;
+use deckland_flight::types::STATE_NAMES;
 
 /// The channels of a flight log: topic and schema name.
 pub const CHANNELS: [(&str, &str); 16] = [
@@ -1349,7 +1349,7 @@ mod tests {
     /// name), one without has no `detail`, and each detail's fields are those its schema lists.
     #[test]
     fn a_phase_change_is_logged_with_what_its_decision_saw() {
-        use deckland_models::flight::phases::{ContactPrediction, Reason, WindowTest};
+        use deckland_flight::phases::{ContactPrediction, Reason, WindowTest};
         let dir = std::env::temp_dir().join(format!("deckland-phase-log-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("phase.mcap");

@@ -4,10 +4,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use deckland_models::flight::deck_prediction::PredictionConfig;
-use deckland_models::world::DeckMotionConfig;
-use deckland_models::world::forecast_check::{self, CHANNEL_NAMES, CheckPlan, Scores};
-use deckland_models::world::scenario::Scenario;
+use deckland_flight::deck_prediction::PredictionConfig;
+use deckland_world::DeckMotionConfig;
+use deckland_world::forecast_check::{self, CHANNEL_NAMES, CheckPlan, Scores};
+use deckland_world::scenario::Scenario;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 

@@ -5,7 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, anyhow, bail};
-use deckland_models::flight::trace::{Replay, TickOutput, compare};
+use deckland_flight::trace::{Replay, TickOutput, compare};
 
 use crate::flightlog;
 
@@ -96,7 +96,7 @@ pub fn run(log: &Path, config: Option<&str>, out: Option<&Path>) -> anyhow::Resu
 
 fn write_ticks(path: &Path, ticks: &[TickOutput]) -> anyhow::Result<()> {
     let mut s = String::from("t,phase,cmd_mode,cmd_thrust,cmd_roll,cmd_pitch,cmd_yaw");
-    for n in deckland_models::flight::types::STATE_NAMES {
+    for n in deckland_flight::types::STATE_NAMES {
         let _ = write!(s, ",est_{n}");
     }
     s.push('\n');

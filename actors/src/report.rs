@@ -29,7 +29,7 @@ use plotters::prelude::*;
 use crate::campaign::{Campaign, RunLine};
 use crate::stats::percentile;
 use crate::timeseries::{Row, read_series};
-use deckland_models::flight::types::STATE_NAMES;
+use deckland_flight::types::STATE_NAMES;
 
 /// What `report` wrote.
 #[derive(Clone, Debug)]
@@ -1095,7 +1095,7 @@ fn report_forecast(dir: &Path, out: &Path) -> anyhow::Result<Written> {
     let fig = out.join("forecast_error.png");
     forecast_figure(&fig, &r)?;
     let p = &r.prediction;
-    let integrated: Vec<&str> = deckland_models::world::forecast_check::CHANNEL_NAMES
+    let integrated: Vec<&str> = deckland_world::forecast_check::CHANNEL_NAMES
         .iter()
         .zip(p.integrated)
         .filter_map(|(n, i)| i.then_some(*n))
@@ -1133,7 +1133,7 @@ fn report_forecast(dir: &Path, out: &Path) -> anyhow::Result<Written> {
 }
 
 fn forecast_figure(path: &Path, r: &crate::forecast::ForecastReport) -> anyhow::Result<()> {
-    use deckland_models::world::forecast_check::CHANNEL_NAMES;
+    use deckland_world::forecast_check::CHANNEL_NAMES;
     let n = r.seas.len();
     let panels: Vec<Panel> = CHANNEL_NAMES
         .iter()

@@ -8,10 +8,10 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use deckland_models::flight::types::NX;
-use deckland_models::world::faults::FaultPlan;
-use deckland_models::world::runner::{RunOptions, RunResult, Summary};
-use deckland_models::world::scenario::Scenario;
+use deckland_flight::types::NX;
+use deckland_world::faults::FaultPlan;
+use deckland_world::runner::{RunOptions, RunResult, Summary};
+use deckland_world::scenario::Scenario;
 
 use crate::app::supervision::SupervisionConfig;
 use crate::app::{ActorRunOptions, run_actors};

@@ -26,15 +26,15 @@ use mavlink::dialects::common::{
 };
 use nalgebra::{Quaternion, UnitQuaternion};
 
-use deckland_models::flight::frames::G0;
-use deckland_models::flight::phases::Phase;
-use deckland_models::flight::trace::EstimatorEvent;
-use deckland_models::flight::types::{Command, CommandMode};
-use deckland_models::flight::vision::CameraFrame;
-use deckland_models::world::runner::{
+use deckland_flight::frames::G0;
+use deckland_flight::phases::Phase;
+use deckland_flight::trace::EstimatorEvent;
+use deckland_flight::types::{Command, CommandMode};
+use deckland_flight::vision::CameraFrame;
+use deckland_world::runner::{
     FlightRecorder, FlightStats, Outcome, RunOptions, RunResult, TickRecord, WorldSim,
 };
-use deckland_models::world::scenario::{CameraModel, Scenario};
+use deckland_world::scenario::{CameraModel, Scenario};
 
 use crate::links::autopilot::{AutopilotLink, PX4_AUTO_LOITER, PX4_OFFBOARD, isa_pressure};
 use crate::links::codec::{Decoder, Encoder};

@@ -8,8 +8,8 @@ use std::io::{self, Write};
 use std::path::Path;
 
 use anyhow::{Context, bail};
-use deckland_models::flight::types::{CommandMode, NX, STATE_NAMES, StateVector};
-use deckland_models::world::runner::{Record, attitude_error, state_error};
+use deckland_flight::types::{CommandMode, NX, STATE_NAMES, StateVector};
+use deckland_world::runner::{Record, attitude_error, state_error};
 use nalgebra::Vector3;
 
 /// The time column, s.

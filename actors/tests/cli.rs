@@ -163,7 +163,7 @@ fn check_config_and_scenarios() {
 /// printed and drawn; JSON lines on request; clear errors on bad input.
 #[test]
 fn detect_reports_the_lights_of_an_image_and_annotates_it() {
-    use deckland_models::world::render::{LightView, Renderer};
+    use deckland_world::render::{LightView, Renderer};
     let d = tmp("detect");
     let sc = deckland::config::load_scenario("paper-stationary").unwrap();
     let intr = sc.intrinsics();
@@ -228,7 +228,7 @@ fn detect_reports_the_lights_of_an_image_and_annotates_it() {
     let o = deckland(&["detect", d.join("missing.png").to_str().unwrap()]);
     assert!(!o.status.success());
     assert!(text(&o).contains("no such file"), "{}", text(&o));
-    let small = deckland_models::flight::vision::Image::filled(320, 240, 0);
+    let small = deckland_flight::vision::Image::filled(320, 240, 0);
     let small_p = d.join("small.pgm");
     std::fs::write(&small_p, small.to_pgm()).unwrap();
     let o = deckland(&[

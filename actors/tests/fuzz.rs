@@ -197,7 +197,7 @@ fn mavlink_datagrams_and_the_protocol_components() {
 
 fn frame_seeds() -> Vec<(String, Vec<u8>)> {
     use deckland::links::frames::{StreamFrame, write_frame};
-    use deckland_models::flight::vision::Image;
+    use deckland_flight::vision::Image;
     let mut bytes = Vec::new();
     for seq in 0..2 {
         let f = StreamFrame {
@@ -232,7 +232,7 @@ fn the_camera_frame_stream() {
 
 fn log_seeds() -> Vec<(String, Vec<u8>)> {
     use deckland::flightlog::{FlightLog, LogHeader};
-    use deckland_models::world::runner::{RunOptions, run};
+    use deckland_world::runner::{RunOptions, run};
     let mut sc = deckland::config::load_scenario("paper-stationary").unwrap();
     sc.sim.duration = 0.6;
     let r = run(

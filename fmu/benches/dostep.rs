@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use deckland_fmu::fmi2::*;
 use deckland_fmu::vars::Table;
-use deckland_models::flight::FlightConfig;
+use deckland_flight::FlightConfig;
 
 const STEPS: usize = 4000;
 

@@ -10,12 +10,12 @@
 use arrayvec::ArrayVec;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
-use deckland_models::flight::phases::{Phase, PhaseEvent};
-use deckland_models::flight::types::{
+use deckland_flight::phases::{Phase, PhaseEvent};
+use deckland_flight::types::{
     AutopilotStatus, BaroSample, CommandMode, Detection, Frame, ImuSample,
     MAX_DETECTIONS as FRAME_MAX, OperatorCommand,
 };
-use deckland_models::flight::{FlightConfig, FlightCore};
+use deckland_flight::{FlightConfig, FlightCore};
 
 use crate::vars::{MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table, Values};
 

@@ -3,7 +3,7 @@
 //! generated from it ([`crate::xml`]) and the model reads and writes through it. This module
 //! holds the flight FMU's table; the world FMUs' are in [`crate::world`].
 
-use deckland_models::flight::FlightConfig;
+use deckland_flight::FlightConfig;
 
 /// FMI base types.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,8 +42,8 @@ pub struct Values {
 /// Most detections per frame.
 pub const MAX_DETECTIONS: usize = 8;
 /// Most markers in the layout.
-pub const MAX_MARKERS: usize = deckland_models::flight::types::MAX_MARKERS;
-pub use deckland_models::flight::types::STATE_NAMES;
+pub const MAX_MARKERS: usize = deckland_flight::types::MAX_MARKERS;
+pub use deckland_flight::types::STATE_NAMES;
 
 /// Builds the table in a fixed order, from the default configuration's values.
 pub struct Table {

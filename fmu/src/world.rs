@@ -12,18 +12,18 @@ use std::collections::VecDeque;
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
-use deckland_models::flight::camera::BearingTracker;
-use deckland_models::flight::frames::{G0, euler_to_r, quat_to_r, r_to_euler};
-use deckland_models::flight::types::PixelFrame;
-use deckland_models::world::baro::Baro;
-use deckland_models::world::camera::GeometricCamera;
-use deckland_models::world::deck::{DeckMotion, DeckState};
-use deckland_models::world::imu::Imu;
-use deckland_models::world::runner::{
+use deckland_flight::camera::BearingTracker;
+use deckland_flight::frames::{G0, euler_to_r, quat_to_r, r_to_euler};
+use deckland_flight::types::PixelFrame;
+use deckland_world::baro::Baro;
+use deckland_world::camera::GeometricCamera;
+use deckland_world::deck::{DeckMotion, DeckState};
+use deckland_world::imu::Imu;
+use deckland_world::runner::{
     Outcome, Touchdown, contact, start_state, stream_seed, true_relative_state,
 };
-use deckland_models::world::scenario::Scenario;
-use deckland_models::world::vehicle::{AutopilotInput, InnerLoop, Vehicle, VehicleState, Wind};
+use deckland_world::scenario::Scenario;
+use deckland_world::vehicle::{AutopilotInput, InnerLoop, Vehicle, VehicleState, Wind};
 
 use crate::vars::{Causality, Kind, MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table, Values};
 

@@ -6,9 +6,9 @@ use std::ffi::{CString, c_void};
 
 use deckland_fmu::fmi2::*;
 use deckland_fmu::vars::Table;
-use deckland_models::flight::types::{CommandMode, OperatorCommand};
-use deckland_models::world::runner::{Lockstep, RunOptions};
-use deckland_models::world::scenario::Scenario;
+use deckland_flight::types::{CommandMode, OperatorCommand};
+use deckland_world::runner::{Lockstep, RunOptions};
+use deckland_world::scenario::Scenario;
 
 fn scenario() -> Scenario {
     let text = std::fs::read_to_string(concat!(
@@ -150,7 +150,7 @@ fn fmu_commands_equal_the_lockstep_runner() {
             // 200 Hz ticks.
             assert!(pending_frames.len() <= 1);
             if let Some(f) = pending_frames.pop() {
-                let f: deckland_models::flight::types::Frame = f;
+                let f: deckland_flight::types::Frame = f;
                 counter += 1;
                 set_r("frame.t_capture", f.t_capture);
                 set_r("frame.rate_interval", f.rate_interval.unwrap_or(0.0));

@@ -9,8 +9,8 @@ use common::{dir_with, find, jacobi_chain, scenario};
 use deckland_fmu::kind::{AnyModel, FmuKind};
 use deckland_fmu::vars::{Causality, Kind, Table};
 use deckland_fmu::world::{DEFAULT_SEED, ship_table, vehicle_table};
-use deckland_models::world::deck::DeckMotion;
-use deckland_models::world::runner::stream_seed;
+use deckland_world::deck::DeckMotion;
+use deckland_world::runner::stream_seed;
 
 #[test]
 fn ports_link_by_name_and_kind() {

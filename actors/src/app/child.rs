@@ -6,7 +6,7 @@ use std::rc::Rc;
 use std::time::Duration;
 
 use actix::Recipient;
-use deckland_models::world::faults::{FaultSchedule, Target};
+use deckland_world::faults::{FaultSchedule, Target};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

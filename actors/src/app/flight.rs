@@ -4,19 +4,19 @@
 //! restarted actor resumes exactly where it was and handles the failed message again.
 
 use actix::prelude::*;
-use deckland_models::flight::control::Controller;
-use deckland_models::flight::core::{
+use deckland_flight::control::Controller;
+use deckland_flight::core::{
     EstimatorOutput, autopilot_step, control_step, guidance_step, operator_step,
 };
-use deckland_models::flight::estimator::DeckEstimator;
-use deckland_models::flight::phases::Guidance;
-use deckland_models::flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
-use deckland_models::flight::types::{CommandMode, Frame, ImuSample, OperatorCommand};
-use deckland_models::flight::vision::{Vision, VisionState, VisionStats};
-use deckland_models::world::runner::{
+use deckland_flight::estimator::DeckEstimator;
+use deckland_flight::phases::Guidance;
+use deckland_flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
+use deckland_flight::types::{CommandMode, Frame, ImuSample, OperatorCommand};
+use deckland_flight::vision::{Vision, VisionState, VisionStats};
+use deckland_world::runner::{
     FlightRecorder, FlightStats, RunOptions, RunResult, StepStart, TickRecord,
 };
-use deckland_models::world::scenario::Scenario;
+use deckland_world::scenario::Scenario;
 
 use super::child::{Child, Gate, secs};
 use super::messages::*;

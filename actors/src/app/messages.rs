@@ -1,14 +1,14 @@
 //! Messages between the actors. Every one carries its sensor or simulation timestamp.
 
 use actix::Message;
-use deckland_models::flight::control::RelativeKinematics;
-use deckland_models::flight::core::EstimatorOutput;
-use deckland_models::flight::estimator::EstimatorStats;
-use deckland_models::flight::phases::{GuidanceOutput, PhaseEvent};
-use deckland_models::flight::types::{Command, Frame, ImuSample, OperatorCommand};
-use deckland_models::flight::ukf::UkfStats;
-use deckland_models::flight::vision::CameraFrame;
-use deckland_models::world::runner::{StepStart, WorldEnd};
+use deckland_flight::control::RelativeKinematics;
+use deckland_flight::core::EstimatorOutput;
+use deckland_flight::estimator::EstimatorStats;
+use deckland_flight::phases::{GuidanceOutput, PhaseEvent};
+use deckland_flight::types::{Command, Frame, ImuSample, OperatorCommand};
+use deckland_flight::ukf::UkfStats;
+use deckland_flight::vision::CameraFrame;
+use deckland_world::runner::{StepStart, WorldEnd};
 
 /// The actors of the application, in start order (rest-for-one restarts the later ones).
 pub const ACTOR_NAMES: [&str; 10] = [
@@ -190,26 +190,26 @@ pub struct RestartLogLen;
 
 /// Asks the vision actor for its counters (at the end of a run).
 #[derive(Message, Clone, Copy, Debug)]
-#[rtype(result = "deckland_models::flight::vision::VisionStats")]
+#[rtype(result = "deckland_flight::vision::VisionStats")]
 pub struct TakeVisionStats;
 
 /// What the autopilot reports about itself: its landed state (autopilot link → guidance).
 #[derive(Message, Clone, Copy, Debug)]
 #[rtype(result = "()")]
-pub struct AutopilotStatusMsg(pub deckland_models::flight::types::AutopilotStatus);
+pub struct AutopilotStatusMsg(pub deckland_flight::types::AutopilotStatus);
 
 /// An input the estimator or guidance has handled (→ flight log, for replay).
 #[allow(clippy::large_enum_variant)]
 #[derive(Message, Clone, Debug)]
 #[rtype(result = "()")]
 pub enum TraceMsg {
-    Estimator(deckland_models::flight::trace::EstimatorEvent),
-    Guidance(deckland_models::flight::trace::GuidanceEvent),
+    Estimator(deckland_flight::trace::EstimatorEvent),
+    Guidance(deckland_flight::trace::GuidanceEvent),
 }
 
 /// Takes the flight log's trace (at the end of a simulated run).
 #[derive(Message, Clone, Copy, Debug)]
-#[rtype(result = "deckland_models::flight::trace::FlightTrace")]
+#[rtype(result = "deckland_flight::trace::FlightTrace")]
 pub struct TakeTrace;
 
 /// Takes the flight log's stream to finish it (at the end of a flight).

@@ -27,12 +27,12 @@ use std::rc::Rc;
 
 use actix::prelude::*;
 use anyhow::Context as _;
-use deckland_models::flight::FlightCore;
-use deckland_models::flight::types::Command;
-use deckland_models::flight::vision::Vision;
-use deckland_models::world::faults::{FaultPlan, FaultSchedule, Target};
-use deckland_models::world::runner::{RunOptions, RunResult, WorldSim};
-use deckland_models::world::scenario::Scenario;
+use deckland_flight::FlightCore;
+use deckland_flight::types::Command;
+use deckland_flight::vision::Vision;
+use deckland_world::faults::{FaultPlan, FaultSchedule, Target};
+use deckland_world::runner::{RunOptions, RunResult, WorldSim};
+use deckland_world::scenario::Scenario;
 
 use child::{Child, Clock, SharedFaults};
 use flight::*;
@@ -187,7 +187,7 @@ pub struct FlightActors {
     pub gcs: Addr<GroundStationLinkActor>,
     pub watchdog: Addr<Watchdog>,
     pub supervisor: Addr<FlightSupervisor>,
-    pub result_cell: Rc<RefCell<Option<(RunResult, deckland_models::world::runner::FlightStats)>>>,
+    pub result_cell: Rc<RefCell<Option<(RunResult, deckland_world::runner::FlightStats)>>>,
 }
 
 /// Starts the supervised flight actors (estimator, guidance, control, vision, sources, links,

@@ -24,11 +24,11 @@ use actix::prelude::*;
 use anyhow::Context as _;
 use serde::Serialize;
 
-use deckland_models::flight::FlightCore;
-use deckland_models::flight::phases::{Phase, PhaseEvent};
-use deckland_models::flight::vision::{CameraFrame, ImageFrame};
-use deckland_models::world::runner::RunOptions;
-use deckland_models::world::scenario::{CameraModel, Scenario};
+use deckland_flight::FlightCore;
+use deckland_flight::phases::{Phase, PhaseEvent};
+use deckland_flight::vision::{CameraFrame, ImageFrame};
+use deckland_world::runner::RunOptions;
+use deckland_world::scenario::{CameraModel, Scenario};
 
 use super::child::Clock;
 use super::messages::*;
@@ -144,7 +144,7 @@ pub struct OnboardOptions {
     pub duration: Option<f64>,
     /// Faults injected into the flight actors (times on the application's clock), to test
     /// the failsafes against a real autopilot link.
-    pub faults: deckland_models::world::faults::FaultPlan,
+    pub faults: deckland_world::faults::FaultPlan,
     /// The flight log (MCAP), streamed as the flight goes.
     pub log: Option<PathBuf>,
 }
@@ -161,7 +161,7 @@ pub struct OnboardReport {
     pub frames: u64,
     pub bad_frames: u64,
     pub commands_sent: u64,
-    pub estimator: deckland_models::flight::estimator::EstimatorStats,
+    pub estimator: deckland_flight::estimator::EstimatorStats,
     /// HIGHRES_IMU receive (datagram read) to handled (sample sent on), s.
     pub imu_latency_p50_s: Option<f64>,
     pub imu_latency_p99_s: Option<f64>,
@@ -501,7 +501,7 @@ pub fn run_onboard(
         };
         let faults = (!o.faults.faults.is_empty()).then(|| {
             std::rc::Rc::new(std::cell::RefCell::new(
-                deckland_models::world::faults::FaultSchedule::new(&o.faults),
+                deckland_world::faults::FaultSchedule::new(&o.faults),
             ))
         });
         let FlightActors {

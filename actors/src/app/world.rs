@@ -7,8 +7,8 @@
 //! offboard-loss failsafe).
 
 use actix::prelude::*;
-use deckland_models::flight::types::{Command, CommandMode, OperatorCommand};
-use deckland_models::world::runner::WorldSim;
+use deckland_flight::types::{Command, CommandMode, OperatorCommand};
+use deckland_world::runner::WorldSim;
 
 use super::child::{Clock, secs};
 use super::messages::*;
@@ -178,7 +178,7 @@ impl Handler<EndFlightMsg> for WorldActor {
     type Result = ();
     fn handle(&mut self, _: EndFlightMsg, _: &mut Context<Self>) {
         self.sim
-            .end(deckland_models::world::runner::Outcome::Aborted);
+            .end(deckland_world::runner::Outcome::Aborted);
     }
 }
 

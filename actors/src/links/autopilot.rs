@@ -30,8 +30,8 @@ use mavlink::dialects::common::{
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use deckland_models::flight::frames::G0;
-use deckland_models::flight::types::{
+use deckland_flight::frames::G0;
+use deckland_flight::types::{
     AutopilotStatus, BaroSample, Command, CommandMode, ImuSample,
 };
 
@@ -482,7 +482,7 @@ impl AutopilotLink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use deckland_models::flight::estimator::DeckEstimator;
+    use deckland_flight::estimator::DeckEstimator;
     use mavlink::MavHeader;
     use mavlink::dialects::common::{HEARTBEAT_DATA, HIGHRES_IMU_DATA};
 
@@ -684,7 +684,7 @@ mod tests {
             .unwrap()
             .flight_config();
         let markers: Vec<_> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
-        let mount = deckland_models::flight::camera::Mount::from(&flight.mount);
+        let mount = deckland_flight::camera::Mount::from(&flight.mount);
         DeckEstimator::new(&flight.estimator, &markers, mount).unwrap()
     }
 

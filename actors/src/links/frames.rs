@@ -16,7 +16,7 @@
 use std::io::{Read, Write};
 use std::sync::Arc;
 
-use deckland_models::flight::vision::Image;
+use deckland_flight::vision::Image;
 
 pub const MAGIC: &[u8; 4] = b"DKLF";
 pub const VERSION: u32 = 1;

@@ -23,8 +23,8 @@ use mavlink::dialects::common::{
 };
 use serde::Serialize;
 
-use deckland_models::flight::phases::{Phase, PhaseEvent};
-use deckland_models::flight::types::{DeckEstimate, OperatorCommand};
+use deckland_flight::phases::{Phase, PhaseEvent};
+use deckland_flight::types::{DeckEstimate, OperatorCommand};
 
 use super::codec::{Received, UnknownCommand};
 
@@ -182,7 +182,7 @@ impl GcsLink {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use deckland_models::flight::phases::{ContactPrediction, Decision, Reason};
+    use deckland_flight::phases::{ContactPrediction, Decision, Reason};
     use mavlink::MavHeader;
     use mavlink::dialects::common::{COMMAND_LONG_DATA, MavCmd};
     use nalgebra::{SMatrix, SVector};

@@ -7,7 +7,7 @@ use std::path::Path;
 use opencv::core::{self, FileNode, FileStorage, FileStorage_Mode, Mat};
 use opencv::prelude::*;
 
-use deckland_models::flight::camera::Intrinsics;
+use deckland_flight::camera::Intrinsics;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {

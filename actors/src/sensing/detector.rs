@@ -23,9 +23,9 @@ use opencv::core::{self, Mat, Point, Point2d, Rect, TermCriteria, Vector};
 use opencv::prelude::*;
 use opencv::{calib3d, imgproc};
 
-use deckland_models::flight::camera::Intrinsics;
-use deckland_models::flight::types::MAX_DETECTIONS;
-use deckland_models::flight::vision::{
+use deckland_flight::camera::Intrinsics;
+use deckland_flight::types::MAX_DETECTIONS;
+use deckland_flight::vision::{
     Blob, BlobCounts, DetectorConfig, Image, ImageError, LightDetector,
 };
 

@@ -16,14 +16,14 @@ use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 use serde::Serialize;
 
-use deckland_models::flight::camera::{Intrinsics, bearings_of_normalized};
-use deckland_models::flight::types::MAX_DETECTIONS;
-use deckland_models::flight::vision::{
+use deckland_flight::camera::{Intrinsics, bearings_of_normalized};
+use deckland_flight::types::MAX_DETECTIONS;
+use deckland_flight::vision::{
     Blob, BlobCounts, DetectorConfig, Image, LightDetector, Vision,
 };
-use deckland_models::world::faults::FaultPlan;
-use deckland_models::world::runner::{Lockstep, RunOptions};
-use deckland_models::world::scenario::{CameraModel, Scenario};
+use deckland_world::faults::FaultPlan;
+use deckland_world::runner::{Lockstep, RunOptions};
+use deckland_world::scenario::{CameraModel, Scenario};
 
 pub use detector::OpenCvDetector;
 pub use video::{VideoSource, image_from_mat};

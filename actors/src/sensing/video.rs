@@ -13,7 +13,7 @@ use opencv::core::{self, Mat};
 use opencv::prelude::*;
 use opencv::{imgproc, videoio};
 
-use deckland_models::flight::vision::{Image, ImageError, ImageFrame};
+use deckland_flight::vision::{Image, ImageError, ImageFrame};
 
 #[derive(Debug, thiserror::Error)]
 pub enum VideoError {

@@ -6,7 +6,7 @@
 use deckland_fmu::kind::{AnyModel, FmuKind};
 use deckland_fmu::vars::{Causality, Kind, Table};
 use deckland_fmu::world::{ship_table, vehicle_table};
-use deckland_models::world::scenario::Scenario;
+use deckland_world::scenario::Scenario;
 
 /// The scenario `ci/fmu` builds the packages from.
 pub fn scenario() -> Scenario {

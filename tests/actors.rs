@@ -3,9 +3,10 @@
 
 mod common;
 use common::*;
-use deckland::app::supervision::SupervisionConfig;
-use deckland::app::{ActorRunOptions, run_actors};
-use deckland_world::faults::{FaultPlan, Target};
+use deckland::simulated::{ActorRunOptions, run_actors};
+use deckland_onboard::actor::ActorId;
+use deckland_onboard::app::supervision::SupervisionConfig;
+use deckland_world::faults::FaultPlan;
 use deckland_world::runner::{RunOptions, run};
 
 fn actor_opts(seed: u64, faults: FaultPlan) -> ActorRunOptions {
@@ -108,7 +109,7 @@ fn actors_and_lockstep_agree_on_rendered_frames() {
         record: false,
         keep_commands: true,
     };
-    let lock = deckland::sensing::lockstep(&sc, o, &FaultPlan::default())
+    let lock = deckland::simulated::lockstep(&sc, o, &FaultPlan::default())
         .unwrap()
         .run();
     let act = run_actors(&sc, &actor_opts(2, FaultPlan::default())).unwrap();
@@ -295,31 +296,36 @@ fn a_stale_estimate_is_held_by_the_watchdog() {
 /// landing is the fault-free one and nothing is lost.
 #[test]
 fn rest_for_one_restarts_the_later_siblings() {
-    use deckland::app::supervision::Strategy;
+    use deckland_onboard::app::supervision::Strategy;
     let sc = scenario("paper-moving");
     let p = plan("[[faults]]\nat = 6.0\ntarget = \"estimator\"\nkind = \"panic\"\n");
     let mut o = actor_opts(21, p);
     o.supervision.strategy = Strategy::RestForOne;
     let r = run_actors(&sc, &o).unwrap();
     let clean = run_actors(&sc, &actor_opts(21, FaultPlan::default())).unwrap();
-    for name in [
-        "vision",
-        "camera-source",
-        "imu-source",
-        "ground-station-link",
+    for a in [
+        ActorId::Vision,
+        ActorId::CameraSource,
+        ActorId::ImuSource,
+        ActorId::GroundStationLink,
     ] {
         assert_eq!(
-            r.counters[name].restarts, 1,
-            "{name} restarted with its elder sibling"
+            r.counters[&a].restarts, 1,
+            "{a} restarted with its elder sibling"
         );
     }
-    for name in ["control", "guidance", "autopilot-link", "flight-log"] {
+    for a in [
+        ActorId::Control,
+        ActorId::Guidance,
+        ActorId::AutopilotLink,
+        ActorId::FlightLog,
+    ] {
         assert_eq!(
-            r.counters[name].restarts, 0,
-            "{name} was started before the estimator"
+            r.counters[&a].restarts, 0,
+            "{a} was started before the estimator"
         );
     }
-    assert_eq!(r.counters["estimator"].restarts, 1);
+    assert_eq!(r.counters[&ActorId::Estimator].restarts, 1);
     assert_eq!(r.lost_messages, 0);
     assert_eq!(
         r.result.commands, clean.result.commands,
@@ -335,11 +341,11 @@ fn rest_for_one_restarts_the_later_siblings() {
 #[test]
 fn the_estimator_restart_log_is_bounded_without_fusions() {
     use actix::Actor;
-    use deckland::app::child::{Child, Clock};
-    use deckland::app::flight::{CHECKPOINT_MAX_INPUTS, EstimatorActor};
-    use deckland::app::messages::{ImuMsg, RestartLogLen};
     use deckland_flight::estimator::DeckEstimator;
     use deckland_flight::types::ImuSample;
+    use deckland_onboard::app::child::{Child, Clock};
+    use deckland_onboard::app::flight::{CHECKPOINT_MAX_INPUTS, EstimatorActor};
+    use deckland_onboard::app::messages::{ImuMsg, RestartLogLen};
     use nalgebra::{UnitQuaternion, Vector3};
 
     let sc = scenario("paper-moving");
@@ -349,7 +355,7 @@ fn the_estimator_restart_log_is_bounded_without_fusions() {
     let est = DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
     let sup = SupervisionConfig::default();
     actix::System::new().block_on(async move {
-        let child = Child::new(Target::Estimator, &sup, None, Clock::start(0.0));
+        let child = Child::new(ActorId::Estimator, &sup, None, Clock::start(0.0));
         let addr = EstimatorActor::new(child, est).start();
         let mut longest = 0;
         for k in 0..5000u32 {
@@ -370,15 +376,17 @@ fn the_estimator_restart_log_is_bounded_without_fusions() {
 }
 
 /// Collects the operator messages the watchdog sends guidance.
-struct Operators(
-    std::sync::Arc<std::sync::Mutex<Vec<deckland_flight::types::OperatorCommand>>>,
-);
+struct Operators(std::sync::Arc<std::sync::Mutex<Vec<deckland_flight::types::OperatorCommand>>>);
 impl actix::Actor for Operators {
     type Context = actix::Context<Self>;
 }
-impl actix::Handler<deckland::app::messages::OperatorMsg> for Operators {
+impl actix::Handler<deckland_onboard::app::messages::OperatorMsg> for Operators {
     type Result = ();
-    fn handle(&mut self, m: deckland::app::messages::OperatorMsg, _: &mut actix::Context<Self>) {
+    fn handle(
+        &mut self,
+        m: deckland_onboard::app::messages::OperatorMsg,
+        _: &mut actix::Context<Self>,
+    ) {
         self.0.lock().unwrap().push(m.command);
     }
 }
@@ -391,11 +399,11 @@ impl actix::Handler<deckland::app::messages::OperatorMsg> for Operators {
 #[test]
 fn the_watchdog_waits_for_the_first_command_and_names_its_abort() {
     use actix::Actor;
-    use deckland::app::child::Clock;
-    use deckland::app::messages::HeartbeatMsg;
-    use deckland::app::world::Watchdog;
     use deckland_flight::phases::Reason;
     use deckland_flight::types::OperatorCommand;
+    use deckland_onboard::app::child::Clock;
+    use deckland_onboard::app::messages::HeartbeatMsg;
+    use deckland_onboard::app::watchdog::Watchdog;
     use std::time::Duration;
 
     let sent = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));

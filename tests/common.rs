@@ -79,7 +79,7 @@ pub fn fly_seeds_with(
                 record: false,
                 keep_commands: false,
             };
-            deckland::sensing::lockstep(sc, o, plan)
+            deckland::simulated::lockstep(sc, o, plan)
                 .expect("runs")
                 .run()
                 .summary

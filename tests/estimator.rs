@@ -29,8 +29,7 @@ fn bench() -> Bench {
     let markers: Vec<Vector3<f64>> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
     let mount = deckland_flight::camera::Mount::from(&flight.mount);
     let estimator =
-        deckland_flight::estimator::DeckEstimator::new(&flight.estimator, &markers, mount)
-            .unwrap();
+        deckland_flight::estimator::DeckEstimator::new(&flight.estimator, &markers, mount).unwrap();
     Bench {
         flight,
         markers,
@@ -619,16 +618,15 @@ fn an_imu_time_jump_is_rejected_or_restarts_the_estimator_never_latches() {
     let mut truth = deckland_flight::types::StateVector::zeros();
     truth[2] = 1.2;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let mut feed =
-        |est: &mut deckland_flight::estimator::DeckEstimator, t0: f64, n: u64| {
-            for k in 0..n {
-                let t = t0 + k as f64 * 0.005;
-                est.on_imu(&hover_imu(t)).unwrap();
-                if k % 7 == 3 {
-                    est.on_frame(&b.frame(&truth, t - 0.0021, k, None, &mut rng));
-                }
+    let mut feed = |est: &mut deckland_flight::estimator::DeckEstimator, t0: f64, n: u64| {
+        for k in 0..n {
+            let t = t0 + k as f64 * 0.005;
+            est.on_imu(&hover_imu(t)).unwrap();
+            if k % 7 == 3 {
+                est.on_frame(&b.frame(&truth, t - 0.0021, k, None, &mut rng));
             }
-        };
+        }
+    };
     feed(&mut est, 10.0, 200);
     assert!(est.is_initialised());
     let t_last = est.last_imu().unwrap().t;

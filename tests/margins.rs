@@ -12,9 +12,7 @@
 
 mod common;
 use common::*;
-use deckland_world::margins::{
-    Channel, LoopMargins, MarginError, default_amplitude, loop_margins,
-};
+use deckland_world::margins::{Channel, LoopMargins, MarginError, default_amplitude, loop_margins};
 use deckland_world::scenario::Scenario;
 use deckland_world::vehicle::InnerLoop;
 use rayon::prelude::*;

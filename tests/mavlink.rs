@@ -11,10 +11,10 @@ use mavlink::dialects::common::{
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use deckland::links::autopilot::{AutopilotEvent, AutopilotLink, AutopilotLinkConfig};
-use deckland::links::codec::{Decoder, Encoder, Received, Signing, sha256};
-use deckland::links::udp::{UdpAddress, UdpLink};
 use deckland_flight::types::{Command as FlightCommand, CommandMode};
+use deckland_onboard::links::autopilot::{AutopilotEvent, AutopilotLink, AutopilotLinkConfig};
+use deckland_onboard::links::codec::{Decoder, Encoder, Received, Signing, sha256};
+use deckland_onboard::links::udp::{UdpAddress, UdpLink};
 
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -369,9 +369,9 @@ fn a_valid_frame_after_a_garbage_burst_is_handled_within_10_ms() {
 /// phase STATUSTEXTs and heartbeats.
 #[test]
 fn pymavlink_ground_station_interop() {
-    use deckland::links::gcs::GcsLink;
     use deckland_flight::phases::Phase;
     use deckland_flight::types::{DeckEstimate, OperatorCommand};
+    use deckland_onboard::links::gcs::GcsLink;
     use nalgebra::{SMatrix, SVector};
 
     let mut link = listen();
@@ -494,8 +494,8 @@ fn pymavlink_ground_station_interop() {
 /// finite.
 #[test]
 fn fuzzed_messages_through_the_protocol_components() {
-    use deckland::links::gcs::GcsLink;
     use deckland_flight::phases::Phase;
+    use deckland_onboard::links::gcs::GcsLink;
     use mavlink::dialects::common::{ATTITUDE_QUATERNION_DATA, TIMESYNC_DATA};
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let mut ap = AutopilotLink::new(AutopilotLinkConfig::default(), 0.0);
@@ -568,8 +568,8 @@ fn fuzzed_messages_through_the_protocol_components() {
 /// arrives whole through the stream decoder, and our setpoints reach the other end.
 #[test]
 fn serial_link_carries_the_imu_stream_and_setpoints() {
-    use deckland::links::codec::StreamDecoder;
-    use deckland::links::serial::SerialLink;
+    use deckland_onboard::links::codec::StreamDecoder;
+    use deckland_onboard::links::serial::SerialLink;
     use std::io::Write;
     let (mut master, slave) = serialport::TTYPort::pair().expect("pseudo-terminal pair");
     let mut link = SerialLink::from_port(slave);

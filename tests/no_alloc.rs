@@ -30,10 +30,7 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Flies `sc` to `warm_up` s, then steps a copy of its flight core alone on the next second of
 /// the world's sensor data and returns the heap allocations of those 200 steps.
-fn allocations_in_flight_core_steps(
-    sc: &deckland_world::scenario::Scenario,
-    warm_up: f64,
-) -> u64 {
+fn allocations_in_flight_core_steps(sc: &deckland_world::scenario::Scenario, warm_up: f64) -> u64 {
     use deckland_flight::camera::BearingTracker;
     use deckland_flight::deck_prediction::HEAVE;
     use deckland_flight::types::{AutopilotStatus, BaroSample};

@@ -4,9 +4,9 @@
 
 mod common;
 use common::*;
-use deckland::app::supervision::SupervisionConfig;
-use deckland::app::{ActorRunOptions, run_actors};
+use deckland::simulated::{ActorRunOptions, run_actors};
 use deckland_flight::trace::{GuidanceEvent, Replay, ReplayError, compare};
+use deckland_onboard::app::supervision::SupervisionConfig;
 use deckland_world::faults::FaultPlan;
 use deckland_world::runner::{RunOptions, RunResult, run};
 use deckland_world::scenario::Scenario;
@@ -70,7 +70,7 @@ fn a_lockstep_flight_replays_bit_for_bit() {
         "[[faults]]\nat = 6.0\ntarget = \"imu\"\nkind = \"imu-nan\"\nduration = 0.3\n",
     )
     .unwrap();
-    let r = deckland::sensing::lockstep(&sc, record(6), &faults)
+    let r = deckland::simulated::lockstep(&sc, record(6), &faults)
         .unwrap()
         .run();
     assert!(r.summary.imu_rejected > 0);
@@ -143,7 +143,7 @@ fn a_log_written_by_an_earlier_build_still_replays_bit_for_bit() {
         "/../tests/corpus/mcap/short-flight.mcap"
     ));
     deckland::replay::run(log, None, None).expect("the earlier log replays bit for bit");
-    let read = deckland::flightlog::read(log).unwrap();
+    let read = deckland_onboard::flightlog::read(log).unwrap();
     assert_eq!(read.trace.ticks.len(), 120);
     let mut ticks = read.trace.ticks.clone();
     ticks[60].command.thrust += 1e-9;

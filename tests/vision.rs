@@ -14,15 +14,17 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use common::*;
-use deckland::sensing::{OpenCvDetector, VideoSource, calibration, image_from_mat, lockstep};
+use deckland::simulated::lockstep;
 use deckland_flight::camera::{BearingTracker, Intrinsics, bearings_of_normalized};
 use deckland_flight::types::MAX_DETECTIONS;
 use deckland_flight::vision::{
     Blob, BlobCounts, CameraFrame, Image, ImageError, ImageFrame, LightDetector, Vision,
 };
+use deckland_onboard::actor::ActorId;
+use deckland_onboard::sensing::{OpenCvDetector, VideoSource, calibration, image_from_mat};
 use deckland_world::camera::GeometricCamera;
 use deckland_world::deck::{DeckMotion, DeckMotionConfig};
-use deckland_world::faults::{FaultPlan, Target};
+use deckland_world::faults::FaultPlan;
 use deckland_world::render::{LightView, RenderConfig, Renderer, light_views};
 use deckland_world::runner::{RunOptions, Summary};
 use deckland_world::scenario::{CameraModel, Scenario};
@@ -663,11 +665,11 @@ fn paper_moving_lands_safe_on_rendered_frames() {
 #[test]
 fn video_capture_feeds_the_camera_source_and_vision_actors() {
     use actix::prelude::*;
-    use deckland::app::child::{Child, Clock};
-    use deckland::app::flight::{CameraSourceActor, VisionActor};
-    use deckland::app::messages::{CameraFrameMsg, FrameMsg};
-    use deckland::app::supervision::SupervisionConfig;
-    use deckland::sensing::video::spawn_capture;
+    use deckland_onboard::app::child::{Child, Clock};
+    use deckland_onboard::app::flight::{CameraSourceActor, VisionActor};
+    use deckland_onboard::app::messages::{CameraFrameMsg, FrameMsg};
+    use deckland_onboard::app::supervision::SupervisionConfig;
+    use deckland_onboard::sensing::video::spawn_capture;
     use std::sync::atomic::AtomicBool;
 
     struct Sink(std::rc::Rc<std::cell::RefCell<Vec<FrameMsg>>>);
@@ -701,11 +703,11 @@ fn video_capture_feeds_the_camera_source_and_vision_actors() {
     let stats = sys.block_on(async move {
         let sup = SupervisionConfig::default();
         let clock = Clock::start(0.0);
-        let child = |t: Target| Child::new(t, &sup, None, clock);
+        let child = |a: ActorId| Child::new(a, &sup, None, clock);
         let sink = Sink(got2).start();
         let mut vision = VisionActor::new(
-            child(Target::Vision),
-            deckland::sensing::vision_for(&{
+            child(ActorId::Vision),
+            deckland::simulated::vision_for(&{
                 let mut s = sc.clone();
                 s.sim.camera = CameraModel::Rendered;
                 s
@@ -714,7 +716,7 @@ fn video_capture_feeds_the_camera_source_and_vision_actors() {
         );
         vision.estimator = Some(sink.recipient());
         let vision = vision.start();
-        let mut cam = CameraSourceActor::new(child(Target::CameraSource));
+        let mut cam = CameraSourceActor::new(child(ActorId::CameraSource));
         cam.out = Some(vision.recipient());
         let cam = cam.start();
         let src = VideoSource::open(&path.to_string_lossy(), 0.0, std::time::Instant::now(), 0.0)

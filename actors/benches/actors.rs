@@ -5,9 +5,9 @@
 
 use std::time::Instant;
 
-use deckland::app::supervision::SupervisionConfig;
-use deckland::app::{ActorRunOptions, run_actors};
 use deckland::config::load_scenario;
+use deckland::simulated::{ActorRunOptions, run_actors};
+use deckland_onboard::app::supervision::SupervisionConfig;
 use deckland_world::faults::{Fault, FaultKind, FaultPlan, Target};
 use deckland_world::runner::{RunOptions, run};
 

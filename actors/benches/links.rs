@@ -11,8 +11,8 @@ use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use deckland::links::autopilot::AutopilotLink;
-use deckland::links::codec::Encoder;
+use deckland_onboard::links::autopilot::AutopilotLink;
+use deckland_onboard::links::codec::Encoder;
 use mavlink::dialects::common::{
     HEARTBEAT_DATA, HIGHRES_IMU_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
 };

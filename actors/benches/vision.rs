@@ -15,9 +15,9 @@ use std::time::Instant;
 
 use arrayvec::ArrayVec;
 use deckland::config::load_scenario;
-use deckland::sensing::OpenCvDetector;
 use deckland_flight::types::MAX_DETECTIONS;
 use deckland_flight::vision::{CameraFrame, Image, LightDetector};
+use deckland_onboard::sensing::OpenCvDetector;
 use deckland_world::render::{Renderer, light_views};
 use deckland_world::runner::WorldSim;
 use deckland_world::scenario::CameraModel;

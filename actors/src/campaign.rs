@@ -19,9 +19,9 @@ use deckland_world::vehicle::{InnerLoop, VehicleConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::app::supervision::SupervisionConfig;
 use crate::sim::Runner;
-use crate::stats::percentile;
+use deckland_onboard::app::supervision::SupervisionConfig;
+use deckland_onboard::stats::percentile;
 
 /// Which faults each run gets.
 #[allow(clippy::large_enum_variant)]
@@ -307,11 +307,11 @@ fn header(spec: &CampaignSpec) -> anyhow::Result<Campaign> {
     });
     Ok(Campaign {
         scenario: sc.name.clone(),
-        scenario_sha256: hex(&crate::links::codec::sha256(toml.as_bytes())),
+        scenario_sha256: hex(&deckland_onboard::links::codec::sha256(toml.as_bytes())),
         campaign_seed: spec.seed,
         faults: spec.faults.label(),
-        runner: crate::flightlog::tag(&spec.runner),
-        camera: crate::flightlog::tag(&sc.sim.camera),
+        runner: deckland_onboard::flightlog::tag(&spec.runner),
+        camera: deckland_onboard::flightlog::tag(&sc.sim.camera),
         first: spec.first,
         total_runs: spec.runs,
         shard: spec.shard.map(|s| format!("{}/{}", s.index, s.count)),
@@ -467,7 +467,7 @@ fn csv_line(r: &RunLine) -> String {
         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         r.index,
         r.seed,
-        crate::flightlog::tag(&r.outcome),
+        deckland_onboard::flightlog::tag(&r.outcome),
         r.safe,
         r.faults,
         r.restarts,

@@ -591,14 +591,14 @@ fn run_sim(args: &SimArgs) -> anyhow::Result<()> {
     tracing::info!(
         wall_s = started.elapsed().as_secs_f64(),
         sim_s = result.summary.sim_time,
-        outcome = %crate::flightlog::tag(&result.summary.outcome),
+        outcome = %deckland_onboard::flightlog::tag(&result.summary.outcome),
         "run finished"
     );
-    let header = crate::flightlog::LogHeader {
+    let header = deckland_onboard::flightlog::LogHeader {
         program: "sim",
         scenario: sc.name.clone(),
         seed: Some(args.seed),
-        runner: crate::flightlog::tag(&args.runner),
+        runner: deckland_onboard::flightlog::tag(&args.runner),
         flight: Some(sc.flight_config()),
     };
     let written = sim::write_outputs(&args.out, result, header, &faults, &flown.supervision)
@@ -633,10 +633,10 @@ fn run_detect(args: &DetectArgs) -> anyhow::Result<()> {
     let intrinsics = args
         .calibration
         .as_deref()
-        .map(crate::sensing::calibration::read)
+        .map(deckland_onboard::sensing::calibration::read)
         .transpose()?;
     let detections =
-        crate::sensing::detect_file(&args.input, intrinsics, cfg, args.out.as_deref())?;
+        deckland_onboard::sensing::detect_file(&args.input, intrinsics, cfg, args.out.as_deref())?;
     for d in &detections {
         if args.json {
             println!("{}", serde_json::to_string(d)?);
@@ -687,7 +687,7 @@ fn run_sitl(args: &SitlArgs) -> anyhow::Result<()> {
         hover_thrust: args.hover_thrust,
     };
     let (result, stats) = crate::sitl::run_sitl(&loaded.scenario, &o)?;
-    let header = crate::flightlog::LogHeader {
+    let header = deckland_onboard::flightlog::LogHeader {
         program: "sitl",
         scenario: loaded.scenario.name.clone(),
         seed: Some(args.seed),
@@ -738,24 +738,38 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
         on.estimate_timeout_s = v;
     }
     on.validate().map_err(|e| anyhow::anyhow!("options: {e}"))?;
-    let link = crate::links::autopilot::AutopilotLinkConfig {
+    let link = deckland_onboard::links::autopilot::AutopilotLinkConfig {
         hover_thrust: on.hover_thrust,
         mass_kg: loaded.scenario.vehicle.mass,
         imu_rate_hz: loaded.scenario.imu.rate_hz,
         ..Default::default()
     };
-    let o = crate::app::onboard::OnboardOptions {
+    let o = deckland_onboard::app::onboard::OnboardOptions {
         autopilot: on.autopilot.parse().map_err(anyhow::Error::msg)?,
         gcs: on.gcs.parse().map_err(anyhow::Error::msg)?,
         camera: on.camera.parse().map_err(anyhow::Error::msg)?,
         gcs_key: on.gcs_key.clone(),
         link,
         duration: args.duration,
-        faults: match &args.faults {
-            Some(p) => sim::load_faults(p)?,
-            None => Default::default(),
-        },
         log: Some(args.log.clone()),
+    };
+    let injected = match &args.faults {
+        Some(p) => {
+            let plan = sim::load_faults(p)?;
+            if plan.faults.iter().any(|f| !f.target.is_actor()) {
+                anyhow::bail!(
+                    "{}: fly takes actor faults only (sensor faults need the simulator)",
+                    p.display()
+                );
+            }
+            crate::simulated::faults::shared(&plan).map(|faults| {
+                deckland_onboard::app::onboard::InjectedFaults {
+                    faults,
+                    logged: crate::simulated::faults::logged(&plan),
+                }
+            })
+        }
+        None => None,
     };
     let mut supervision = loaded.supervision.clone();
     supervision.command_timeout_s = on.command_timeout_s;
@@ -764,7 +778,8 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
     if let Some(dir) = args.log.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let flown = crate::app::onboard::run_onboard(&loaded.scenario, &supervision, &o)?;
+    let setup = crate::config::flight_setup(&loaded.scenario);
+    let flown = deckland_onboard::app::onboard::run_onboard(&setup, &supervision, &o, injected)?;
     // The report first: a failed log must not lose it too.
     println!("{}", serde_json::to_string_pretty(&flown.report)?);
     if let Some(r) = flown.log {

@@ -228,10 +228,10 @@ struct Layer {
 pub struct Loaded {
     pub scenario: Scenario,
     /// The `[supervision]` table of the actor application (defaults when absent).
-    pub supervision: crate::app::supervision::SupervisionConfig,
+    pub supervision: deckland_onboard::app::supervision::SupervisionConfig,
     /// The `[onboard]` table of `deckland fly` (defaults when absent); `gcs_key` resolved
     /// against the directory of the file that names it.
-    pub onboard: crate::app::onboard::OnboardConfig,
+    pub onboard: deckland_onboard::app::onboard::OnboardConfig,
     pub files: Vec<String>,
     /// Retired keys the files still set (ignored, each with the file that sets it and why).
     pub warnings: Vec<String>,
@@ -320,7 +320,7 @@ pub fn load(arg: &str) -> Result<Loaded, ConfigError> {
         None => Default::default(),
         Some(v) => {
             let file = file_defining(&chain, &[Seg::Key("supervision".to_string())]);
-            let sup: crate::app::supervision::SupervisionConfig =
+            let sup: deckland_onboard::app::supervision::SupervisionConfig =
                 serde_path_to_error::deserialize(v).map_err(|e| ConfigError::Key {
                     file: file.clone(),
                     key: format!("supervision.{}", e.path()),
@@ -338,12 +338,12 @@ pub fn load(arg: &str) -> Result<Loaded, ConfigError> {
         None => Default::default(),
         Some(v) => {
             let file = file_defining(&chain, &[Seg::Key("onboard".to_string())]);
-            let mut cfg: crate::app::onboard::OnboardConfig = serde_path_to_error::deserialize(v)
-                .map_err(|e| ConfigError::Key {
-                file: file.clone(),
-                key: format!("onboard.{}", e.path()),
-                reason: message(e.inner()),
-            })?;
+            let mut cfg: deckland_onboard::app::onboard::OnboardConfig =
+                serde_path_to_error::deserialize(v).map_err(|e| ConfigError::Key {
+                    file: file.clone(),
+                    key: format!("onboard.{}", e.path()),
+                    reason: message(e.inner()),
+                })?;
             cfg.validate().map_err(|reason| ConfigError::Invalid {
                 file: file.clone(),
                 section: "onboard".into(),
@@ -826,6 +826,20 @@ fn validate(scenario: &Scenario, chain: &[Layer]) -> Result<(), ConfigError> {
     FlightCore::new(&scenario.flight_config()).map_err(|e| flight_error(&e).into_error(chain))?;
     World::new(scenario, 0).map_err(|e| run_error(&e).into_error(chain))?;
     Ok(())
+}
+
+/// What the onboard application flies with, from a scenario: its flight configuration, camera
+/// calibration, tracker and detector, and the vehicle's mass.
+pub fn flight_setup(sc: &Scenario) -> deckland_onboard::app::onboard::FlightSetup {
+    deckland_onboard::app::onboard::FlightSetup {
+        name: sc.name.clone(),
+        flight: sc.flight_config(),
+        intrinsics: sc.intrinsics(),
+        tracker: sc.bearing_tracker(),
+        detector: sc.vision,
+        vehicle_mass_kg: sc.vehicle.mass,
+        camera_latency_s: sc.camera.latency_s,
+    }
 }
 
 #[cfg(test)]

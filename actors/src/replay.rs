@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::{Context, anyhow, bail};
 use deckland_flight::trace::{Replay, TickOutput, compare};
 
-use crate::flightlog;
+use deckland_onboard::flightlog;
 
 /// Replays `log`; with `config`, on that scenario's flight configuration instead of the
 /// logged one. Writes the replayed ticks to `out` if given.
@@ -107,7 +107,7 @@ fn write_ticks(path: &Path, ticks: &[TickOutput]) -> anyhow::Result<()> {
             "{},{},{},{},{},{},{}",
             k.t,
             k.phase.name(),
-            crate::flightlog::tag(&c.mode),
+            deckland_onboard::flightlog::tag(&c.mode),
             c.thrust,
             c.roll,
             c.pitch,

@@ -27,9 +27,9 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::campaign::{Campaign, RunLine};
-use crate::stats::percentile;
 use crate::timeseries::{Row, read_series};
 use deckland_flight::types::STATE_NAMES;
+use deckland_onboard::stats::percentile;
 
 /// What `report` wrote.
 #[derive(Clone, Debug)]

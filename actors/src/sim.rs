@@ -10,12 +10,12 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use deckland_flight::types::NX;
 use deckland_world::faults::FaultPlan;
-use deckland_world::runner::{RunOptions, RunResult, Summary};
+use deckland_world::runner::{Record, RunOptions, RunResult, Summary};
 use deckland_world::scenario::Scenario;
 
-use crate::app::supervision::SupervisionConfig;
-use crate::app::{ActorRunOptions, run_actors};
-use crate::flightlog::{FlightLog, LogHeader, SupervisionEvent, tag};
+use crate::simulated::{ActorRunOptions, run_actors};
+use deckland_onboard::app::supervision::SupervisionConfig;
+use deckland_onboard::flightlog::{FlightLog, LogHeader, SupervisionEvent, WorldRow, tag};
 
 /// Where a run's files went.
 #[derive(Clone, Debug)]
@@ -64,7 +64,7 @@ pub fn fly_runner(
             if faults.faults.iter().any(|f| f.target.is_actor()) {
                 anyhow::bail!("actor faults need `--runner actors`");
             }
-            let result = crate::sensing::lockstep(scenario, opts, faults)
+            let result = crate::simulated::lockstep(scenario, opts, faults)
                 .with_context(|| format!("scenario `{}` cannot be flown", scenario.name))?
                 .run();
             Ok(Flown {
@@ -104,6 +104,20 @@ pub fn load_faults(path: &Path) -> anyhow::Result<FaultPlan> {
     plan.validate()
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     Ok(plan)
+}
+
+/// A recorded row as the flight log's world channels carry it.
+pub fn world_row(r: &Record) -> WorldRow<'_> {
+    WorldRow {
+        t: r.t,
+        phase: r.phase,
+        truth: &r.truth,
+        estimate_valid: r.estimate.is_some(),
+        setpoint: r.setpoint.as_ref(),
+        command: &r.command,
+        vehicle_position: &r.vehicle_position,
+        deck_position: &r.deck_position,
+    }
 }
 
 /// Writes `summary.json`, `timeseries.csv` and the flight log `flight.mcap` into `dir` (created
@@ -149,15 +163,15 @@ pub fn write_outputs(
             .and_then(|()| w.flush())
             .and_then(|()| w.get_ref().sync_all())
             .with_context(|| format!("cannot write {}", timeseries_tmp.display()))?;
-        let n = crate::flightlog::write(
+        let n = deckland_onboard::flightlog::write(
             &log_tmp,
             &FlightLog {
                 header,
-                series: &result.series,
+                series: &result.series.iter().map(world_row).collect::<Vec<_>>(),
                 trace: &result.trace,
                 phase_events: &result.summary.phase_events,
                 supervision,
-                faults,
+                faults: &crate::simulated::faults::logged(faults),
                 summary: serde_json::to_value(&result.summary).ok(),
             },
         )?;

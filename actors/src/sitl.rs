@@ -10,7 +10,7 @@
 //! - falls back to hold when setpoints stop for 0.5 s, as PX4's offboard-loss failsafe does;
 //! - answers TIMESYNC and acknowledges `MAV_CMD_SET_MESSAGE_INTERVAL`.
 //!
-//! Rendered camera frames go to the flight process over TCP ([`crate::links::frames`]), stamped
+//! Rendered camera frames go to the flight process over TCP ([`deckland_onboard::links::frames`]), stamped
 //! on the autopilot's clock. The run ends at contact or the scenario's time limit, and writes
 //! `summary.json` (outcome, touchdown, `safe`).
 
@@ -36,10 +36,12 @@ use deckland_world::runner::{
 };
 use deckland_world::scenario::{CameraModel, Scenario};
 
-use crate::links::autopilot::{AutopilotLink, PX4_AUTO_LOITER, PX4_OFFBOARD, isa_pressure};
-use crate::links::codec::{Decoder, Encoder};
-use crate::links::frames::{StreamFrame, write_frame};
-use crate::links::udp::{UdpAddress, UdpLink};
+use deckland_onboard::links::autopilot::{
+    AutopilotLink, PX4_AUTO_LOITER, PX4_OFFBOARD, isa_pressure,
+};
+use deckland_onboard::links::codec::{Decoder, Encoder};
+use deckland_onboard::links::frames::{StreamFrame, write_frame};
+use deckland_onboard::links::udp::{UdpAddress, UdpLink};
 
 /// Setpoints older than this make the autopilot hold, s (PX4 `COM_OF_LOSS_T`).
 pub const OFFBOARD_LOSS_S: f64 = 0.5;
@@ -160,7 +162,7 @@ pub fn run_sitl(scenario: &Scenario, o: &SitlOptions) -> anyhow::Result<(RunResu
                             }
                             _ => MavResult::MAV_RESULT_UNSUPPORTED,
                         };
-                        let ack = crate::links::command_ack(&r, c.command, result);
+                        let ack = deckland_onboard::links::command_ack(&r, c.command, result);
                         send(&mut link, &ack, &mut enc, &mut buf);
                     }
                     MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {

@@ -185,7 +185,7 @@ fn detect_reports_the_lights_of_an_image_and_annotates_it() {
     let img = d.join("frame.pgm");
     std::fs::write(&img, r.render(&lights).to_pgm()).unwrap();
     let cal = d.join("camera.yml");
-    deckland::sensing::calibration::write(&cal, &intr).unwrap();
+    deckland_onboard::sensing::calibration::write(&cal, &intr).unwrap();
     let ann = d.join("annotated.png");
     let o = deckland(&[
         "detect",
@@ -569,7 +569,10 @@ fn sim_flight_log_reads_back_in_python_mcap_and_replays() {
     let v: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&r.stdout).lines().last().unwrap()).unwrap();
     assert_eq!(v["problems"], serde_json::json!([]), "{v}");
-    let mut topics: Vec<&str> = deckland::flightlog::CHANNELS.iter().map(|c| c.0).collect();
+    let mut topics: Vec<&str> = deckland_onboard::flightlog::CHANNELS
+        .iter()
+        .map(|c| c.0)
+        .collect();
     topics.sort();
     assert_eq!(
         v["declared"],
@@ -582,7 +585,7 @@ fn sim_flight_log_reads_back_in_python_mcap_and_replays() {
         .count()
         - 1;
     let count = |topic: &str| v["topics"][topic]["count"].as_u64().unwrap_or(0);
-    for (topic, _) in deckland::flightlog::CHANNELS {
+    for (topic, _) in deckland_onboard::flightlog::CHANNELS {
         // No reset and no sitl in this flight.
         if !["/estimator_reset", "/autopilot_command"].contains(&topic) {
             assert!(count(topic) > 0, "{topic} empty: {v}");

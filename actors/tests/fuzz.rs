@@ -15,9 +15,9 @@ use proptest::prelude::*;
 #[path = "../../tests/support/fuzz_runner.rs"]
 mod fuzz_runner;
 
-use deckland::links::autopilot::{AutopilotLink, AutopilotLinkConfig};
-use deckland::links::codec::{Decoder, Encoder, Signing, StreamDecoder, sha256};
-use deckland::links::gcs::GcsLink;
+use deckland_onboard::links::autopilot::{AutopilotLink, AutopilotLinkConfig};
+use deckland_onboard::links::codec::{Decoder, Encoder, Signing, StreamDecoder, sha256};
+use deckland_onboard::links::gcs::GcsLink;
 use mavlink::dialects::common::*;
 
 /// Mutations per target and test run (the fixed budget), from a fixed seed so that a run is
@@ -173,7 +173,8 @@ fn mavlink_datagrams_and_the_protocol_components() {
         let mut ap = AutopilotLink::new(AutopilotLinkConfig::default(), 0.0);
         let mut gcs = GcsLink::new(1, 191, 0.0);
         for r in &out {
-            if let Some(deckland::links::autopilot::AutopilotEvent::Imu(s)) = ap.on_message(1.0, r)
+            if let Some(deckland_onboard::links::autopilot::AutopilotEvent::Imu(s)) =
+                ap.on_message(1.0, r)
             {
                 assert!(s.t.is_finite() && s.specific_force.iter().all(|v| v.is_finite()));
             }
@@ -196,8 +197,8 @@ fn mavlink_datagrams_and_the_protocol_components() {
 }
 
 fn frame_seeds() -> Vec<(String, Vec<u8>)> {
-    use deckland::links::frames::{StreamFrame, write_frame};
     use deckland_flight::vision::Image;
+    use deckland_onboard::links::frames::{StreamFrame, write_frame};
     let mut bytes = Vec::new();
     for seq in 0..2 {
         let f = StreamFrame {
@@ -216,13 +217,13 @@ fn frame_seeds() -> Vec<(String, Vec<u8>)> {
 #[test]
 fn the_camera_frame_stream() {
     fuzz("frames", frame_seeds, |d| {
-        if d.len() >= 32 && &d[..4] != deckland::links::frames::MAGIC {
-            let first = deckland::links::frames::read_frame(&mut std::io::Cursor::new(d));
+        if d.len() >= 32 && &d[..4] != deckland_onboard::links::frames::MAGIC {
+            let first = deckland_onboard::links::frames::read_frame(&mut std::io::Cursor::new(d));
             assert!(first.is_err(), "a bad magic read as a frame");
         }
         let mut r = std::io::Cursor::new(d);
         for _ in 0..16 {
-            match deckland::links::frames::read_frame(&mut r) {
+            match deckland_onboard::links::frames::read_frame(&mut r) {
                 Ok(Some(f)) => assert!(f.image.is_consistent()),
                 Ok(None) | Err(_) => break,
             }
@@ -231,7 +232,7 @@ fn the_camera_frame_stream() {
 }
 
 fn log_seeds() -> Vec<(String, Vec<u8>)> {
-    use deckland::flightlog::{FlightLog, LogHeader};
+    use deckland_onboard::flightlog::{FlightLog, LogHeader};
     use deckland_world::runner::{RunOptions, run};
     let mut sc = deckland::config::load_scenario("paper-stationary").unwrap();
     sc.sim.duration = 0.6;
@@ -245,7 +246,7 @@ fn log_seeds() -> Vec<(String, Vec<u8>)> {
     )
     .unwrap();
     let p = std::env::temp_dir().join(format!("deckland-fuzz-seed-{}.mcap", std::process::id()));
-    deckland::flightlog::write(
+    deckland_onboard::flightlog::write(
         &p,
         &FlightLog {
             header: LogHeader {
@@ -255,11 +256,15 @@ fn log_seeds() -> Vec<(String, Vec<u8>)> {
                 runner: "lockstep".into(),
                 flight: Some(sc.flight_config()),
             },
-            series: &r.series,
+            series: &r
+                .series
+                .iter()
+                .map(deckland::sim::world_row)
+                .collect::<Vec<_>>(),
             trace: &r.trace,
             phase_events: &r.summary.phase_events,
             supervision: &[],
-            faults: &Default::default(),
+            faults: &[],
             summary: serde_json::to_value(&r.summary).ok(),
         },
     )
@@ -275,7 +280,7 @@ fn flight_logs_through_the_replay_reader() {
     let p = std::env::temp_dir().join(format!("deckland-fuzz-log-{}.mcap", std::process::id()));
     fuzz("mcap", log_seeds, |d| {
         std::fs::write(&p, d).unwrap();
-        if let Ok(log) = deckland::flightlog::read(&p) {
+        if let Ok(log) = deckland_onboard::flightlog::read(&p) {
             assert!(log.trace.ticks.len() <= log.trace.guidance.len() + 1);
         }
     });

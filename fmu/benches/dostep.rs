@@ -6,9 +6,9 @@
 use std::ffi::CString;
 use std::time::Instant;
 
+use deckland_flight::FlightConfig;
 use deckland_fmu::fmi2::*;
 use deckland_fmu::vars::Table;
-use deckland_flight::FlightConfig;
 
 const STEPS: usize = 4000;
 

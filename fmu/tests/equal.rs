@@ -4,9 +4,9 @@
 
 use std::ffi::{CString, c_void};
 
+use deckland_flight::types::{CommandMode, OperatorCommand};
 use deckland_fmu::fmi2::*;
 use deckland_fmu::vars::Table;
-use deckland_flight::types::{CommandMode, OperatorCommand};
 use deckland_world::runner::{Lockstep, RunOptions};
 use deckland_world::scenario::Scenario;
 

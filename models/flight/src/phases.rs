@@ -1289,11 +1289,7 @@ mod tests {
     }
 
     /// A fusion of `markers` lights at `t` whose NIS is its expectation (two rows a light).
-    fn fusion_of(
-        t: f64,
-        markers: usize,
-        initialisation: u64,
-    ) -> crate::estimator::FusionReport {
+    fn fusion_of(t: f64, markers: usize, initialisation: u64) -> crate::estimator::FusionReport {
         crate::estimator::FusionReport {
             initialisation,
             t_capture: t,
@@ -1745,11 +1741,7 @@ mod tests {
         let level = nalgebra::Matrix3::identity();
         for k in 0..=600 {
             let t = k as f64 * 0.005;
-            p.on_imu(
-                t,
-                &Vector3::new(0.0, 0.0, -crate::frames::G0),
-                &level,
-            );
+            p.on_imu(t, &Vector3::new(0.0, 0.0, -crate::frames::G0), &level);
             p.on_estimate(t, 0.45, r_id);
         }
         assert!(p.ready());
@@ -1874,11 +1866,8 @@ mod tests {
         let e = estimate(0.0, 0.01);
         let window_after_still_deck = |roll_deg: f64, pitch_deg: f64| {
             let mut g = committing_guidance();
-            let r_id = crate::frames::euler_to_r(
-                roll_deg.to_radians(),
-                pitch_deg.to_radians(),
-                0.3,
-            );
+            let r_id =
+                crate::frames::euler_to_r(roll_deg.to_radians(), pitch_deg.to_radians(), 0.3);
             seen_still_at(&mut g, &r_id);
             g.set_autonomy(true);
             prove(&mut g);

@@ -588,9 +588,9 @@ pub const AMBIGUITY_SHARE: f64 = SUPPORT_TOLERANCE;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::paper::table3_markers as table3;
     use crate::camera::MountConfig;
     use crate::deck_model::{FilterVector as StateVector, predict_marker};
+    use crate::paper::table3_markers as table3;
 
     #[test]
     fn recovers_pose_from_shuffled_and_cluttered_detections() {

@@ -539,9 +539,9 @@ fn propagate(vehicle: &VehicleState, deck: &DeckState, dt: f64) -> (VehicleState
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::CameraSimConfig;
     use crate::fixtures::{still_deck, table3_markers as markers};
     use deckland_flight::camera::MountConfig;
-    use crate::camera::CameraSimConfig;
 
     fn intr(width: u32, height: u32) -> Intrinsics {
         Intrinsics {

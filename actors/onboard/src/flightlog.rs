@@ -21,10 +21,8 @@ use deckland_flight::phases::{Decision, Phase, PhaseEvent};
 use deckland_flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use deckland_flight::types::{
     AutopilotStatus, BaroSample, Command, Detection, Frame, ImuSample, NX, OperatorCommand,
-    StateVector,
+    Setpoint, StateVector,
 };
-use deckland_world::faults::FaultPlan;
-use deckland_world::runner::Record;
 use mcap::records::MessageHeader;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde_json::{Value, json};
@@ -73,15 +71,46 @@ pub struct LogHeader {
     pub flight: Option<FlightConfig>,
 }
 
+/// An injected fault as the log's `/fault` channel records it: the flight side knows faults
+/// only through [`crate::faults::ActorFaults`], so whoever injects them describes them here.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoggedFault {
+    /// Start and end, s.
+    pub at: f64,
+    pub end: f64,
+    /// The actor or sensor it is injected into.
+    pub target: String,
+    /// Its kind (`panic`, `hang`, `drop`, …).
+    pub kind: String,
+    /// The fault as its plan gives it.
+    pub fault: Value,
+}
+
+/// A row of the simulated world (simulation only): what `/truth`, `/setpoint`, `/vehicle`,
+/// `/deck` and, without a flight stack, `/autopilot_command` carry.
+#[derive(Clone, Copy, Debug)]
+pub struct WorldRow<'a> {
+    pub t: f64,
+    pub phase: Phase,
+    pub truth: &'a StateVector,
+    /// Whether the flight side had an estimate.
+    pub estimate_valid: bool,
+    pub setpoint: Option<&'a Setpoint>,
+    /// The command the autopilot received.
+    pub command: &'a Command,
+    pub vehicle_position: &'a Vector3<f64>,
+    pub deck_position: &'a Vector3<f64>,
+}
+
 /// What goes into a flight log.
 pub struct FlightLog<'a> {
     pub header: LogHeader,
     /// Recorded world rows (truth, setpoint, vehicle, deck); empty in flight.
-    pub series: &'a [Record],
+    pub series: &'a [WorldRow<'a>],
     pub trace: &'a FlightTrace,
     pub phase_events: &'a [PhaseEvent],
     pub supervision: &'a [SupervisionEvent],
-    pub faults: &'a FaultPlan,
+    pub faults: &'a [LoggedFault],
     /// The run's summary, if there is one (`summary.json`).
     pub summary: Option<Value>,
 }
@@ -435,7 +464,7 @@ impl LogWriter {
     pub fn create(
         path: &Path,
         header: &LogHeader,
-        faults: &FaultPlan,
+        faults: &[LoggedFault],
         chunk_size: u64,
     ) -> anyhow::Result<Self> {
         let io = || format!("cannot write {}", path.display());
@@ -488,9 +517,9 @@ impl LogWriter {
             json!({"t": 0.0, "program": h.program, "scenario": h.scenario, "seed": h.seed,
                    "runner": h.runner, "flight": flight}),
         )?;
-        for f in &faults.faults {
-            let v = json!({"t": num(f.at), "end": num(f.end()), "target": f.target.to_string(),
-                           "kind": f.kind.name(), "fault": serde_json::to_value(f).unwrap_or(Value::Null)});
+        for f in faults {
+            let v = json!({"t": num(f.at), "end": num(f.end), "target": f.target,
+                           "kind": f.kind, "fault": f.fault});
             log.put("/fault", f.at, v)?;
         }
         Ok(log)
@@ -561,25 +590,22 @@ impl LogWriter {
 
     /// A recorded world row: truth, setpoint, positions (and, without a flight stack, the
     /// command the simulated autopilot received).
-    pub fn record(&mut self, r: &Record) -> anyhow::Result<()> {
+    pub fn record(&mut self, r: &WorldRow) -> anyhow::Result<()> {
         let t = r.t;
         self.put(
             "/truth",
             t,
             json!({"t": num(t), "state": named(r.truth.as_slice())}),
         )?;
-        if let Some(s) = &r.setpoint {
+        if let Some(s) = r.setpoint {
             let v = json!({"t": num(t), "position": xyz(&s.position), "velocity": xyz(&s.velocity), "acceleration": xyz(&s.acceleration)});
             self.put("/setpoint", t, v)?;
         }
         if self.no_flight {
-            let v = command_json(None, t, &r.command, Some(r.phase), r.estimate.is_some());
+            let v = command_json(None, t, r.command, Some(r.phase), r.estimate_valid);
             self.put("/autopilot_command", t, v)?;
         }
-        for (topic, p) in [
-            ("/vehicle", &r.vehicle_position),
-            ("/deck", &r.deck_position),
-        ] {
+        for (topic, p) in [("/vehicle", r.vehicle_position), ("/deck", r.deck_position)] {
             self.put(topic, t, json!({"t": num(t), "ned": xyz(p)}))?;
         }
         Ok(())
@@ -677,7 +703,7 @@ pub struct LogStream {
 
 impl LogStream {
     /// Creates the log (errors now, before the flight) and starts its writer.
-    pub fn start(path: &Path, header: &LogHeader, faults: &FaultPlan) -> anyhow::Result<Self> {
+    pub fn start(path: &Path, header: &LogHeader, faults: &[LoggedFault]) -> anyhow::Result<Self> {
         let mut w = LogWriter::create(path, header, faults, STREAM_CHUNK)?;
         let (tx, rx) = std::sync::mpsc::channel::<LogItem>();
         let writer = std::thread::Builder::new()
@@ -1381,7 +1407,7 @@ mod tests {
             reason,
             detail,
         };
-        let mut w = LogWriter::create(&path, &header, &FaultPlan::default(), STREAM_CHUNK).unwrap();
+        let mut w = LogWriter::create(&path, &header, &[], STREAM_CHUNK).unwrap();
         w.phase(&event(1.0, Reason::LostTrack, None)).unwrap();
         w.phase(&event(
             2.0,
@@ -1437,7 +1463,7 @@ mod tests {
             runner: "onboard".into(),
             flight: None,
         };
-        let mut w = LogWriter::create(&path, &header, &FaultPlan::default(), STREAM_CHUNK).unwrap();
+        let mut w = LogWriter::create(&path, &header, &[], STREAM_CHUNK).unwrap();
         for k in 0..20_000u32 {
             let t = f64::from(k) * 0.005;
             w.put("/fault", t, json!({"t": t, "k": k, "pad": "x".repeat(40)}))
@@ -1450,7 +1476,7 @@ mod tests {
         assert!(read.iter().all(|m| m.is_ok()), "the mcap crate failed");
         let n = read.len();
         assert!(n > 15_000 && n < 20_001, "{n} messages");
-        let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
+        let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
         assert!(
             python.exists(),
             "run ci/deps (the README's test command does)"

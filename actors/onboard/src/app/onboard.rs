@@ -24,16 +24,18 @@ use actix::prelude::*;
 use anyhow::Context as _;
 use serde::Serialize;
 
-use deckland_flight::FlightCore;
+use deckland_flight::camera::{BearingTracker, Intrinsics};
 use deckland_flight::phases::{Phase, PhaseEvent};
-use deckland_flight::vision::{CameraFrame, ImageFrame};
-use deckland_world::runner::RunOptions;
-use deckland_world::scenario::{CameraModel, Scenario};
+use deckland_flight::vision::{CameraFrame, DetectorConfig, ImageFrame};
+use deckland_flight::{FlightConfig, FlightCore};
 
 use super::child::Clock;
+use super::flight::{FlightLogActor, NoRecorder};
 use super::messages::*;
 use super::supervision::{SupervisionConfig, install_quiet_panic_hook};
 use super::{Configure, FlightActors, start_flight};
+use crate::faults::SharedFaults;
+use crate::flightlog::LoggedFault;
 use crate::links::autopilot::{
     AutopilotEvent, AutopilotLink, AutopilotLinkConfig, AutopilotLinkStats,
 };
@@ -132,6 +134,29 @@ impl OnboardConfig {
     }
 }
 
+/// What the onboard application flies with; the command line builds it from a scenario file.
+#[derive(Clone, Debug)]
+pub struct FlightSetup {
+    /// The configuration's name, for the log.
+    pub name: String,
+    pub flight: FlightConfig,
+    /// The camera calibration the detector undistorts with.
+    pub intrinsics: Intrinsics,
+    pub tracker: BearingTracker,
+    pub detector: DetectorConfig,
+    pub vehicle_mass_kg: f64,
+    /// From exposure to the frame's arrival, s (a video source's frames are stamped with it).
+    pub camera_latency_s: f64,
+}
+
+/// Faults injected into the flight actors (times on the application's clock), to drill the
+/// failsafes against a real autopilot link.
+pub struct InjectedFaults {
+    pub faults: SharedFaults,
+    /// As the flight log records them.
+    pub logged: Vec<LoggedFault>,
+}
+
 #[derive(Clone, Debug)]
 pub struct OnboardOptions {
     pub autopilot: LinkAddress,
@@ -142,9 +167,6 @@ pub struct OnboardOptions {
     pub link: AutopilotLinkConfig,
     /// Stop after this long, s (`None`: until landed).
     pub duration: Option<f64>,
-    /// Faults injected into the flight actors (times on the application's clock), to test
-    /// the failsafes against a real autopilot link.
-    pub faults: deckland_world::faults::FaultPlan,
     /// The flight log (MCAP), streamed as the flight goes.
     pub log: Option<PathBuf>,
 }
@@ -435,23 +457,21 @@ pub struct OnboardFlight {
 
 /// Flies the onboard application until landed (or `duration`).
 pub fn run_onboard(
-    sc: &Scenario,
+    setup: &FlightSetup,
     supervision: &SupervisionConfig,
     o: &OnboardOptions,
+    injected: Option<InjectedFaults>,
 ) -> anyhow::Result<OnboardFlight> {
     install_quiet_panic_hook();
     supervision.validate().map_err(anyhow::Error::msg)?;
-    o.faults.validate().context("fault plan")?;
-    if o.faults.faults.iter().any(|f| !f.target.is_actor()) {
-        anyhow::bail!("fly takes actor faults only (sensor faults need the simulator)");
-    }
-    let mut sc = sc.clone();
-    sc.sim.camera = match o.camera {
-        CameraSource::None => CameraModel::Geometric,
-        _ => CameraModel::Rendered,
+    let core = FlightCore::new(&setup.flight).context("flight configuration")?;
+    // Without a camera no image is detected (a geometric camera's centroids only).
+    let detector = (o.camera != CameraSource::None).then_some(setup.detector);
+    let vision = crate::sensing::vision(setup.intrinsics, setup.tracker.clone(), detector)?;
+    let (faults, logged_faults) = match injected {
+        Some(i) => (Some(i.faults), i.logged),
+        None => (None, Vec::new()),
     };
-    let core = FlightCore::new(&sc.flight_config()).context("flight configuration")?;
-    let vision = crate::sensing::vision_for(&sc)?;
     let gcs_signing = match &o.gcs_key {
         None => None,
         Some(p) => {
@@ -467,12 +487,12 @@ pub fn run_onboard(
         .map(|p| {
             let header = crate::flightlog::LogHeader {
                 program: "fly",
-                scenario: sc.name.clone(),
+                scenario: setup.name.clone(),
                 seed: None,
                 runner: "onboard".into(),
-                flight: Some(sc.flight_config()),
+                flight: Some(setup.flight.clone()),
             };
-            crate::flightlog::LogStream::start(p, &header, &o.faults)
+            crate::flightlog::LogStream::start(p, &header, &logged_faults)
         })
         .transpose()?;
     let ap_link = Link::open(&o.autopilot)
@@ -492,18 +512,6 @@ pub fn run_onboard(
     let system = actix::System::new();
     system.block_on(async move {
         let clock = Clock::start(0.0);
-        let run = RunOptions {
-            seed: 0,
-            // Traced for the log, which the log actor streams (nothing kept in memory; there
-            // is no truth to record in flight).
-            record: true,
-            keep_commands: false,
-        };
-        let faults = (!o.faults.faults.is_empty()).then(|| {
-            std::rc::Rc::new(std::cell::RefCell::new(
-                deckland_world::faults::FaultSchedule::new(&o.faults),
-            ))
-        });
         let FlightActors {
             log,
             autopilot,
@@ -514,9 +522,19 @@ pub fn run_onboard(
             guidance,
             supervisor,
             ..
-        } = start_flight(&sc, &run, &supervision, core, vision, faults, clock);
+        } = start_flight::<NoRecorder>(
+            // No truth to record in flight; traced for the log, which the log actor streams
+            // (nothing kept in memory).
+            None,
+            true,
+            &supervision,
+            core,
+            vision,
+            faults,
+            clock,
+        );
         log.do_send(Configure(Box::new(
-            move |l: &mut super::flight::FlightLogActor| l.stream = stream,
+            move |l: &mut FlightLogActor<NoRecorder>| l.stream = stream,
         )));
         let report: Shared<OnboardReport> = Arc::default();
         let stop = Arc::new(AtomicBool::new(false));
@@ -527,7 +545,7 @@ pub fn run_onboard(
         let latencies: Shared<Vec<f64>> = Arc::default();
         let ap_peer: Shared<Option<SocketAddr>> = Arc::new(Mutex::new(ap_link.peer()));
         let mut link_cfg = o.link;
-        link_cfg.mass_kg = sc.vehicle.mass;
+        link_cfg.mass_kg = setup.vehicle_mass_kg;
         let bridge = AutopilotBridge {
             link: AutopilotLink::new(link_cfg, clock.now()),
             enc: Encoder::new(link_cfg.system_id as u32, link_cfg.component_id, None),
@@ -609,7 +627,7 @@ pub fn run_onboard(
         {
             let t = gcs_bridge.clone().recipient();
             log.do_send(Configure(Box::new(
-                move |l: &mut super::flight::FlightLogActor| l.telemetry = Some(t),
+                move |l: &mut FlightLogActor<NoRecorder>| l.telemetry = Some(t),
             )));
         }
 
@@ -622,7 +640,7 @@ pub fn run_onboard(
                     &spec,
                     clock.now(),
                     std::time::Instant::now(),
-                    sc.camera.latency_s,
+                    setup.camera_latency_s,
                 )?;
                 let report = report.clone();
                 crate::sensing::video::spawn_capture(src, stop.clone(), 100, move |f| {

@@ -8,21 +8,8 @@ use deckland_flight::phases::{GuidanceOutput, PhaseEvent};
 use deckland_flight::types::{Command, Frame, ImuSample, OperatorCommand};
 use deckland_flight::ukf::UkfStats;
 use deckland_flight::vision::CameraFrame;
-use deckland_world::runner::{StepStart, WorldEnd};
 
-/// The actors of the application, in start order (rest-for-one restarts the later ones).
-pub const ACTOR_NAMES: [&str; 10] = [
-    "world",
-    "flight-log",
-    "autopilot-link",
-    "control",
-    "guidance",
-    "estimator",
-    "vision",
-    "camera-source",
-    "imu-source",
-    "ground-station-link",
-];
+use crate::actor::ActorId;
 
 /// Prefix of injected panics (the quiet panic hook leaves them to tracing).
 pub const INJECTED_PANIC: &str = "injected fault";
@@ -112,15 +99,21 @@ pub struct ResetEstimatorMsg {
     pub t: f64,
 }
 
-/// The world's truth at an IMU tick (world → flight log).
-#[derive(Message, Clone, Copy, Debug)]
-#[rtype(result = "()")]
-pub struct TruthMsg(pub StepStart);
+/// The world's truth at an IMU tick (world → flight log, in simulation).
+#[derive(Clone, Copy, Debug)]
+pub struct TruthMsg<T>(pub T);
 
-/// The flight has ended (world → flight log).
-#[derive(Message, Clone, Debug)]
-#[rtype(result = "()")]
-pub struct WorldEndMsg(pub WorldEnd);
+impl<T: 'static> actix::Message for TruthMsg<T> {
+    type Result = ();
+}
+
+/// The flight has ended (world → flight log, in simulation).
+#[derive(Clone, Debug)]
+pub struct WorldEndMsg<E>(pub E);
+
+impl<E: 'static> actix::Message for WorldEndMsg<E> {
+    type Result = ();
+}
 
 /// The flight log asks the world to end (aborted for good).
 #[derive(Message, Clone, Copy, Debug)]
@@ -131,7 +124,7 @@ pub struct EndFlightMsg;
 #[derive(Message, Clone, Debug)]
 #[rtype(result = "()")]
 pub struct ChildFailed {
-    pub child: &'static str,
+    pub child: ActorId,
     pub t: f64,
     pub reason: String,
     pub escalate: bool,
@@ -222,7 +215,7 @@ impl From<&ChildFailed> for crate::flightlog::SupervisionEvent {
     fn from(f: &ChildFailed) -> Self {
         crate::flightlog::SupervisionEvent {
             t: f.t,
-            child: f.child.to_string(),
+            child: f.child.name().to_owned(),
             reason: f.reason.clone(),
             escalate: f.escalate,
         }

@@ -1,17 +1,16 @@
 //! What every supervised actor carries: its name, restart book, fault gate, counters, clock and
 //! tracing span.
 
-use std::cell::RefCell;
-use std::rc::Rc;
 use std::time::Duration;
 
 use actix::Recipient;
-use deckland_world::faults::{FaultSchedule, Target};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::messages::{ChildFailed, Counters};
 use super::supervision::{RestartBook, SupervisionConfig};
+use crate::actor::ActorId;
+pub use crate::faults::SharedFaults;
 
 /// The application's clock: virtual time in simulation, monotonic time in flight. Actors read
 /// it only for watchdogs and restart latencies; flight logic uses message timestamps.
@@ -34,9 +33,6 @@ impl Clock {
     }
 }
 
-/// The fault plan shared by the actors of one simulated run (test and campaign harness).
-pub type SharedFaults = Rc<RefCell<FaultSchedule>>;
-
 /// What an injected fault makes of a message.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Gate {
@@ -48,8 +44,7 @@ pub enum Gate {
 }
 
 pub struct Child {
-    pub name: &'static str,
-    target: Target,
+    pub actor: ActorId,
     pub book: RestartBook,
     pub supervisor: Option<Recipient<ChildFailed>>,
     faults: Option<SharedFaults>,
@@ -66,21 +61,20 @@ pub struct Child {
 }
 
 impl Child {
-    /// The child that is actor `target` (its name, restart policy and faults are the target's).
+    /// The child that is `actor` (its restart policy and faults are the actor's).
     pub fn new(
-        target: Target,
+        actor: ActorId,
         sup: &SupervisionConfig,
         faults: Option<SharedFaults>,
         clock: Clock,
     ) -> Self {
-        let name = target.name();
+        let name = actor.name();
         Child {
-            name,
-            target,
-            book: RestartBook::new(sup.policy(name)),
+            actor,
+            book: RestartBook::new(sup.policy(actor)),
             supervisor: None,
             faults,
-            rng: ChaCha8Rng::seed_from_u64(name.len() as u64 * 7919 + target as u64),
+            rng: ChaCha8Rng::seed_from_u64(name.len() as u64 * 7919 + actor as u64),
             counters: Counters::default(),
             clock,
             pending_restart: None,
@@ -96,7 +90,7 @@ impl Child {
             return Gate::Go;
         };
         let now = self.clock.now();
-        let st = f.borrow().actor_faults_at(self.target, t.max(now));
+        let st = f.borrow().faults_at(self.actor, t.max(now));
         if let Some(i) = st.panic_due {
             f.borrow_mut().mark_fired(i);
             return Gate::Panic;
@@ -145,7 +139,7 @@ impl Child {
         }
         if let Some(s) = &self.supervisor {
             s.do_send(ChildFailed {
-                child: self.name,
+                child: self.actor,
                 t,
                 reason,
                 escalate: v.escalate,

@@ -11,6 +11,8 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 
 use serde::{Deserialize, Serialize};
 
+use crate::actor::ActorId;
+
 /// Restart type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -91,8 +93,11 @@ impl Default for SupervisionConfig {
 }
 
 impl SupervisionConfig {
-    pub fn policy(&self, child: &str) -> ChildPolicy {
-        self.children.get(child).copied().unwrap_or(self.default)
+    pub fn policy(&self, child: ActorId) -> ChildPolicy {
+        self.children
+            .get(child.name())
+            .copied()
+            .unwrap_or(self.default)
     }
 
     pub fn validate(&self) -> Result<(), String> {
@@ -107,10 +112,10 @@ impl SupervisionConfig {
                     "supervision.{name}: within_s must be > 0 and 0 ≤ backoff_initial_s ≤ backoff_max_s"
                 ));
             }
-            if name != "default" && !super::messages::ACTOR_NAMES.contains(&name) {
+            if name != "default" && name.parse::<ActorId>().is_err() {
                 return Err(format!(
                     "supervision.children.{name}: no such actor (one of {:?})",
-                    super::messages::ACTOR_NAMES
+                    ActorId::START_ORDER.map(ActorId::name)
                 ));
             }
         }

@@ -25,9 +25,7 @@ use opencv::{calib3d, imgproc};
 
 use deckland_flight::camera::Intrinsics;
 use deckland_flight::types::MAX_DETECTIONS;
-use deckland_flight::vision::{
-    Blob, BlobCounts, DetectorConfig, Image, ImageError, LightDetector,
-};
+use deckland_flight::vision::{Blob, BlobCounts, DetectorConfig, Image, ImageError, LightDetector};
 
 /// Undistortion iterations and pixel tolerance (OpenCV's default, 5 iterations, leaves
 /// 0.1 px errors in the corners of a wide lens).

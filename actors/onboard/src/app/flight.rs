@@ -13,10 +13,6 @@ use deckland_flight::phases::Guidance;
 use deckland_flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent, TickOutput};
 use deckland_flight::types::{CommandMode, Frame, ImuSample, OperatorCommand};
 use deckland_flight::vision::{Vision, VisionState, VisionStats};
-use deckland_world::runner::{
-    FlightRecorder, FlightStats, RunOptions, RunResult, StepStart, TickRecord,
-};
-use deckland_world::scenario::Scenario;
 
 use super::child::{Child, Gate, secs};
 use super::messages::*;
@@ -51,8 +47,8 @@ fn inject(on: bool) {
 
 /// Common restart mechanics: the backoff wait and the retry of the failed message.
 macro_rules! restartable {
-    ($actor:ty, $retry:ident, $process:ident) => {
-        impl Actor for $actor {
+    ([$($g:tt)*] $actor:ty, $retry:ident, $process:ident) => {
+        impl<$($g)*> Actor for $actor {
             type Context = Context<Self>;
             fn started(&mut self, ctx: &mut Context<Self>) {
                 ctx.set_mailbox_capacity(usize::MAX);
@@ -81,19 +77,19 @@ macro_rules! restartable {
                 }
             }
         }
-        impl Handler<GetCounters> for $actor {
+        impl<$($g)*> Handler<GetCounters> for $actor {
             type Result = Counters;
             fn handle(&mut self, _: GetCounters, _: &mut Context<Self>) -> Counters {
                 self.child.counters
             }
         }
-        impl Handler<TakeLatencies> for $actor {
+        impl<$($g)*> Handler<TakeLatencies> for $actor {
             type Result = MessageResult<TakeLatencies>;
             fn handle(&mut self, _: TakeLatencies, _: &mut Context<Self>) -> Self::Result {
                 MessageResult(std::mem::take(&mut self.child.restart_latencies))
             }
         }
-        impl Handler<RestartMsg> for $actor {
+        impl<$($g)*> Handler<RestartMsg> for $actor {
             type Result = ();
             fn handle(&mut self, m: RestartMsg, ctx: &mut Context<Self>) {
                 // A sibling failed (rest-for-one): restart from the checkpoint.
@@ -104,6 +100,9 @@ macro_rules! restartable {
                 ctx.stop();
             }
         }
+    };
+    ($actor:ty, $retry:ident, $process:ident) => {
+        restartable!([] $actor, $retry, $process);
     };
 }
 
@@ -868,37 +867,63 @@ impl Handler<OperatorMsg> for GroundStationLinkActor {
 // Flight log
 // ---------------------------------------------------------------------------------------------
 
+/// What the flight log hands each tick to besides the log: in simulation, the world's recorder,
+/// which pairs the tick with the truth of its instant and scores the run; in flight,
+/// [`NoRecorder`].
+pub trait RunRecorder: Unpin + 'static {
+    /// The world's state at an IMU tick (world → flight log).
+    type Truth: Clone + Send + Unpin + 'static;
+    /// How the world ended the flight (world → flight log).
+    type End: Send + 'static;
+    /// What the run produced.
+    type Output: 'static;
+    /// The truth's time, s.
+    fn truth_t(truth: &Self::Truth) -> f64;
+    fn on_truth(&mut self, truth: Self::Truth);
+    /// One tick of the flight side; true when the run is over (the world is asked to end).
+    fn on_tick(&mut self, tick: &TickLogMsg) -> bool;
+    fn finish(self, end: &Self::End) -> Self::Output;
+}
+
+/// In flight there is no world: no truth to pair, no run to score.
+pub struct NoRecorder;
+
+impl RunRecorder for NoRecorder {
+    type Truth = ();
+    type End = ();
+    type Output = ();
+    fn truth_t(_: &()) -> f64 {
+        0.0
+    }
+    fn on_truth(&mut self, _: ()) {}
+    fn on_tick(&mut self, _: &TickLogMsg) -> bool {
+        false
+    }
+    fn finish(self, _: &()) {}
+}
+
 // Inputs are moved through the mailboxes by value anyway; boxing would add an allocation.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
-pub enum LogInput {
-    Truth(StepStart),
+pub enum LogInput<T> {
+    Truth(T),
     Tick(TickLogMsg),
 }
 
-/// Truths kept for ticks that arrive late, 5 s at 200 Hz.
-const TRUTHS_KEPT: usize = 1000;
-
-/// The flight log writer: the run's records and summary, from which `deckland sim` writes
-/// `flight.mcap` after the run; with `stream` set, each item goes to a
-/// [`crate::flightlog::LogStream`] (`deckland fly`'s log) as it comes. It keeps no checkpoint: a
-/// failed message is handled again, which is exact when the failure came before the recorder
-/// appended (as an injected panic does); a failure in the middle of an append could record that
-/// tick twice.
-pub struct FlightLogActor {
+/// The flight log writer: the run's trace, handed over when the run ends (`deckland sim` writes
+/// `flight.mcap` from it), or with `stream` set, each item to a
+/// [`crate::flightlog::LogStream`] (`deckland fly`'s log) as it comes; each tick also to the
+/// recorder. It keeps no checkpoint: a failed message is handled again, which is exact when the
+/// failure came before the recorder appended (as an injected panic does); a failure in the
+/// middle of an append could record that tick twice.
+pub struct FlightLogActor<R: RunRecorder> {
     pub child: Child,
-    recorder: Option<FlightRecorder>,
-    /// Recent truths by time: a tick may arrive late (a hung or slow actor upstream).
-    truths: std::collections::VecDeque<StepStart>,
-    last_tick: Option<TickLogMsg>,
-    retries_allowed: u32,
-    settle_s: f64,
-    retry: Option<LogInput>,
+    recorder: Option<R>,
+    retry: Option<LogInput<R::Truth>>,
     pub world: Option<Recipient<EndFlightMsg>>,
     /// Each tick is also handed here (the ground-station telemetry of the onboard application).
     pub telemetry: Option<Recipient<TickLogMsg>>,
-    pub result: std::rc::Rc<std::cell::RefCell<Option<(RunResult, FlightStats)>>>,
-    seed: u64,
+    pub result: std::rc::Rc<std::cell::RefCell<Option<R::Output>>>,
     /// Every input and tick output (when recording), kept past the world's end so that the
     /// ticks still in flight then are not cut off.
     trace: FlightTrace,
@@ -907,70 +932,39 @@ pub struct FlightLogActor {
     pub stream: Option<crate::flightlog::LogStream>,
 }
 
-impl FlightLogActor {
-    pub fn new(child: Child, sc: &Scenario, opts: &RunOptions) -> Self {
+impl<R: RunRecorder> FlightLogActor<R> {
+    /// With `record`, the trace (every input and tick output) is kept or streamed.
+    pub fn new(child: Child, recorder: Option<R>, record: bool) -> Self {
         FlightLogActor {
             child,
-            recorder: Some(FlightRecorder::new(sc, opts)),
-            truths: Default::default(),
-            last_tick: None,
-            retries_allowed: sc.phases.max_retries,
-            settle_s: sc.phases.retry_settle_s,
+            recorder,
             retry: None,
             world: None,
             telemetry: None,
             result: Default::default(),
-            seed: opts.seed,
             trace: FlightTrace::default(),
-            record: opts.record,
+            record,
             stream: None,
         }
     }
 
-    fn process(&mut self, i: LogInput, ctx: &mut Context<Self>, panic: bool) {
+    fn process(&mut self, i: LogInput<R::Truth>, ctx: &mut Context<Self>, panic: bool) {
         let t = match &i {
-            LogInput::Truth(s) => s.t,
+            LogInput::Truth(s) => R::truth_t(s),
             LogInput::Tick(m) => m.guidance.t,
         };
         let r = guarded(|| {
             inject(panic);
+            // A tick that arrives after the end of the flight is not part of it.
+            let Some(rec) = self.recorder.as_mut() else {
+                return false;
+            };
             match &i {
                 LogInput::Truth(s) => {
-                    if self.truths.len() == TRUTHS_KEPT {
-                        self.truths.pop_front();
-                    }
-                    self.truths.push_back(*s);
+                    rec.on_truth(s.clone());
                     false
                 }
-                LogInput::Tick(m) => {
-                    let Some(start) = self
-                        .truths
-                        .iter()
-                        .rev()
-                        .find(|s| s.t == m.guidance.t)
-                        .copied()
-                    else {
-                        return false;
-                    };
-                    // A tick that arrives after the end of the flight is not part of it.
-                    let Some(rec) = self.recorder.as_mut() else {
-                        return false;
-                    };
-                    let done = rec.on_tick(
-                        &TickRecord {
-                            start: &start,
-                            phase: m.guidance.g.phase,
-                            estimate: m.guidance.est.out.estimate.as_ref(),
-                            setpoint: m.guidance.g.setpoint.as_ref(),
-                            command: &m.command,
-                            events: &m.guidance.events,
-                        },
-                        m.guidance.retries < self.retries_allowed,
-                        self.settle_s,
-                    );
-                    self.last_tick = Some(m.clone());
-                    done
-                }
+                LogInput::Tick(m) => rec.on_tick(m),
             }
         });
         match r {
@@ -988,16 +982,17 @@ impl FlightLogActor {
         }
     }
 }
-restartable!(FlightLogActor, retry, process);
-impl Supervised for FlightLogActor {}
-impl Handler<TruthMsg> for FlightLogActor {
+restartable!([R: RunRecorder] FlightLogActor<R>, retry, process);
+impl<R: RunRecorder> Supervised for FlightLogActor<R> {}
+impl<R: RunRecorder> Handler<TruthMsg<R::Truth>> for FlightLogActor<R> {
     type Result = ();
-    fn handle(&mut self, m: TruthMsg, ctx: &mut Context<Self>) {
+    fn handle(&mut self, m: TruthMsg<R::Truth>, ctx: &mut Context<Self>) {
+        let t = R::truth_t(&m.0);
         let msg = LogInput::Truth(m.0);
-        gated!(self, ctx, msg, m.0.t, process)
+        gated!(self, ctx, msg, t, process)
     }
 }
-impl Handler<TickLogMsg> for FlightLogActor {
+impl<R: RunRecorder> Handler<TickLogMsg> for FlightLogActor<R> {
     type Result = ();
     fn handle(&mut self, m: TickLogMsg, ctx: &mut Context<Self>) {
         if let Some(t) = &self.telemetry {
@@ -1026,49 +1021,16 @@ impl Handler<TickLogMsg> for FlightLogActor {
         gated!(self, ctx, msg, t, process)
     }
 }
-impl Handler<WorldEndMsg> for FlightLogActor {
+impl<R: RunRecorder> Handler<WorldEndMsg<R::End>> for FlightLogActor<R> {
     type Result = ();
-    fn handle(&mut self, m: WorldEndMsg, _: &mut Context<Self>) {
-        let Some(rec) = self.recorder.take() else {
-            return;
-        };
-        let stats = FlightStats {
-            retries: self
-                .last_tick
-                .as_ref()
-                .map(|t| t.guidance.retries)
-                .unwrap_or(0),
-            estimator: self
-                .last_tick
-                .as_ref()
-                .map(|t| t.guidance.est.stats)
-                .unwrap_or_default(),
-            ukf: self
-                .last_tick
-                .as_ref()
-                .map(|t| t.guidance.est.ukf)
-                .unwrap_or_default(),
-            imu_rejected: self
-                .last_tick
-                .as_ref()
-                .map(|t| {
-                    let s = t.guidance.est.stats;
-                    s.imu_rejected_nonfinite
-                        + s.imu_rejected_order
-                        + s.imu_rejected_range
-                        + s.imu_rejected_step
-                })
-                .unwrap_or(0),
-            // Filled in from the vision actor when the run ends.
-            vision: Default::default(),
-            restarts: 0,
-            lost_messages: 0,
-        };
-        *self.result.borrow_mut() = Some((rec.finish(&m.0, self.seed, stats), stats));
+    fn handle(&mut self, m: WorldEndMsg<R::End>, _: &mut Context<Self>) {
+        if let Some(rec) = self.recorder.take() {
+            *self.result.borrow_mut() = Some(rec.finish(&m.0));
+        }
     }
 }
 
-impl Handler<TraceMsg> for FlightLogActor {
+impl<R: RunRecorder> Handler<TraceMsg> for FlightLogActor<R> {
     type Result = ();
     fn handle(&mut self, m: TraceMsg, _: &mut Context<Self>) {
         // Only sent when recording (start_flight wires the tracers then).
@@ -1081,14 +1043,14 @@ impl Handler<TraceMsg> for FlightLogActor {
     }
 }
 
-impl Handler<TakeTrace> for FlightLogActor {
+impl<R: RunRecorder> Handler<TakeTrace> for FlightLogActor<R> {
     type Result = MessageResult<TakeTrace>;
     fn handle(&mut self, _: TakeTrace, _: &mut Context<Self>) -> Self::Result {
         MessageResult(std::mem::take(&mut self.trace))
     }
 }
 
-impl Handler<TakeLogStream> for FlightLogActor {
+impl<R: RunRecorder> Handler<TakeLogStream> for FlightLogActor<R> {
     type Result = MessageResult<TakeLogStream>;
     fn handle(&mut self, _: TakeLogStream, _: &mut Context<Self>) -> Self::Result {
         MessageResult(self.stream.take())

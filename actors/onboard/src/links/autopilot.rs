@@ -31,9 +31,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use deckland_flight::frames::G0;
-use deckland_flight::types::{
-    AutopilotStatus, BaroSample, Command, CommandMode, ImuSample,
-};
+use deckland_flight::types::{AutopilotStatus, BaroSample, Command, CommandMode, ImuSample};
 
 use super::codec::Received;
 
@@ -679,10 +677,12 @@ mod tests {
         assert!((l.offset().unwrap() - 6.99).abs() < 1e-6);
     }
 
+    /// The estimator of a paper flight, from the flight configuration of a log kept as a
+    /// fixture (this crate has no scenario loader).
     fn estimator() -> DeckEstimator {
-        let flight = crate::config::load_scenario("paper-moving")
-            .unwrap()
-            .flight_config();
+        let log = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../tests/corpus/mcap/short-flight.mcap");
+        let flight = crate::flightlog::read(&log).unwrap().flight.unwrap();
         let markers: Vec<_> = flight.markers.iter().map(|m| Vector3::from(*m)).collect();
         let mount = deckland_flight::camera::Mount::from(&flight.mount);
         DeckEstimator::new(&flight.estimator, &markers, mount).unwrap()

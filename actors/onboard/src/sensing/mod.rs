@@ -16,37 +16,27 @@ use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc};
 use serde::Serialize;
 
-use deckland_flight::camera::{Intrinsics, bearings_of_normalized};
+use deckland_flight::camera::{BearingTracker, Intrinsics, bearings_of_normalized};
 use deckland_flight::types::MAX_DETECTIONS;
-use deckland_flight::vision::{
-    Blob, BlobCounts, DetectorConfig, Image, LightDetector, Vision,
-};
-use deckland_world::faults::FaultPlan;
-use deckland_world::runner::{Lockstep, RunOptions};
-use deckland_world::scenario::{CameraModel, Scenario};
+use deckland_flight::vision::{Blob, BlobCounts, DetectorConfig, Image, LightDetector, Vision};
 
 pub use detector::OpenCvDetector;
 pub use video::{VideoSource, image_from_mat};
 
-/// The vision step a scenario flies with: with the rendered camera, images through the OpenCV
-/// detector; with the geometric camera, pixel centroids only.
-pub fn vision_for(sc: &Scenario) -> anyhow::Result<Vision> {
-    let tracker = sc.bearing_tracker();
-    let detector: Option<Box<dyn LightDetector>> = match sc.sim.camera {
-        CameraModel::Geometric => None,
-        CameraModel::Rendered => Some(Box::new(
-            OpenCvDetector::new(sc.vision, &sc.intrinsics())
-                .map_err(|e| anyhow::anyhow!("vision: {e}"))?,
+/// The vision step: with a detector configuration, images through the OpenCV detector;
+/// without, pixel centroids only (a geometric camera).
+pub fn vision(
+    intrinsics: Intrinsics,
+    tracker: BearingTracker,
+    detector: Option<DetectorConfig>,
+) -> anyhow::Result<Vision> {
+    let detector: Option<Box<dyn LightDetector>> = match detector {
+        None => None,
+        Some(cfg) => Some(Box::new(
+            OpenCvDetector::new(cfg, &intrinsics).map_err(|e| anyhow::anyhow!("vision: {e}"))?,
         )),
     };
-    Ok(Vision::new(sc.intrinsics(), tracker, detector))
-}
-
-/// The lockstep runner for a scenario, with the OpenCV detector when its camera is rendered.
-pub fn lockstep(sc: &Scenario, opts: RunOptions, faults: &FaultPlan) -> anyhow::Result<Lockstep> {
-    let mut ls = Lockstep::with_faults(sc, opts, faults)?;
-    ls.vision = vision_for(sc)?;
-    Ok(ls)
+    Ok(Vision::new(intrinsics, tracker, detector))
 }
 
 /// One light as `deckland detect` reports it.

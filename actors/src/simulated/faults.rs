@@ -1,0 +1,89 @@
+//! A fault plan as the onboard application sees it: its actor faults through the
+//! [`ActorFaults`] interface, and every fault as the flight log's `/fault` channel records it.
+
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use deckland_onboard::actor::ActorId;
+use deckland_onboard::faults::{ActorFaultState, ActorFaults, SharedFaults};
+use deckland_onboard::flightlog::LoggedFault;
+use deckland_world::faults::{FaultPlan, FaultSchedule, Target};
+
+/// The plan's target that is `actor`.
+pub const fn target(actor: ActorId) -> Target {
+    match actor {
+        ActorId::CameraSource => Target::CameraSource,
+        ActorId::Vision => Target::Vision,
+        ActorId::ImuSource => Target::ImuSource,
+        ActorId::Estimator => Target::Estimator,
+        ActorId::Guidance => Target::Guidance,
+        ActorId::Control => Target::Control,
+        ActorId::AutopilotLink => Target::AutopilotLink,
+        ActorId::GroundStationLink => Target::GroundStationLink,
+        ActorId::FlightLog => Target::FlightLog,
+        ActorId::World => Target::World,
+    }
+}
+
+/// A plan's actor faults, answered from its schedule.
+pub struct PlanFaults(pub FaultSchedule);
+
+impl ActorFaults for PlanFaults {
+    fn faults_at(&self, actor: ActorId, t: f64) -> ActorFaultState {
+        let s = self.0.actor_faults_at(target(actor), t);
+        ActorFaultState {
+            panic_due: s.panic_due,
+            hung_until: s.hung_until,
+            slow_per_message: s.slow_per_message,
+            drop_probability: s.drop_probability,
+            delay_by: s.delay_by,
+        }
+    }
+
+    fn mark_fired(&mut self, index: usize) {
+        self.0.mark_fired(index)
+    }
+}
+
+/// The actors' faults of `plan`; `None` when it has none.
+pub fn shared(plan: &FaultPlan) -> Option<SharedFaults> {
+    if plan.faults.is_empty() {
+        return None;
+    }
+    let faults: SharedFaults = Rc::new(RefCell::new(PlanFaults(FaultSchedule::new(plan))));
+    Some(faults)
+}
+
+/// Every fault of `plan` as the flight log records it.
+pub fn logged(plan: &FaultPlan) -> Vec<LoggedFault> {
+    plan.faults
+        .iter()
+        .map(|f| LoggedFault {
+            at: f.at,
+            end: f.end(),
+            target: f.target.to_string(),
+            kind: f.kind.name().to_owned(),
+            fault: serde_json::to_value(f).unwrap_or(serde_json::Value::Null),
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Why: a plan names actors by the plan's targets, the actors know themselves by
+    /// [`ActorId`]; a target mapped to the wrong actor would inject its faults elsewhere.
+    #[test]
+    fn every_actor_is_the_plan_target_of_its_name() {
+        for a in ActorId::START_ORDER {
+            assert_eq!(target(a).name(), a.name());
+            assert!(target(a).is_actor());
+        }
+        assert_eq!(
+            Target::ALL_ACTORS.len(),
+            ActorId::START_ORDER.len(),
+            "every actor target is an actor"
+        );
+    }
+}

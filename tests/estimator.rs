@@ -143,7 +143,7 @@ fn bad_input_is_rejected_and_counted_and_the_landing_completes() {
     );
 
     // The true lights of this instant plus 20 spurious ones, shuffled in among them.
-    let vs = *ls.sim.world.vehicle.state();
+    let vs = *ls.sim.world.airframe.vehicle.state();
     let deck = ls.sim.world.deck_state(ls.time());
     let truth = true_relative_state(&vs, &deck);
     let mount = *ls.core.estimator.mount();

@@ -56,14 +56,10 @@ fn allocations_in_flight_core_steps(sc: &deckland_world::scenario::Scenario, war
     let t0 = ls.time();
     for k in 0..200 {
         let t = t0 + 0.005 * (k + 1) as f64;
-        let vs = *ls.sim.world.vehicle.state();
+        let vs = *ls.sim.world.airframe.vehicle.state();
         heights.push(-vs.position.z);
-        imu.push(
-            ls.sim
-                .world
-                .imu
-                .sample(t, &vs, &ls.sim.world.vehicle.acceleration()),
-        );
+        let a = &mut ls.sim.world.airframe;
+        imu.push(a.imu.sample(t, &vs, &a.vehicle.acceleration()));
         if k % 7 == 0 {
             let deck = ls.sim.world.deck_state(t);
             let px =

@@ -8,22 +8,19 @@
 //! FMU's input names and its command inputs the flight FMU's output names, so a master that
 //! links ports by name (fmucontainer's auto-link) wires the chain by itself.
 
-use std::collections::VecDeque;
-
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 use deckland_flight::camera::BearingTracker;
 use deckland_flight::frames::{G0, euler_to_r, quat_to_r, r_to_euler};
-use deckland_flight::types::PixelFrame;
-use deckland_world::baro::Baro;
+use deckland_flight::types::{Command, CommandMode, PixelFrame};
+use deckland_world::airframe::{Airframe, CameraClock, LatencyQueue};
 use deckland_world::camera::GeometricCamera;
 use deckland_world::deck::{DeckMotion, DeckState};
-use deckland_world::imu::Imu;
 use deckland_world::runner::{
     Outcome, Touchdown, contact, start_state, stream_seed, true_relative_state,
 };
 use deckland_world::scenario::Scenario;
-use deckland_world::vehicle::{AutopilotInput, InnerLoop, Vehicle, VehicleState, Wind};
+use deckland_world::vehicle::{InnerLoop, VehicleState};
 
 use crate::vars::{Causality, Kind, MAX_DETECTIONS, MAX_MARKERS, STATE_NAMES, Table, Values};
 
@@ -581,22 +578,15 @@ pub struct VehicleModel {
 
 #[derive(Clone, Debug)]
 struct VehicleWorld {
-    vehicle: Vehicle,
-    wind: Wind,
-    imu: Imu,
-    baro: Baro,
+    /// The vehicle, its wind, IMU, barometer and hold: what the world's runners step.
+    airframe: Airframe,
     camera: GeometricCamera,
     tracker: BearingTracker,
     markers: Vec<Vector3<f64>>,
-    hold_position: Vector3<f64>,
-    hold_velocity: Vector3<f64>,
-    hold_yaw: f64,
     autonomy_at: f64,
-    cam_period: f64,
-    latency: f64,
-    next_cam: f64,
+    camera_clock: CameraClock,
     seq: u64,
-    in_flight: VecDeque<(f64, PixelFrame)>,
+    in_flight: LatencyQueue<PixelFrame>,
     touchdown: Option<(Touchdown, Outcome)>,
     /// After contact the vehicle rides on the deck: its CG in deck axes and `r_dh`.
     riding: Option<(Vector3<f64>, Matrix3<f64>)>,
@@ -608,8 +598,8 @@ impl VehicleWorld {
     fn ride(&mut self, d: &DeckState) -> Option<Vector3<f64>> {
         let (p_d, r_dh) = self.riding?;
         let r_ih = d.r_id * r_dh;
-        let thrust = self.vehicle.state().thrust;
-        self.vehicle.set_state(VehicleState {
+        let thrust = self.airframe.vehicle.state().thrust;
+        self.airframe.vehicle.set_state(VehicleState {
             position: d.point_position(&p_d),
             velocity: d.point_velocity(&p_d),
             attitude: UnitQuaternion::from_matrix(&r_ih),
@@ -721,23 +711,14 @@ impl VehicleModel {
             thrust: sc.vehicle.mass * G0,
         };
         let world = VehicleWorld {
-            vehicle: Vehicle::new(sc.vehicle.clone(), initial),
-            wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
-            imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4))
-                .with_gyro_vibration(sc.vehicle.gyro_vibration),
-            baro: Baro::new(sc.baro.clone(), stream_seed(seed, 10)),
+            airframe: Airframe::new(&sc, seed, initial, yaw),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
             tracker: sc.bearing_tracker(),
             markers,
-            hold_position: position,
-            hold_velocity: velocity,
-            hold_yaw: yaw,
             autonomy_at,
-            cam_period: 1.0 / sc.camera.rate_hz,
-            latency: sc.camera.latency_s,
-            next_cam: t0,
+            camera_clock: CameraClock::new(sc.camera.rate_hz, t0),
             seq: 0,
-            in_flight: VecDeque::new(),
+            in_flight: LatencyQueue::new(sc.camera.latency_s),
             touchdown: None,
             riding: None,
         };
@@ -785,21 +766,21 @@ impl VehicleModel {
             self.sense(t + h, &d, accel);
             return Ok(None);
         }
-        let input = match self.values.ints[rf.mode] {
-            0 => AutopilotInput::Hold {
-                position: w.hold_position + w.hold_velocity * t,
-                velocity: w.hold_velocity,
-                yaw: w.hold_yaw,
-            },
-            1 => AutopilotInput::Attitude {
-                thrust: c[0],
-                roll: c[1],
-                pitch: c[2],
-                yaw: c[3],
-            },
-            2 => AutopilotInput::Idle,
+        let mode = match self.values.ints[rf.mode] {
+            0 => CommandMode::Hold,
+            1 => CommandMode::Attitude,
+            2 => CommandMode::Idle,
             m => return Err(format!("t={t}: command.mode = {m}: must be 0, 1 or 2")),
         };
+        let command = Command {
+            t,
+            mode,
+            thrust: c[0],
+            roll: c[1],
+            pitch: c[2],
+            yaw: c[3],
+        };
+        let input = w.airframe.autopilot_input(t, &command);
         let dt_max = self.scenario.sim.physics_dt;
         // Substeps of at most physics_dt (a step of 5 physics_dt in floating point is 5).
         let n = (h / dt_max * (1.0 - 1e-9)).ceil().max(1.0) as usize;
@@ -808,14 +789,14 @@ impl VehicleModel {
         for k in 0..n {
             let tau = k as f64 * dt;
             let d = extrapolate(&deck, tau);
-            if let Some(td) = contact(&self.scenario, w.vehicle.state(), &d, t + tau) {
+            if let Some(td) = contact(&self.scenario, w.airframe.vehicle.state(), &d, t + tau) {
                 event = Some(touchdown_event(
                     &td.0,
                     td.1,
                     self.scenario.criteria.is_safe(&td.0),
                 ));
                 w.touchdown = Some(td);
-                let vs = w.vehicle.state();
+                let vs = w.airframe.vehicle.state();
                 let r_di = d.r_id.transpose();
                 w.riding = Some((
                     r_di * (vs.position - d.position),
@@ -823,12 +804,10 @@ impl VehicleModel {
                 ));
                 break;
             }
-            let wind = w.wind.step(dt);
-            w.vehicle.step(dt, &input, &wind);
-            w.imu
-                .accumulate(dt, w.vehicle.state(), &w.vehicle.acceleration());
+            w.airframe.substep(dt, &input);
         }
-        self.values.ints[rf.rejected] = w.vehicle.rejected_inputs().min(i32::MAX as u64) as i32;
+        let rejected = w.airframe.vehicle.rejected_inputs();
+        self.values.ints[rf.rejected] = rejected.min(i32::MAX as u64) as i32;
         if let Some((td, outcome)) = w.touchdown {
             let v = td.rel_velocity;
             let safe = outcome == Outcome::Landed && self.scenario.criteria.is_safe(&td);
@@ -855,9 +834,9 @@ impl VehicleModel {
     fn sense(&mut self, t: f64, deck: &DeckState, accel: Option<Vector3<f64>>) {
         let rf = self.refs;
         let Some(w) = self.world.as_mut() else { return };
-        let vs = *w.vehicle.state();
-        let accel = accel.unwrap_or_else(|| w.vehicle.acceleration());
-        let s = w.imu.sample(t, &vs, &accel);
+        let vs = *w.airframe.vehicle.state();
+        let accel = accel.unwrap_or_else(|| w.airframe.vehicle.acceleration());
+        let s = w.airframe.imu.sample(t, &vs, &accel);
         let q = s.attitude.into_inner();
         let r = &mut self.values.reals;
         r[rf.force..rf.force + 10].copy_from_slice(&[
@@ -872,19 +851,17 @@ impl VehicleModel {
             q.j,
             q.k,
         ]);
-        if let Some(b) = w.baro.sample(t, vs.position.z) {
+        if let Some(b) = w.airframe.baro.sample(t, vs.position.z) {
             r[rf.baro_altitude] = b.altitude;
             self.values.ints[rf.baro_counter] += 1;
         }
-        if t + 1e-12 >= w.next_cam {
-            w.next_cam += w.cam_period;
+        if w.camera_clock.capture_at(t) {
             let px = w.camera.capture(t, w.seq, &vs, deck, &w.markers);
             w.seq += 1;
-            w.in_flight.push_back((t + w.latency, px));
+            w.in_flight.push(t, px);
         }
         let mut delivered = 0;
-        while w.in_flight.front().is_some_and(|(td, _)| *td <= t + 1e-12) {
-            let (_, px) = w.in_flight.pop_front().expect("front");
+        while let Some(px) = w.in_flight.pop_due(t + 1e-12) {
             let f = w.tracker.process(&self.scenario.intrinsics(), &px);
             delivered += 1;
             r[rf.t_capture] = f.t_capture;

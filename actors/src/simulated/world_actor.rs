@@ -61,7 +61,10 @@ impl WorldActor {
             counters: Counters::default(),
             commands: Vec::new(),
             failsafe_commands: Vec::new(),
-            span: tracing::info_span!("actor", name = "world"),
+            span: tracing::info_span!(
+                "actor",
+                name = deckland_onboard::actor::ActorId::World.name()
+            ),
         }
     }
 

@@ -4,6 +4,7 @@
 #[cfg(test)]
 pub(crate) mod fixtures;
 
+pub mod airframe;
 pub mod baro;
 pub mod camera;
 pub mod clutter;

@@ -2,7 +2,6 @@
 //! [`WorldSim`]: fixed physics steps, sensor deliveries and the autopilot's input, the same for
 //! the lockstep loop and the actors' world.
 
-use std::collections::VecDeque;
 use std::sync::Arc;
 
 use nalgebra::{UnitQuaternion, Vector3};
@@ -11,42 +10,32 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use deckland_flight::frames::rz;
-use deckland_flight::types::{
-    AutopilotStatus, BaroSample, Command, CommandMode, ImuSample, OperatorCommand,
-};
+use deckland_flight::types::{AutopilotStatus, BaroSample, Command, ImuSample, OperatorCommand};
 use deckland_flight::vision::{CameraFrame, ImageFrame};
 
-use super::baro::Baro;
+use super::airframe::{Airframe, CameraClock, LatencyQueue};
 use super::camera::GeometricCamera;
 use super::clutter;
 use super::contact::{Outcome, Touchdown, contact};
 use super::deck::{DeckMotion, DeckState};
 use super::faults::{FaultPlan, SensorFaultStats, SensorFaults};
-use super::imu::Imu;
 use super::render::RenderedCamera;
 use super::results::RunError;
 use super::scenario::{CameraModel, Scenario};
 use super::truth::stream_seed;
-use super::vehicle::{AutopilotInput, Vehicle, VehicleState, Wind};
+use super::vehicle::{AutopilotInput, VehicleState};
 
 /// The simulated world: deck, vehicle with its autopilot, wind, IMU and camera.
 pub struct World {
     pub deck: DeckMotion,
-    pub vehicle: Vehicle,
-    pub wind: Wind,
-    pub imu: Imu,
-    pub baro: Baro,
+    /// The vehicle, its wind, IMU, barometer and hold.
+    pub airframe: Airframe,
     pub camera: GeometricCamera,
     /// The rendered camera, when the scenario's camera model is `rendered`.
     pub rendered: Option<RenderedCamera>,
     pub markers: Vec<Vector3<f64>>,
     /// Deck motion time at simulation time 0 (a per-seed phase of the deck motion).
     deck_t0: f64,
-    /// Where the pilot (or the autopilot's own position hold) keeps the vehicle when there is no
-    /// offboard command: the start point, moving with the deck's mean motion.
-    hold_origin: Vector3<f64>,
-    hold_velocity: Vector3<f64>,
-    hold_yaw: f64,
 }
 
 impl World {
@@ -67,49 +56,23 @@ impl World {
         let yaw_offset =
             (s.yaw_deg + s.yaw_sigma_deg * rng.sample::<f64, _>(StandardNormal)).to_radians();
         let initial = start_state(sc, &deck, deck_t0, &offset, yaw_offset);
-        let (hold_origin, hold_velocity) = (initial.position, initial.velocity);
+        // The pilot holds the start point, moving with the deck's mean motion.
         let yaw = deck.state(deck_t0).euler().z + yaw_offset;
-        let vehicle = Vehicle::new(sc.vehicle.clone(), initial);
         Ok(World {
             deck,
-            vehicle,
-            wind: Wind::new(&sc.wind, stream_seed(seed, 3)),
-            imu: Imu::new(sc.imu.clone(), stream_seed(seed, 4))
-                .with_gyro_vibration(sc.vehicle.gyro_vibration),
-            baro: Baro::new(sc.baro.clone(), stream_seed(seed, 10)),
+            airframe: Airframe::new(sc, seed, initial, yaw),
             camera: GeometricCamera::new(sc.camera.clone(), stream_seed(seed, 5)),
             rendered: (sc.sim.camera == CameraModel::Rendered).then(|| {
                 RenderedCamera::new(sc.render, sc.camera.intrinsics, stream_seed(seed, 7))
             }),
             markers: sc.markers.iter().map(|m| Vector3::from(*m)).collect(),
             deck_t0,
-            hold_origin,
-            hold_velocity,
-            hold_yaw: yaw,
         })
     }
 
     /// The deck at simulation time `t`.
     pub fn deck_state(&self, t: f64) -> DeckState {
         self.deck.state(self.deck_t0 + t)
-    }
-
-    /// The autopilot input for a flight command.
-    pub fn autopilot_input(&self, t: f64, c: &Command) -> AutopilotInput {
-        match c.mode {
-            CommandMode::Attitude => AutopilotInput::Attitude {
-                thrust: c.thrust,
-                roll: c.roll,
-                pitch: c.pitch,
-                yaw: c.yaw,
-            },
-            CommandMode::Hold => AutopilotInput::Hold {
-                position: self.hold_origin + self.hold_velocity * t,
-                velocity: self.hold_velocity,
-                yaw: self.hold_yaw,
-            },
-            CommandMode::Idle => AutopilotInput::Idle,
-        }
     }
 }
 
@@ -175,10 +138,9 @@ pub struct WorldSim {
     t: f64,
     steps: u64,
     imu_every: u64,
-    cam_period: f64,
-    next_cam: f64,
+    camera_clock: CameraClock,
     frame_seq: u64,
-    in_flight: VecDeque<(f64, CameraFrame)>,
+    in_flight: LatencyQueue<CameraFrame>,
     input: AutopilotInput,
     autonomy_t: Option<f64>,
     touchdown: Option<Touchdown>,
@@ -205,7 +167,7 @@ impl WorldSim {
             ));
         }
         let world = World::new(scenario, seed)?;
-        let input = world.autopilot_input(0.0, &Command::hold(0.0));
+        let input = world.airframe.autopilot_input(0.0, &Command::hold(0.0));
         Ok(WorldSim {
             scenario: scenario.clone(),
             world,
@@ -213,10 +175,9 @@ impl WorldSim {
             t: 0.0,
             steps: (sc.sim.duration / dt).ceil() as u64,
             imu_every: (1.0 / (sc.imu.rate_hz * dt)).round().max(1.0) as u64,
-            cam_period: 1.0 / sc.camera.rate_hz,
-            next_cam: 0.0,
+            camera_clock: CameraClock::new(sc.camera.rate_hz, 0.0),
             frame_seq: 0,
-            in_flight: VecDeque::new(),
+            in_flight: LatencyQueue::new(sc.camera.latency_s),
             input,
             autonomy_t: None,
             touchdown: None,
@@ -273,22 +234,22 @@ impl WorldSim {
         let t = self.k as f64 * sc.sim.physics_dt;
         self.t = t;
         let deck = self.world.deck_state(t);
-        let vs = *self.world.vehicle.state();
+        let vs = *self.world.airframe.vehicle.state();
         if let Some((td, outcome)) = contact(sc, &vs, &deck, t) {
             self.touchdown = Some(td);
             self.ended = Some(outcome);
             return None;
         }
-        let mut imu = self.k.is_multiple_of(self.imu_every).then(|| {
-            self.world
-                .imu
-                .sample(t, &vs, &self.world.vehicle.acceleration())
-        });
+        let a = &mut self.world.airframe;
+        let mut imu = self
+            .k
+            .is_multiple_of(self.imu_every)
+            .then(|| a.imu.sample(t, &vs, &a.vehicle.acceleration()));
         if let (Some(s), Some(f)) = (imu.as_mut(), self.faults.as_mut()) {
             f.apply_imu(s);
         }
         let baro = if imu.is_some() {
-            self.world.baro.sample(t, vs.position.z)
+            self.world.airframe.baro.sample(t, vs.position.z)
         } else {
             None
         };
@@ -307,12 +268,11 @@ impl WorldSim {
     pub fn end_step(&mut self, command: Option<&Command>) -> Deliveries {
         let t = self.t;
         if let Some(c) = command {
-            self.input = self.world.autopilot_input(t, c);
+            self.input = self.world.airframe.autopilot_input(t, c);
         }
         let dt = self.scenario.sim.physics_dt;
-        let vs = *self.world.vehicle.state();
-        if t + 1e-12 >= self.next_cam {
-            self.next_cam += self.cam_period;
+        let vs = *self.world.airframe.vehicle.state();
+        if self.camera_clock.capture_at(t) {
             let deck = self.world.deck_state(t);
             let mask = self.faults.as_ref().map_or(0, |f| f.occluded_mask(t));
             // Occluded lights are left out before projection (frames are unlabelled).
@@ -367,21 +327,16 @@ impl WorldSim {
             self.frame_seq += 1;
             let p_drop = self.scenario.camera.frame_drop_prob;
             if p_drop == 0.0 || !self.drop_rng.random_bool(p_drop) {
-                self.in_flight
-                    .push_back((t + self.scenario.camera.latency_s, frame));
+                self.in_flight.push(t, frame);
             }
         }
-        let wind = self.world.wind.step(dt);
-        self.world.vehicle.step(dt, &self.input, &wind);
-        let v = &self.world.vehicle;
-        self.world.imu.accumulate(dt, v.state(), &v.acceleration());
+        self.world.airframe.substep(dt, &self.input);
         self.k += 1;
         let mut out = Deliveries::default();
         if self.k.is_multiple_of(self.imu_every) {
             let t_next = self.k as f64 * dt;
-            while self.in_flight.front().is_some_and(|(td, _)| *td <= t_next) {
-                out.frames
-                    .push(self.in_flight.pop_front().expect("front").1);
+            while let Some(f) = self.in_flight.pop_due(t_next) {
+                out.frames.push(f);
             }
             if self.autonomy_t.is_none() && t_next >= self.scenario.sim.autonomy_at {
                 self.autonomy_t = Some(t_next);
@@ -410,13 +365,13 @@ impl WorldSim {
             touchdown: self.touchdown,
             autonomy_t: self.autonomy_t,
             sim_time: self.t,
-            vehicle: *self.world.vehicle.state(),
+            vehicle: *self.world.airframe.vehicle.state(),
             deck: self.world.deck_state(self.t),
         }
     }
 
     /// A command outside the step cycle (late, or the failsafe's): in force from the next step.
     pub fn apply_command(&mut self, c: &Command) {
-        self.input = self.world.autopilot_input(self.t, c);
+        self.input = self.world.airframe.autopilot_input(self.t, c);
     }
 }

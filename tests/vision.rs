@@ -714,10 +714,10 @@ fn video_capture_feeds_the_camera_source_and_vision_actors() {
             })
             .unwrap(),
         );
-        vision.estimator = Some(sink.recipient());
+        vision.node.estimator = Some(sink.recipient());
         let vision = vision.start();
         let mut cam = CameraSourceActor::new(child(ActorId::CameraSource));
-        cam.out = Some(vision.recipient());
+        cam.node.out = Some(vision.recipient());
         let cam = cam.start();
         let src = VideoSource::open(&path.to_string_lossy(), 0.0, std::time::Instant::now(), 0.0)
             .unwrap();

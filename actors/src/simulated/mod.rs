@@ -172,12 +172,12 @@ async fn fly(
     {
         let (w, wd) = (world.clone().recipient(), watchdog.clone().recipient());
         autopilot.do_send(Configure(Box::new(move |a: &mut AutopilotLinkActor| {
-            a.autopilot = Some(w);
-            a.watchdog = Some(wd);
+            a.node.autopilot = Some(w);
+            a.node.watchdog = Some(wd);
         })));
         let w: Recipient<EndFlightMsg> = world.clone().recipient();
         log.do_send(Configure(Box::new(
-            move |l: &mut FlightLogActor<SimRecorder>| l.world = Some(w),
+            move |l: &mut FlightLogActor<SimRecorder>| l.node.world = Some(w),
         )));
     }
     done_rx.await.context("the world ended without reporting")?;

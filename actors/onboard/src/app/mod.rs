@@ -55,25 +55,9 @@ macro_rules! configurable {
         }
     )*};
 }
-configurable!(
-    EstimatorActor,
-    GuidanceActor,
-    ControlActor,
-    ImuSourceActor,
-    CameraSourceActor,
-    VisionActor,
-    AutopilotLinkActor,
-    GroundStationLinkActor,
-    Watchdog,
-    FlightSupervisor
-);
+configurable!(Watchdog, FlightSupervisor);
 
-impl<R: RunRecorder> Handler<Configure<FlightLogActor<R>>> for FlightLogActor<R> {
-    type Result = ();
-    fn handle(&mut self, m: Configure<FlightLogActor<R>>, _: &mut Context<Self>) {
-        (m.0)(self)
-    }
-}
+// The flight actors' shells take `Configure` generically (`flight::Shell`).
 
 /// Takes the autopilot link's pipeline latencies (at the end of a run).
 #[derive(Message)]
@@ -83,7 +67,7 @@ pub struct TakePipeline;
 impl Handler<TakePipeline> for AutopilotLinkActor {
     type Result = MessageResult<TakePipeline>;
     fn handle(&mut self, _: TakePipeline, _: &mut Context<Self>) -> Self::Result {
-        MessageResult(std::mem::take(&mut self.pipeline_latencies))
+        MessageResult(std::mem::take(&mut self.node.pipeline_latencies))
     }
 }
 
@@ -149,7 +133,7 @@ pub fn start_flight<R: RunRecorder>(
     let child = |actor: ActorId| Child::new(actor, sup_cfg, faults.clone(), clock);
     // Start order: consumers before producers, the world last (it starts the flight).
     let log_actor = FlightLogActor::new(child(ActorId::FlightLog), recorder, record);
-    let result_cell = log_actor.result.clone();
+    let result_cell = log_actor.node.result.clone();
     let log = Supervisor::start(move |_| log_actor);
     let autopilot = Supervisor::start({
         let a = AutopilotLinkActor::new(child(ActorId::AutopilotLink));
@@ -157,45 +141,45 @@ pub fn start_flight<R: RunRecorder>(
     });
     let control = Supervisor::start({
         let mut a = ControlActor::new(child(ActorId::Control), core.controller.clone());
-        a.autopilot = Some(autopilot.clone().recipient());
-        a.log = Some(log.clone().recipient());
+        a.node.autopilot = Some(autopilot.clone().recipient());
+        a.node.log = Some(log.clone().recipient());
         move |_| a
     });
     let guidance = Supervisor::start({
         let mut a = GuidanceActor::new(child(ActorId::Guidance), core.guidance.clone());
-        a.control = Some(control.clone().recipient());
-        a.trace = record.then(|| log.clone().recipient());
+        a.node.control = Some(control.clone().recipient());
+        a.node.trace = record.then(|| log.clone().recipient());
         move |_| a
     });
     let estimator = Supervisor::start({
         let mut a = EstimatorActor::new(child(ActorId::Estimator), core.estimator.clone());
-        a.guidance = Some(guidance.clone().recipient());
-        a.trace = record.then(|| log.clone().recipient());
+        a.node.guidance = Some(guidance.clone().recipient());
+        a.node.trace = record.then(|| log.clone().recipient());
         move |_| a
     });
     let est_reset: Recipient<ResetEstimatorMsg> = estimator.clone().recipient();
     guidance.do_send(Configure(Box::new(move |g: &mut GuidanceActor| {
-        g.estimator = Some(est_reset)
+        g.node.estimator = Some(est_reset)
     })));
     let vision = Supervisor::start({
         let mut a = VisionActor::new(child(ActorId::Vision), vision);
-        a.estimator = Some(estimator.clone().recipient());
+        a.node.estimator = Some(estimator.clone().recipient());
         move |_| a
     });
     let camera = Supervisor::start({
         let mut a = CameraSourceActor::new(child(ActorId::CameraSource));
-        a.out = Some(vision.clone().recipient());
+        a.node.out = Some(vision.clone().recipient());
         move |_| a
     });
     let imu = Supervisor::start({
         let mut a = ImuSourceActor::new(child(ActorId::ImuSource));
-        a.out = Some(estimator.clone().recipient());
+        a.node.out = Some(estimator.clone().recipient());
         move |_| a
     });
     let gcs = Supervisor::start({
         let mut a = GroundStationLinkActor::new(child(ActorId::GroundStationLink));
-        a.guidance = Some(guidance.clone().recipient());
-        a.estimator = Some(estimator.clone().recipient());
+        a.node.guidance = Some(guidance.clone().recipient());
+        a.node.estimator = Some(estimator.clone().recipient());
         move |_| a
     });
     let watchdog = {

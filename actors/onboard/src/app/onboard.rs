@@ -534,7 +534,7 @@ pub fn run_onboard(
             clock,
         );
         log.do_send(Configure(Box::new(
-            move |l: &mut FlightLogActor<NoRecorder>| l.stream = stream,
+            move |l: &mut FlightLogActor<NoRecorder>| l.node.stream = stream,
         )));
         let report: Shared<OnboardReport> = Arc::default();
         let stop = Arc::new(AtomicBool::new(false));
@@ -577,8 +577,8 @@ pub fn run_onboard(
             let (b, wd) = (bridge.clone().recipient(), watchdog.clone().recipient());
             autopilot.do_send(Configure(Box::new(
                 move |a: &mut super::flight::AutopilotLinkActor| {
-                    a.autopilot = Some(b);
-                    a.watchdog = Some(wd);
+                    a.node.autopilot = Some(b);
+                    a.node.watchdog = Some(wd);
                 },
             )));
         }
@@ -627,7 +627,7 @@ pub fn run_onboard(
         {
             let t = gcs_bridge.clone().recipient();
             log.do_send(Configure(Box::new(
-                move |l: &mut FlightLogActor<NoRecorder>| l.telemetry = Some(t),
+                move |l: &mut FlightLogActor<NoRecorder>| l.node.telemetry = Some(t),
             )));
         }
 

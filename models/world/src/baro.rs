@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, check_non_negative};
+use super::config_checks::{ConfigError, check_non_negative};
 use deckland_flight::types::BaroSample;
 use rand::Rng;
 

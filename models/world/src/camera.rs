@@ -13,7 +13,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, Poisson};
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, DeckState, check, check_non_negative, check_positive};
+use super::config_checks::{ConfigError, check, check_non_negative, check_positive};
+use super::deck::DeckState;
 use super::vehicle::VehicleState;
 use deckland_flight::camera::{Intrinsics, Mount, MountConfig};
 use deckland_flight::types::{MAX_DETECTIONS, PixelFrame};
@@ -95,10 +96,10 @@ impl CameraSimConfig {
         )?;
         check_positive("camera.intrinsics.fx", i.fx)?;
         check_positive("camera.intrinsics.fy", i.fy)?;
-        super::deck::check_finite("camera.intrinsics.cx", &[i.cx, i.cy])?;
-        super::deck::check_finite("camera.intrinsics.distortion", &i.distortion)?;
-        super::deck::check_finite("camera.mount.position", &self.mount.position)?;
-        super::deck::check_finite("camera.mount.tilt_deg", &self.mount.tilt_deg)
+        super::config_checks::check_finite("camera.intrinsics.cx", &[i.cx, i.cy])?;
+        super::config_checks::check_finite("camera.intrinsics.distortion", &i.distortion)?;
+        super::config_checks::check_finite("camera.mount.position", &self.mount.position)?;
+        super::config_checks::check_finite("camera.mount.tilt_deg", &self.mount.tilt_deg)
     }
 }
 

@@ -19,7 +19,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, DeckState, check, check_non_negative, check_positive};
+use super::config_checks::{ConfigError, check, check_non_negative, check_positive};
+use super::deck::DeckState;
 use deckland_flight::types::MAX_DETECTIONS;
 
 /// Reflections of the deck lights in the water.

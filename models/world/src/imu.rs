@@ -13,7 +13,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, check_non_negative, check_positive};
+use super::config_checks::{ConfigError, check_non_negative, check_positive};
 use super::vehicle::{VehicleState, normal3};
 use deckland_flight::frames::gravity_ned;
 use deckland_flight::types::ImuSample;

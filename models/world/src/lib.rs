@@ -8,6 +8,7 @@ pub mod airframe;
 pub mod baro;
 pub mod camera;
 pub mod clutter;
+pub mod config_checks;
 pub mod contact;
 pub mod deck;
 pub mod forecast_check;

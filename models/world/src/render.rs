@@ -27,7 +27,8 @@ use rand_distr::{Distribution, Poisson, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use super::camera::GeometricCamera;
-use super::deck::{ConfigError, DeckState, check, check_non_negative, check_positive};
+use super::config_checks::{ConfigError, check, check_non_negative, check_positive};
+use super::deck::DeckState;
 use super::vehicle::VehicleState;
 use deckland_flight::camera::Intrinsics;
 use deckland_flight::types::{MAX_DETECTIONS, PixelFrame};

@@ -13,9 +13,8 @@ use deckland_flight::vision::DetectorConfig;
 
 use super::baro::BaroConfig;
 use super::camera::CameraSimConfig;
-use super::deck::{
-    ConfigError, DeckMotionConfig, check, check_finite, check_non_negative, check_positive,
-};
+use super::config_checks::{ConfigError, check, check_finite, check_non_negative, check_positive};
+use super::deck::DeckMotionConfig;
 use super::imu::ImuConfig;
 use super::render::RenderConfig;
 use super::vehicle::{VehicleConfig, WindConfig};

@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use super::deck::{ConfigError, check, check_finite, check_non_negative, check_positive};
+use super::config_checks::{ConfigError, check, check_finite, check_non_negative, check_positive};
 use deckland_flight::frames::{G0, gravity_ned};
 
 /// The vehicle and its autopilot.

@@ -11,8 +11,8 @@ use deckland_flight::trace::{EstimatorEvent, FlightTrace, GuidanceEvent};
 use deckland_flight::types::StateVector;
 use serde_json::Value;
 
+use super::channels as messages;
 use super::channels::decode;
-use super::messages;
 
 /// What replay reads back from a log.
 #[derive(Debug)]

@@ -7,8 +7,8 @@ use deckland_flight::phases::PhaseEvent;
 use deckland_flight::trace::{EstimatorEvent, GuidanceEvent, TickOutput};
 use serde_json::Value;
 
+use super::contents::{LogHeader, LoggedFault, SupervisionEvent};
 use super::writer::{LogWriter, STREAM_CHUNK};
-use super::{LogHeader, LoggedFault, SupervisionEvent};
 
 /// What a streamed log is sent.
 #[allow(clippy::large_enum_variant)]

@@ -12,9 +12,9 @@ use deckland_flight::trace::{EstimatorEvent, GuidanceEvent, TickOutput};
 use mcap::records::MessageHeader;
 use serde_json::Value;
 
+use super::channels as messages;
 use super::channels::{CHANNELS, Num, encode, estimator_message, schema};
-use super::messages;
-use super::{LogHeader, LoggedFault, SupervisionEvent, WorldRow};
+use super::contents::{LogHeader, LoggedFault, SupervisionEvent, WorldRow};
 
 /// The file is written forward only: each chunk is compressed in memory and written whole once
 /// complete (with seeking, the writer streams a chunk behind a placeholder length of all ones,

@@ -23,6 +23,13 @@ pub struct ActorFaultState {
     pub delay_by: Option<f64>,
 }
 
+impl ActorFaultState {
+    /// No fault in force.
+    pub fn is_nominal(&self) -> bool {
+        *self == ActorFaultState::default()
+    }
+}
+
 /// The faults an actor is to suffer, by actor and time (s, the flight's time axis).
 pub trait ActorFaults {
     /// What is in force for `actor` at `t`.

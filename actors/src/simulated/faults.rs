@@ -1,13 +1,16 @@
 //! A fault plan as the onboard application sees it: its actor faults through the
-//! [`ActorFaults`] interface, and every fault as the flight log's `/fault` channel records it.
+//! `ActorFaults` interface (answered by its [`FaultSchedule`]), and every fault as the flight
+//! log's `/fault` channel records it.
 
 use std::cell::RefCell;
 use std::rc::Rc;
 
 use deckland_onboard::actor::ActorId;
-use deckland_onboard::faults::{ActorFaultState, ActorFaults, SharedFaults};
+use deckland_onboard::faults::SharedFaults;
 use deckland_onboard::flightlog::LoggedFault;
-use deckland_world::faults::{FaultPlan, FaultSchedule, Target};
+use deckland_world::faults::{FaultPlan, Target};
+
+use super::schedule::FaultSchedule;
 
 /// The plan's target that is `actor`.
 pub const fn target(actor: ActorId) -> Target {
@@ -25,32 +28,12 @@ pub const fn target(actor: ActorId) -> Target {
     }
 }
 
-/// A plan's actor faults, answered from its schedule.
-pub struct PlanFaults(pub FaultSchedule);
-
-impl ActorFaults for PlanFaults {
-    fn faults_at(&self, actor: ActorId, t: f64) -> ActorFaultState {
-        let s = self.0.actor_faults_at(target(actor), t);
-        ActorFaultState {
-            panic_due: s.panic_due,
-            hung_until: s.hung_until,
-            slow_per_message: s.slow_per_message,
-            drop_probability: s.drop_probability,
-            delay_by: s.delay_by,
-        }
-    }
-
-    fn mark_fired(&mut self, index: usize) {
-        self.0.mark_fired(index)
-    }
-}
-
 /// The actors' faults of `plan`; `None` when it has none.
 pub fn shared(plan: &FaultPlan) -> Option<SharedFaults> {
     if plan.faults.is_empty() {
         return None;
     }
-    let faults: SharedFaults = Rc::new(RefCell::new(PlanFaults(FaultSchedule::new(plan))));
+    let faults: SharedFaults = Rc::new(RefCell::new(FaultSchedule::new(plan)));
     Some(faults)
 }
 

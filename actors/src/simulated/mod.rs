@@ -19,6 +19,7 @@
 
 pub mod faults;
 pub mod recorder;
+pub mod schedule;
 pub mod world_actor;
 
 use std::collections::BTreeMap;

@@ -42,20 +42,17 @@
 //! probabilities in [0, 1], marker indices).
 //!
 //! Consumers:
-//! - [`FaultSchedule`]: the actor faults, indexed per target, queried with
-//!   [`FaultSchedule::actor_faults_at`]; panics are marked fired by the caller so each fires once.
+//! - the actors, through the command line's schedule of a plan (`deckland::simulated::schedule`);
 //! - [`SensorFaults`]: applies the camera and IMU faults to samples and frames, deterministically
 //!   for a seed, and counts what it did ([`SensorFaultStats`]).
 //! - [`random_plan`]: seeded random plans for fault-injection campaigns.
 
 mod plan;
 mod random;
-mod schedule;
 mod sensor;
 
 pub use plan::*;
 pub use random::*;
-pub use schedule::*;
 pub use sensor::*;
 
 #[cfg(test)]

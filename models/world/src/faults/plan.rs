@@ -257,7 +257,7 @@ impl Fault {
     }
 
     /// Active at `t`: `t ∈ [at, at + duration)`. A panic is never "active"; see
-    /// [`FaultSchedule`].
+    /// the actors' schedule of a plan (a panic fires once, when due).
     pub fn is_active(&self, t: f64) -> bool {
         self.kind
             .duration()

@@ -12,8 +12,9 @@
 //! Other commands to us are answered `MAV_RESULT_UNSUPPORTED`, also those with ids outside the
 //! common dialect (the decoder hands them on as [`UnknownCommand`]s); commands to other systems
 //! are ignored. Telemetry: HEARTBEAT at 1 Hz; LANDING_TARGET with the deck position relative to the
-//! vehicle in body axes (`MAV_FRAME_BODY_FRD`, `position_valid`), so an autopilot's own precision
-//! landing can use it; DEBUG_FLOAT_ARRAY `deck_est` (array id 1) with the 12 states and their 12
+//! vehicle in body axes (`MAV_FRAME_BODY_FRD`, `position_valid`), for the ground station (not an
+//! autopilot's precision landing: it goes on this link only, and PX4 takes only
+//! `MAV_FRAME_LOCAL_NED`); DEBUG_FLOAT_ARRAY `deck_est` (array id 1) with the 12 states and their 12
 //! standard deviations; STATUSTEXT on each phase change.
 
 use arrayvec::ArrayVec;

@@ -152,6 +152,21 @@ enum Route {
     Lossy,
     /// Through MAVProxy (from the ci/ venv).
     MavProxy,
+    /// Through the lossy proxy, flown by the flight binary `deckland-fly` (no simulator in it)
+    /// instead of `deckland fly`, configured by `deckland onboard-config`'s file.
+    FlightBinary,
+}
+
+/// The flight binary, built beside `deckland` (`ci/test` builds it: `cargo build -p
+/// deckland-onboard --bins`).
+fn flight_binary() -> PathBuf {
+    let p = Path::new(env!("CARGO_BIN_EXE_deckland")).with_file_name("deckland-fly");
+    assert!(
+        p.exists(),
+        "{}: build it first (cargo build --release -p deckland-onboard --bins)",
+        p.display()
+    );
+    p
 }
 
 fn mavproxy() -> PathBuf {
@@ -188,9 +203,10 @@ fn fly_routed(
     let key = dir.join("gcs.key");
     std::fs::write(&key, "deck landing\n").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
-    let loss = if route == Route::Lossy { 0.05 } else { 0.0 };
-    let proxy = (route == Route::Lossy)
-        .then(|| spawn_proxy(proxy_port, ([127, 0, 0, 1], ap).into(), loss, stop.clone()));
+    let lossy = matches!(route, Route::Lossy | Route::FlightBinary);
+    let loss = if lossy { 0.05 } else { 0.0 };
+    let proxy =
+        lossy.then(|| spawn_proxy(proxy_port, ([127, 0, 0, 1], ap).into(), loss, stop.clone()));
     let sitl = deckland(&[
         "sitl".into(),
         "--mavlink".into(),
@@ -218,7 +234,19 @@ fn fly_routed(
     if router.is_some() {
         std::thread::sleep(Duration::from_secs(2));
     }
-    let mut fly_args: Vec<String> = vec!["fly".into()];
+    let mut fly_args: Vec<String> = if route == Route::FlightBinary {
+        assert!(faults.is_none(), "fault drills need `deckland fly`");
+        let setup = dir.join("onboard.toml");
+        let o = Command::new(env!("CARGO_BIN_EXE_deckland"))
+            .args(["onboard-config", "paper-moving"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::write(&setup, &o.stdout).unwrap();
+        vec!["--setup".into(), setup.to_string_lossy().into_owned()]
+    } else {
+        vec!["fly".into()]
+    };
     let (autopilot, gcs_ep, camera) = (
         format!("udpout:127.0.0.1:{proxy_port}"),
         format!("udpin:127.0.0.1:{gcs}"),
@@ -257,7 +285,17 @@ fn fly_routed(
         std::fs::write(&p, plan).unwrap();
         fly_args.extend(["--faults".to_string(), p.to_string_lossy().into_owned()]);
     }
-    let fly = deckland(&fly_args);
+    let fly = if route == Route::FlightBinary {
+        Command::new(flight_binary())
+            .args(&fly_args)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start deckland-fly")
+    } else {
+        deckland(&fly_args)
+    };
     std::thread::sleep(Duration::from_millis(300));
     let gcs_py = Command::new(repo().join(".venv/bin/python"))
         .arg(repo().join("tests/py/mav_gcs_fly.py"))
@@ -461,4 +499,19 @@ fn fly_lands_safe_against_sitl_through_mavproxy() {
     println!("{}", f.sitl_out);
     assert_eq!(f.gcs["enabled"], true, "{}", f.gcs);
     assert_eq!(f.summary["safe"], true, "{}", f.summary);
+}
+
+/// Why: the flight binary for a companion computer must fly without the simulator linked in
+/// (issue 17), configured by a file, not a scenario. What: `deckland-fly`, configured by
+/// `deckland onboard-config paper-moving`, lands safely against `deckland sitl` through the lossy
+/// link with a signed ground station, and its log replays bit for bit.
+#[test]
+fn the_flight_binary_lands_safe_against_sitl_through_a_lossy_link() {
+    let f = fly_routed("flight-binary", None, 30.0, Route::FlightBinary, &[]);
+    println!("{}", f.sitl_out);
+    assert!(f.proxy.dropped > 0, "{:?}", f.proxy);
+    assert_eq!(f.gcs["enabled"], true, "{}", f.gcs);
+    assert_eq!(f.summary["outcome"], "landed", "{}", f.summary);
+    assert_eq!(f.summary["safe"], true, "{}", f.summary);
+    assert_eq!(f.fly_report["gcs_codec"]["unsigned_rejected"], 0);
 }

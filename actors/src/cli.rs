@@ -72,6 +72,13 @@ pub enum Command {
         #[arg(default_value = DEFAULT_SCENARIO)]
         scenario: String,
     },
+    /// Print what the flight binary `deckland-fly` flies with, from a scenario, as one TOML
+    /// file: the flight side's setup, `[onboard]` and `[supervision]`.
+    OnboardConfig {
+        /// A TOML scenario file or a built-in scenario name.
+        #[arg(default_value = DEFAULT_SCENARIO)]
+        scenario: String,
+    },
     /// Print a scenario, resolved (bases merged), as one TOML file (the world FMUs'
     /// `resources/scenario.toml`).
     ScenarioConfig {
@@ -209,40 +216,12 @@ pub struct SitlArgs {
 /// defaults are in brackets).
 #[derive(Debug, clap::Args)]
 pub struct FlyArgs {
-    /// The autopilot: udpin:/udpout:/udp:HOST:PORT or serial:PATH:BAUD
-    /// [udpout:127.0.0.1:14540].
-    #[arg(long)]
-    pub autopilot: Option<String>,
-    /// The ground station's endpoint (`udpin:` waits for it) [udpin:127.0.0.1:14550].
-    #[arg(long)]
-    pub gcs: Option<String>,
-    /// `tcp:HOST:PORT` (the sitl frame stream), a V4L2 device (`/dev/video0`), a video file, or
-    /// `none` [tcp:127.0.0.1:5600].
-    #[arg(long)]
-    pub camera: Option<String>,
+    #[command(flatten)]
+    pub options: deckland_onboard::app::fly::FlyOptions,
     /// The flight configuration: a scenario file or built-in name (its vehicle, markers,
     /// camera, estimator, guidance, control, phases, vision, supervision and onboard tables).
     #[arg(long, default_value = DEFAULT_SCENARIO)]
     pub config: String,
-    /// Signing key file of the ground-station link (32 bytes, 64 hex digits or a passphrase).
-    #[arg(long)]
-    pub gcs_key: Option<PathBuf>,
-    /// Normalised thrust that hovers the vehicle [0.5].
-    #[arg(long)]
-    pub hover_thrust: Option<f64>,
-    /// Stop after this many seconds (default: once landed).
-    #[arg(long)]
-    pub duration: Option<f64>,
-    /// The flight log (MCAP) to write.
-    #[arg(long, default_value = "out/fly/flight.mcap")]
-    pub log: PathBuf,
-    /// Watchdog: hold when no command has left for this long, s [0.15]. Over a real link the
-    /// IMU stream has gaps (loss, latency spikes), so it is looser than in simulation.
-    #[arg(long)]
-    pub command_timeout: Option<f64>,
-    /// Watchdog: hold when a command flew on an estimate older than this, s [0.25].
-    #[arg(long)]
-    pub estimate_timeout: Option<f64>,
     /// A fault plan (TOML) of actor faults, times in seconds since start: tests the failsafes
     /// against a real (or simulated) autopilot.
     #[arg(long)]
@@ -474,6 +453,16 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::FlightConfig { scenario } => {
             let loaded = config::load(&scenario)?;
             print!("{}", toml::to_string(&loaded.scenario.flight_config())?);
+            Ok(())
+        }
+        Command::OnboardConfig { scenario } => {
+            let loaded = config::load(&scenario)?;
+            let file = deckland_onboard::app::fly::OnboardFile {
+                setup: config::flight_setup(&loaded.scenario),
+                onboard: loaded.onboard.clone(),
+                supervision: loaded.supervision.clone(),
+            };
+            print!("{}", toml::to_string(&file)?);
             Ok(())
         }
         Command::ScenarioConfig { scenario } => {
@@ -709,50 +698,7 @@ fn run_sitl(args: &SitlArgs) -> anyhow::Result<()> {
 }
 
 fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
-    if let Some(d) = args.duration
-        && !(d.is_finite() && d > 0.0)
-    {
-        anyhow::bail!("--duration {d}: must be a finite, positive number of seconds");
-    }
     let loaded = config::load(&args.config)?;
-    let mut on = loaded.onboard.clone();
-    if let Some(v) = &args.autopilot {
-        on.autopilot = v.clone();
-    }
-    if let Some(v) = &args.gcs {
-        on.gcs = v.clone();
-    }
-    if let Some(v) = &args.camera {
-        on.camera = v.clone();
-    }
-    if let Some(v) = &args.gcs_key {
-        on.gcs_key = Some(v.clone());
-    }
-    if let Some(v) = args.hover_thrust {
-        on.hover_thrust = v;
-    }
-    if let Some(v) = args.command_timeout {
-        on.command_timeout_s = v;
-    }
-    if let Some(v) = args.estimate_timeout {
-        on.estimate_timeout_s = v;
-    }
-    on.validate().map_err(|e| anyhow::anyhow!("options: {e}"))?;
-    let link = deckland_onboard::links::autopilot::AutopilotLinkConfig {
-        hover_thrust: on.hover_thrust,
-        mass_kg: loaded.scenario.vehicle.mass,
-        imu_rate_hz: loaded.scenario.imu.rate_hz,
-        ..Default::default()
-    };
-    let o = deckland_onboard::app::onboard::OnboardOptions {
-        autopilot: on.autopilot.parse().map_err(anyhow::Error::msg)?,
-        gcs: on.gcs.parse().map_err(anyhow::Error::msg)?,
-        camera: on.camera.parse().map_err(anyhow::Error::msg)?,
-        gcs_key: on.gcs_key.clone(),
-        link,
-        duration: args.duration,
-        log: Some(args.log.clone()),
-    };
     let injected = match &args.faults {
         Some(p) => {
             let plan = sim::load_faults(p)?;
@@ -771,20 +717,12 @@ fn run_fly(args: &FlyArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let mut supervision = loaded.supervision.clone();
-    supervision.command_timeout_s = on.command_timeout_s;
-    supervision.estimate_timeout_s = on.estimate_timeout_s;
-    // The log's place is checked before flying, not found wanting after the flight.
-    if let Some(dir) = args.log.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let setup = crate::config::flight_setup(&loaded.scenario);
-    let flown = deckland_onboard::app::onboard::run_onboard(&setup, &supervision, &o, injected)?;
-    // The report first: a failed log must not lose it too.
-    println!("{}", serde_json::to_string_pretty(&flown.report)?);
-    if let Some(r) = flown.log {
-        let n = r.with_context(|| format!("flight log {}", args.log.display()))?;
-        eprintln!("wrote {} ({n} messages)", args.log.display());
-    }
-    Ok(())
+    let setup = config::flight_setup(&loaded.scenario);
+    deckland_onboard::app::fly::fly(
+        &setup,
+        loaded.onboard.clone(),
+        loaded.supervision.clone(),
+        &args.options,
+        injected,
+    )
 }

@@ -831,13 +831,16 @@ fn validate(scenario: &Scenario, chain: &[Layer]) -> Result<(), ConfigError> {
 /// What the onboard application flies with, from a scenario: its flight configuration, camera
 /// calibration, tracker and detector, and the vehicle's mass.
 pub fn flight_setup(sc: &Scenario) -> deckland_onboard::app::onboard::FlightSetup {
+    let tracker = sc.bearing_tracker();
     deckland_onboard::app::onboard::FlightSetup {
         name: sc.name.clone(),
         flight: sc.flight_config(),
         intrinsics: sc.intrinsics(),
-        tracker: sc.bearing_tracker(),
+        tracker_gate: tracker.gate,
+        tracker_max_dt: tracker.max_dt,
         detector: sc.vision,
         vehicle_mass_kg: sc.vehicle.mass,
+        imu_rate_hz: sc.imu.rate_hz,
         camera_latency_s: sc.camera.latency_s,
     }
 }

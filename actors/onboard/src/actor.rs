@@ -34,8 +34,8 @@ pub enum ActorId {
 }
 
 impl ActorId {
-    /// Every actor in start order: consumers before producers, the world first (rest-for-one
-    /// restarts the later ones).
+    /// Every actor: the world, then the supervised flight actors in their start order
+    /// (consumers before producers; rest-for-one restarts the later ones).
     pub const START_ORDER: [ActorId; 10] = [
         ActorId::World,
         ActorId::FlightLog,

@@ -5,28 +5,17 @@
 use std::cell::RefCell;
 use std::rc::Rc;
 
+#[cfg(test)]
 use deckland_onboard::actor::ActorId;
 use deckland_onboard::faults::SharedFaults;
 use deckland_onboard::flightlog::LoggedFault;
-use deckland_world::faults::{FaultPlan, Target};
+use deckland_world::faults::FaultPlan;
+#[cfg(test)]
+use deckland_world::faults::Target;
 
 use super::schedule::FaultSchedule;
-
-/// The plan's target that is `actor`.
-pub const fn target(actor: ActorId) -> Target {
-    match actor {
-        ActorId::CameraSource => Target::CameraSource,
-        ActorId::Vision => Target::Vision,
-        ActorId::ImuSource => Target::ImuSource,
-        ActorId::Estimator => Target::Estimator,
-        ActorId::Guidance => Target::Guidance,
-        ActorId::Control => Target::Control,
-        ActorId::AutopilotLink => Target::AutopilotLink,
-        ActorId::GroundStationLink => Target::GroundStationLink,
-        ActorId::FlightLog => Target::FlightLog,
-        ActorId::World => Target::World,
-    }
-}
+#[cfg(test)]
+use super::schedule::target;
 
 /// The actors' faults of `plan`; `None` when it has none.
 pub fn shared(plan: &FaultPlan) -> Option<SharedFaults> {

@@ -7,8 +7,6 @@ use deckland_onboard::actor::ActorId;
 use deckland_onboard::faults::{ActorFaultState, ActorFaults};
 use deckland_world::faults::{Fault, FaultKind, FaultPlan, Target};
 
-use super::faults::target;
-
 /// The plan's faults indexed per target (sorted by start time), with the fired state of the
 /// panics. Built once; queries do not allocate. The plan is assumed valid
 /// ([`FaultPlan::validate`]); faults with non-finite times are simply never active.
@@ -119,6 +117,22 @@ impl FaultSchedule {
             }
         }
         next
+    }
+}
+
+/// The plan's target that is `actor`.
+pub const fn target(actor: ActorId) -> Target {
+    match actor {
+        ActorId::CameraSource => Target::CameraSource,
+        ActorId::Vision => Target::Vision,
+        ActorId::ImuSource => Target::ImuSource,
+        ActorId::Estimator => Target::Estimator,
+        ActorId::Guidance => Target::Guidance,
+        ActorId::Control => Target::Control,
+        ActorId::AutopilotLink => Target::AutopilotLink,
+        ActorId::GroundStationLink => Target::GroundStationLink,
+        ActorId::FlightLog => Target::FlightLog,
+        ActorId::World => Target::World,
     }
 }
 

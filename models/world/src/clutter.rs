@@ -7,7 +7,7 @@
 //! - **Ship lights**: fixed lights in deck axes off the landing area (navigation lights, flood
 //!   lights on the superstructure); they move with the deck and persist from frame to frame.
 //! - **Flicker**: each deck light is off in a frame with probability `flicker_prob` (a light
-//!   failed for the whole flight is an `occlusion` fault from 0 s, `models/world/src/faults.rs`).
+//!   failed for the whole flight is an `occlusion` fault from 0 s, `models/world/src/faults/`).
 //!
 //! Uniform spurious lights (`camera.spurious_per_frame`) and sun glints (`render.glint_specks`)
 //! are the cameras' own.

@@ -18,6 +18,7 @@
 
 pub mod child;
 pub mod flight;
+pub mod fly;
 pub mod messages;
 pub mod onboard;
 pub mod supervision;
@@ -120,7 +121,6 @@ pub struct FlightActors<R: RunRecorder> {
 /// Starts the supervised flight actors (estimator, guidance, control, vision, sources, links,
 /// log), the watchdog and the supervisor, in one order for every way of flying. `recorder`
 /// scores the run in simulation; with `record`, the trace (every input and tick) is kept.
-#[allow(clippy::too_many_arguments)]
 pub fn start_flight<R: RunRecorder>(
     recorder: Option<R>,
     record: bool,

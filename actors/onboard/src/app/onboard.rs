@@ -135,16 +135,21 @@ impl OnboardConfig {
 }
 
 /// What the onboard application flies with; the command line builds it from a scenario file.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct FlightSetup {
     /// The configuration's name, for the log.
     pub name: String,
     pub flight: FlightConfig,
     /// The camera calibration the detector undistorts with.
     pub intrinsics: Intrinsics,
-    pub tracker: BearingTracker,
+    /// The bearing tracker's gate, rad, and longest gap over which it forms rates, s.
+    pub tracker_gate: f64,
+    pub tracker_max_dt: f64,
     pub detector: DetectorConfig,
     pub vehicle_mass_kg: f64,
+    /// The rate the autopilot is asked to stream its IMU at, Hz.
+    pub imu_rate_hz: f64,
     /// From exposure to the frame's arrival, s (a video source's frames are stamped with it).
     pub camera_latency_s: f64,
 }
@@ -467,7 +472,8 @@ pub fn run_onboard(
     let core = FlightCore::new(&setup.flight).context("flight configuration")?;
     // Without a camera no image is detected (a geometric camera's centroids only).
     let detector = (o.camera != CameraSource::None).then_some(setup.detector);
-    let vision = crate::sensing::vision(setup.intrinsics, setup.tracker.clone(), detector)?;
+    let tracker = BearingTracker::new(setup.tracker_gate, setup.tracker_max_dt);
+    let vision = crate::sensing::vision(setup.intrinsics, tracker, detector)?;
     let (faults, logged_faults) = match injected {
         Some(i) => (Some(i.faults), i.logged),
         None => (None, Vec::new()),

@@ -200,7 +200,7 @@ impl LogWriter {
     }
 
     /// Appends message `v` on `topic`, stamped `t`.
-    pub fn put(&mut self, topic: &str, t: f64, v: Value) -> anyhow::Result<()> {
+    pub(super) fn put(&mut self, topic: &str, t: f64, v: Value) -> anyhow::Result<()> {
         let ns = if t.is_finite() {
             (t.max(0.0) * 1e9).round() as u64
         } else {

@@ -36,8 +36,7 @@ use deckland_onboard::app::messages::*;
 use deckland_onboard::app::supervision::{SupervisionConfig, install_quiet_panic_hook};
 use deckland_onboard::app::watchdog::DisarmWatchdog;
 use deckland_onboard::app::{
-    Configure, FlightActors, TakePipeline, TakeSupervisor, TakeWatchdog, lost_messages,
-    start_flight,
+    Configure, FlightActors, TakeSupervisor, TakeWatchdog, lost_messages, start_flight,
 };
 use deckland_world::faults::FaultPlan;
 use deckland_world::runner::{Lockstep, RunOptions, RunResult, WorldSim};
@@ -150,7 +149,7 @@ async fn fly(
         supervisor,
         result_cell,
     } = start_flight(
-        Some(SimRecorder::new(&sc, &o.run)),
+        SimRecorder::new(&sc, &o.run),
         o.run.record,
         &o.supervision,
         core,

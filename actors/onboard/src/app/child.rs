@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use super::messages::{ChildFailed, Counters};
 use super::supervision::{RestartBook, SupervisionConfig};
 use crate::actor::ActorId;
-pub use crate::faults::SharedFaults;
+use crate::faults::SharedFaults;
 
 /// The application's clock: virtual time in simulation, monotonic time in flight. Actors read
 /// it only for watchdogs and restart latencies; flight logic uses message timestamps.

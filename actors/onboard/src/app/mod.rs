@@ -33,7 +33,8 @@ use deckland_flight::FlightCore;
 use deckland_flight::vision::Vision;
 
 use crate::actor::ActorId;
-use child::{Child, Clock, SharedFaults};
+use crate::faults::SharedFaults;
+use child::{Child, Clock};
 use flight::*;
 use messages::*;
 use supervision::SupervisionConfig;
@@ -59,18 +60,6 @@ macro_rules! configurable {
 configurable!(Watchdog, FlightSupervisor);
 
 // The flight actors' shells take `Configure` generically (`flight::Shell`).
-
-/// Takes the autopilot link's pipeline latencies (at the end of a run).
-#[derive(Message)]
-#[rtype(result = "Vec<f64>")]
-pub struct TakePipeline;
-
-impl Handler<TakePipeline> for AutopilotLinkActor {
-    type Result = MessageResult<TakePipeline>;
-    fn handle(&mut self, _: TakePipeline, _: &mut Context<Self>) -> Self::Result {
-        MessageResult(std::mem::take(&mut self.node.pipeline_latencies))
-    }
-}
 
 /// Takes the supervisor's restarts, escalations and failures (at the end of a run).
 #[derive(Message)]
@@ -120,9 +109,10 @@ pub struct FlightActors<R: RunRecorder> {
 
 /// Starts the supervised flight actors (estimator, guidance, control, vision, sources, links,
 /// log), the watchdog and the supervisor, in one order for every way of flying. `recorder`
-/// scores the run in simulation; with `record`, the trace (every input and tick) is kept.
+/// scores the run in simulation (`NoRecorder` in flight); with `record`, the trace (every input
+/// and tick) is kept.
 pub fn start_flight<R: RunRecorder>(
-    recorder: Option<R>,
+    recorder: R,
     record: bool,
     sup_cfg: &SupervisionConfig,
     core: FlightCore,

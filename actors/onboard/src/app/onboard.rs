@@ -528,10 +528,10 @@ pub fn run_onboard(
             guidance,
             supervisor,
             ..
-        } = start_flight::<NoRecorder>(
+        } = start_flight(
             // No truth to record in flight; traced for the log, which the log actor streams
             // (nothing kept in memory).
-            None,
+            NoRecorder,
             true,
             &supervision,
             core,

@@ -128,3 +128,15 @@ impl Handler<OperatorMsg> for GroundStationLinkActor {
         gated!(self, ctx, m)
     }
 }
+
+/// Takes the autopilot link's pipeline latencies (at the end of a run).
+#[derive(Message)]
+#[rtype(result = "Vec<f64>")]
+pub struct TakePipeline;
+
+impl Handler<TakePipeline> for AutopilotLinkActor {
+    type Result = MessageResult<TakePipeline>;
+    fn handle(&mut self, _: TakePipeline, _: &mut Context<Self>) -> Self::Result {
+        MessageResult(std::mem::take(&mut self.node.pipeline_latencies))
+    }
+}

@@ -57,11 +57,12 @@ pub enum LogInput<T> {
 /// handled again, which is exact when the failure came before the recorder appended (as an
 /// injected panic does); a failure in the middle of an append could record that tick twice.
 pub struct FlightLogNode<R: RunRecorder> {
+    /// Until the world ends the flight.
     recorder: Option<R>,
     pub world: Option<Recipient<EndFlightMsg>>,
     /// Each tick is also handed here (the ground-station telemetry of the onboard application).
     pub telemetry: Option<Recipient<TickLogMsg>>,
-    pub result: std::rc::Rc<std::cell::RefCell<Option<R::Output>>>,
+    pub(crate) result: std::rc::Rc<std::cell::RefCell<Option<R::Output>>>,
     /// Every input and tick output (when recording), kept past the world's end so that the
     /// ticks still in flight then are not cut off.
     trace: FlightTrace,
@@ -74,11 +75,11 @@ pub type FlightLogActor<R> = Shell<FlightLogNode<R>>;
 
 impl<R: RunRecorder> FlightLogActor<R> {
     /// With `record`, the trace (every input and tick output) is kept or streamed.
-    pub fn new(child: Child, recorder: Option<R>, record: bool) -> Self {
+    pub fn new(child: Child, recorder: R, record: bool) -> Self {
         Shell::with(
             child,
             FlightLogNode {
-                recorder,
+                recorder: Some(recorder),
                 world: None,
                 telemetry: None,
                 result: Default::default(),

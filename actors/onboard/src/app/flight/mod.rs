@@ -16,6 +16,7 @@ pub use estimator::{CHECKPOINT_MAX_INPUTS, EstimatorActor, EstimatorInput, Estim
 pub use guidance::{ControlActor, ControlNode, GuidanceActor, GuidanceInput, GuidanceNode};
 pub use links::{
     AutopilotLinkActor, AutopilotLinkNode, GroundStationLinkActor, GroundStationLinkNode,
+    TakePipeline,
 };
 pub use log::{FlightLogActor, FlightLogNode, LogInput, NoRecorder, RunRecorder};
 pub use sensing::{

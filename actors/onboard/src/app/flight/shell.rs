@@ -35,6 +35,9 @@ pub struct Shell<N: Node> {
     pub child: Child,
     pub node: N,
     retry: Option<N::Input>,
+    /// The actor failed since its node last restored (the next restart is its own, not a
+    /// sibling's; `Child::pending_restart` outlives a poison drop, this does not).
+    failed: bool,
 }
 
 impl<N: Node> Shell<N> {
@@ -48,6 +51,7 @@ impl<N: Node> Shell<N> {
             child,
             node,
             retry: None,
+            failed: false,
         }
     }
 
@@ -68,6 +72,7 @@ impl<N: Node> Shell<N> {
             Err(reason) => {
                 let t = N::t(&input);
                 self.retry = Some(input);
+                self.failed = true;
                 self.child.failed(t, reason);
                 ctx.stop();
             }
@@ -139,7 +144,7 @@ impl<N: Node> Actor for Shell<N> {
 
 impl<N: Node> Supervised for Shell<N> {
     fn restarting(&mut self, _: &mut Context<Self>) {
-        let failed = self.child.pending_restart.is_some();
+        let failed = std::mem::take(&mut self.failed);
         self.node.restore(failed, &mut self.retry);
     }
 }
@@ -174,5 +179,102 @@ impl<N: Node> Handler<Configure<Shell<N>>> for Shell<N> {
     type Result = ();
     fn handle(&mut self, m: Configure<Shell<N>>, _: &mut Context<Self>) {
         (m.0)(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    use super::*;
+    use crate::actor::ActorId;
+    use crate::app::child::Clock;
+    use crate::app::supervision::SupervisionConfig;
+
+    /// Fails on every input equal to `poison`; records each restore's `failed`.
+    struct Probe {
+        poison: u32,
+        restores: Rc<RefCell<Vec<bool>>>,
+        handled: Rc<RefCell<Vec<u32>>>,
+    }
+
+    impl Node for Probe {
+        type Input = u32;
+        type Output = ();
+        fn t(i: &u32) -> f64 {
+            f64::from(*i)
+        }
+        fn step(&mut self, i: &u32) {
+            if *i == self.poison {
+                panic!("{INJECTED_PANIC}: poison");
+            }
+        }
+        fn deliver(&mut self, i: u32, _: (), _: &mut Child) {
+            self.handled.borrow_mut().push(i);
+        }
+        fn restore(&mut self, failed: bool, _: &mut Option<u32>) {
+            self.restores.borrow_mut().push(failed);
+        }
+    }
+
+    #[derive(Message)]
+    #[rtype(result = "()")]
+    struct In(u32);
+
+    impl Handler<In> for Shell<Probe> {
+        type Result = ();
+        fn handle(&mut self, m: In, ctx: &mut Context<Self>) {
+            gated!(self, ctx, m.0)
+        }
+    }
+
+    /// Why: a node restores its checkpoint differently after its own failure (the failed input
+    /// is retried) than after a sibling's (everything is replayed); the estimator, told "own
+    /// failure" after a message it had already dropped as poison, took the last good input of
+    /// its replay log for the failed one and handled it twice. What: an input that fails every
+    /// time is retried and dropped after `POISON_FAILURES`; a sibling's restart that follows,
+    /// before any other input is handled, restores as a sibling's (`failed = false`), and the
+    /// inputs around it are each handled once.
+    #[test]
+    fn a_restart_after_a_poison_drop_is_a_siblings_not_its_own() {
+        crate::app::supervision::install_quiet_panic_hook();
+        let restores = Rc::new(RefCell::new(Vec::new()));
+        let handled = Rc::new(RefCell::new(Vec::new()));
+        let (r, h) = (restores.clone(), handled.clone());
+        let sys = actix::System::with_tokio_rt(|| {
+            tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .start_paused(true)
+                .build()
+                .expect("runtime")
+        });
+        sys.block_on(async move {
+            let child = Child::new(
+                ActorId::Estimator,
+                &SupervisionConfig::default(),
+                None,
+                Clock::start(0.0),
+            );
+            let probe = Probe {
+                poison: 2,
+                restores: r,
+                handled: h,
+            };
+            let addr = actix::Supervisor::start(move |_| Shell::with(child, probe));
+            for i in [1, 2] {
+                addr.send(In(i)).await.unwrap();
+            }
+            actix::clock::sleep(std::time::Duration::from_millis(200)).await;
+            addr.send(RestartMsg { t: 2.5 }).await.unwrap();
+            actix::clock::sleep(std::time::Duration::from_millis(200)).await;
+            addr.send(In(3)).await.unwrap();
+            actix::clock::sleep(std::time::Duration::from_millis(200)).await;
+        });
+        let restores = restores.borrow().clone();
+        assert_eq!(restores.len(), POISON_FAILURES as usize + 1, "{restores:?}");
+        assert!(restores[..POISON_FAILURES as usize].iter().all(|f| *f));
+        assert!(!restores[POISON_FAILURES as usize], "{restores:?}");
+        assert_eq!(*handled.borrow(), vec![1, 3]);
     }
 }

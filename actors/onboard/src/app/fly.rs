@@ -114,9 +114,9 @@ pub fn fly(
         on.estimate_timeout_s = v;
     }
     on.validate().map_err(|e| anyhow::anyhow!("options: {e}"))?;
+    // The mass is the setup's (`run_onboard` sets it).
     let link = AutopilotLinkConfig {
         hover_thrust: on.hover_thrust,
-        mass_kg: setup.vehicle_mass_kg,
         imu_rate_hz: setup.imu_rate_hz,
         ..Default::default()
     };

@@ -8,7 +8,7 @@ use deckland_flight::types::{Frame, ImuSample, OperatorCommand};
 
 use super::super::child::Child;
 use super::super::messages::*;
-use super::shell::{Node, Shell, gated};
+use super::shell::{Node, Shell};
 
 // Inputs are moved through the mailboxes by value anyway; boxing would add an allocation.
 #[allow(clippy::large_enum_variant)]
@@ -145,12 +145,13 @@ impl Node for EstimatorNode {
         }
     }
 
-    fn restore(&mut self, failed: bool, retry: &mut Option<EstimatorInput>) {
+    fn restore(&mut self, failed: bool, _: &mut Option<EstimatorInput>) {
         self.est = self.checkpoint.clone();
         let mut log = std::mem::take(&mut self.since_checkpoint);
-        // The failed input (if any) is handled again after the backoff; the rest are replayed.
+        // The failed input (the newest in the log) is the shell's retry, handled again after
+        // the backoff; the rest are replayed.
         if failed {
-            *retry = log.pop();
+            log.pop();
         }
         for i in &log {
             let _ = self.step(i);
@@ -170,7 +171,7 @@ impl Handler<ImuMsg> for EstimatorActor {
     type Result = ();
     fn handle(&mut self, m: ImuMsg, ctx: &mut Context<Self>) {
         self.child.counters.sensor_in += 1;
-        gated!(self, ctx, EstimatorInput::Imu(m.0))
+        self.receive(EstimatorInput::Imu(m.0), ctx)
     }
 }
 
@@ -178,14 +179,14 @@ impl Handler<FrameMsg> for EstimatorActor {
     type Result = ();
     fn handle(&mut self, m: FrameMsg, ctx: &mut Context<Self>) {
         self.child.counters.sensor_in += 1;
-        gated!(self, ctx, EstimatorInput::Frame(m.0, m.1))
+        self.receive(EstimatorInput::Frame(m.0, m.1), ctx)
     }
 }
 
 impl Handler<ResetEstimatorMsg> for EstimatorActor {
     type Result = ();
     fn handle(&mut self, m: ResetEstimatorMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, EstimatorInput::Reset(m.t))
+        self.receive(EstimatorInput::Reset(m.t), ctx)
     }
 }
 
@@ -193,7 +194,7 @@ impl Handler<OperatorMsg> for EstimatorActor {
     type Result = ();
     fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {
         if m.command == OperatorCommand::ResetEstimator {
-            gated!(self, ctx, EstimatorInput::Reset(m.t))
+            self.receive(EstimatorInput::Reset(m.t), ctx)
         }
     }
 }

@@ -9,7 +9,7 @@ use deckland_flight::types::{Command, CommandMode};
 
 use super::super::child::Child;
 use super::super::messages::*;
-use super::shell::{Node, Shell, gated};
+use super::shell::{Node, Shell};
 
 // Inputs are moved through the mailboxes by value anyway; boxing would add an allocation.
 #[allow(clippy::large_enum_variant)]
@@ -151,7 +151,7 @@ impl Node for GuidanceNode {
 impl Handler<EstimateMsg> for GuidanceActor {
     type Result = ();
     fn handle(&mut self, m: EstimateMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, GuidanceInput::Estimate(m))
+        self.receive(GuidanceInput::Estimate(m), ctx)
     }
 }
 
@@ -169,14 +169,14 @@ impl Handler<AutopilotStatusMsg> for GuidanceActor {
 impl Handler<OperatorMsg> for GuidanceActor {
     type Result = ();
     fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, GuidanceInput::Operator(m))
+        self.receive(GuidanceInput::Operator(m), ctx)
     }
 }
 
 impl Handler<EscalateMsg> for GuidanceActor {
     type Result = ();
     fn handle(&mut self, m: EscalateMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, GuidanceInput::Escalate(m))
+        self.receive(GuidanceInput::Escalate(m), ctx)
     }
 }
 
@@ -253,6 +253,6 @@ impl Node for ControlNode {
 impl Handler<GuidanceMsg> for ControlActor {
     type Result = ();
     fn handle(&mut self, m: GuidanceMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, m)
+        self.receive(m, ctx)
     }
 }

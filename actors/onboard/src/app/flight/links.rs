@@ -5,7 +5,7 @@ use deckland_flight::types::OperatorCommand;
 
 use super::super::child::Child;
 use super::super::messages::*;
-use super::shell::{Node, Shell, gated};
+use super::shell::{Node, Shell};
 
 /// The autopilot link: commands out to the autopilot (in simulation, the world). After an
 /// escalation only the failsafe's holds go out.
@@ -69,7 +69,7 @@ impl Node for AutopilotLinkNode {
 impl Handler<CommandMsg> for AutopilotLinkActor {
     type Result = ();
     fn handle(&mut self, m: CommandMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, m)
+        self.receive(m, ctx)
     }
 }
 
@@ -125,7 +125,7 @@ impl Node for GroundStationLinkNode {
 impl Handler<OperatorMsg> for GroundStationLinkActor {
     type Result = ();
     fn handle(&mut self, m: OperatorMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, m)
+        self.receive(m, ctx)
     }
 }
 

@@ -5,7 +5,7 @@ use deckland_flight::trace::{FlightTrace, TickOutput};
 
 use super::super::child::Child;
 use super::super::messages::*;
-use super::shell::{Node, Shell, gated};
+use super::shell::{Node, Shell};
 use crate::flightlog::{LogItem, LogStream};
 
 /// What the flight log hands each tick to besides the log: in simulation, the world's recorder,
@@ -127,7 +127,7 @@ impl<R: RunRecorder> Node for FlightLogNode<R> {
 impl<R: RunRecorder> Handler<TruthMsg<R::Truth>> for FlightLogActor<R> {
     type Result = ();
     fn handle(&mut self, m: TruthMsg<R::Truth>, ctx: &mut Context<Self>) {
-        gated!(self, ctx, LogInput::Truth(m.0))
+        self.receive(LogInput::Truth(m.0), ctx)
     }
 }
 
@@ -156,7 +156,7 @@ impl<R: RunRecorder> Handler<TickLogMsg> for FlightLogActor<R> {
                 None => n.trace.ticks.push(tick),
             }
         }
-        gated!(self, ctx, LogInput::Tick(m))
+        self.receive(LogInput::Tick(m), ctx)
     }
 }
 

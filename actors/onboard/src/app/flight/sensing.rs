@@ -5,7 +5,7 @@ use deckland_flight::vision::{Vision, VisionState, VisionStats};
 
 use super::super::child::Child;
 use super::super::messages::*;
-use super::shell::{Node, Shell, gated};
+use super::shell::{Node, Shell};
 
 /// A message a source forwards: its timestamp, and what the source adds on arrival.
 pub trait SourceMessage: Message<Result = ()> + Clone + Send + Unpin + 'static {
@@ -68,7 +68,7 @@ impl<M: SourceMessage> Node for SourceNode<M> {
 impl<M: SourceMessage> Handler<M> for SourceActor<M> {
     type Result = ();
     fn handle(&mut self, m: M, ctx: &mut Context<Self>) {
-        gated!(self, ctx, m)
+        self.receive(m, ctx)
     }
 }
 
@@ -147,6 +147,6 @@ impl Handler<TakeVisionStats> for VisionActor {
 impl Handler<CameraFrameMsg> for VisionActor {
     type Result = ();
     fn handle(&mut self, m: CameraFrameMsg, ctx: &mut Context<Self>) {
-        gated!(self, ctx, m)
+        self.receive(m, ctx)
     }
 }

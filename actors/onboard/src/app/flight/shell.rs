@@ -7,7 +7,7 @@
 use actix::prelude::*;
 
 use super::super::Configure;
-use super::super::child::{Child, POISON_FAILURES, secs};
+use super::super::child::{Child, Gate, POISON_FAILURES, secs};
 use super::super::messages::*;
 use super::super::supervision::guarded;
 
@@ -41,17 +41,31 @@ pub struct Shell<N: Node> {
 }
 
 impl<N: Node> Shell<N> {
-    /// The time of an input, s.
-    pub(super) fn input_t(input: &N::Input) -> f64 {
-        N::t(input)
-    }
-
     pub fn with(child: Child, node: N) -> Self {
         Shell {
             child,
             node,
             retry: None,
             failed: false,
+        }
+    }
+
+    /// Takes `input` through the fault gate: counted, then processed now, with an injected
+    /// panic, later (a hung or slow actor, a delayed message) or not at all.
+    pub(super) fn receive(&mut self, input: N::Input, ctx: &mut Context<Self>) {
+        let t = N::t(&input);
+        self.child.counters.received += 1;
+        match self.child.gate(t) {
+            Gate::Go => self.process(input, ctx, false),
+            Gate::Panic => self.process(input, ctx, true),
+            Gate::Drop => self.child.counters.dropped_by_fault += 1,
+            Gate::Defer(d) => {
+                ctx.wait(
+                    actix::clock::sleep(secs(d))
+                        .into_actor(self)
+                        .map(move |_, act, ctx| act.process(input, ctx, false)),
+                );
+            }
         }
     }
 
@@ -79,34 +93,6 @@ impl<N: Node> Shell<N> {
         }
     }
 }
-
-/// Handles a message behind the fault gate and the panic guard: counted, then processed now,
-/// with an injected panic, later (a hung or slow actor, a delayed message) or not at all.
-macro_rules! gated {
-    ($self:ident, $ctx:ident, $input:expr) => {{
-        let input = $input;
-        let t = Self::input_t(&input);
-        gated!($self, $ctx, input, t)
-    }};
-    ($self:ident, $ctx:ident, $input:expr, $t:expr) => {{
-        use $crate::app::child::{Gate, secs};
-        let input = $input;
-        $self.child.counters.received += 1;
-        match $self.child.gate($t) {
-            Gate::Go => $self.process(input, $ctx, false),
-            Gate::Panic => $self.process(input, $ctx, true),
-            Gate::Drop => $self.child.counters.dropped_by_fault += 1,
-            Gate::Defer(d) => {
-                $ctx.wait(
-                    actix::clock::sleep(secs(d))
-                        .into_actor($self)
-                        .map(move |_, act, ctx| act.process(input, ctx, false)),
-                );
-            }
-        }
-    }};
-}
-pub(crate) use gated;
 
 fn inject(on: bool) {
     if on {
@@ -225,7 +211,7 @@ mod tests {
     impl Handler<In> for Shell<Probe> {
         type Result = ();
         fn handle(&mut self, m: In, ctx: &mut Context<Self>) {
-            gated!(self, ctx, m.0)
+            self.receive(m.0, ctx)
         }
     }
 
